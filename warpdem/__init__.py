@@ -1,0 +1,10 @@
+"""warpdem: a discrete element method simulator and calibration workbench on NVIDIA Warp.
+
+The data flow runs one way: a :class:`~warpdem.scene.Scene` (plain, validated Python objects in SI
+units) is finalised by :func:`warpdem.engine.build_model` into device arrays, advanced by
+:class:`warpdem.engine.Solver`, and its frames are measured and fed to the studies.
+"""
+
+__version__ = "0.1.0"
+
+__all__ = ["__version__"]

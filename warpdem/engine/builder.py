@@ -1,0 +1,231 @@
+"""Finalise a validated :class:`~warpdem.scene.Scene` into a :class:`Model` and a :class:`State`.
+
+Mass properties of each (template, material) come from :func:`warpdem.clumps.mass_properties`
+(overlap-aware); bodies are moved to their principal frame. The time step is chosen here (Rayleigh
+estimate, ``physics.md`` §Time step), with warnings for unsafe choices and a refusal of dt > T_R
+unless the settings allow it explicitly.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import warp as wp
+from scipy.spatial.transform import Rotation
+
+from warpdem.clumps import mass_properties
+from warpdem.engine.model import Model, State
+from warpdem.engine.walls import WALL_KINDS
+from warpdem.errors import SceneError
+from warpdem.materials import (
+    damping_ratio,
+    effective_shear_modulus,
+    effective_youngs_modulus,
+    hertz_contact_time,
+    rayleigh_time_step,
+)
+from warpdem.scene import ROLLING_MODELS, Scene
+
+__all__ = ["build", "TimeStepWarning"]
+
+
+class TimeStepWarning(UserWarning):
+    """The chosen time step is larger than DEM practice recommends."""
+
+
+def _pair_tables(scene: Scene):
+    mats = scene.materials
+    m = len(mats)
+    tabs = {k: np.zeros(m * m, dtype=np.float32) for k in ("e", "g", "beta", "mu", "mu_r", "eta_r")}
+    for a in range(m):
+        for b in range(m):
+            key = tuple(sorted((mats[a].name, mats[b].name)))
+            inter = scene.interactions.get(key)
+            if inter is None or (mats[a].rigid and mats[b].rigid):
+                continue
+            k = a * m + b
+            tabs["e"][k] = effective_youngs_modulus(mats[a].youngs_modulus, mats[a].poisson,
+                                                    mats[b].youngs_modulus, mats[b].poisson)
+            tabs["g"][k] = effective_shear_modulus(mats[a].shear_modulus, mats[a].poisson,
+                                                   mats[b].shear_modulus, mats[b].poisson)
+            tabs["beta"][k] = damping_ratio(inter.restitution)
+            tabs["mu"][k] = inter.friction
+            tabs["mu_r"][k] = inter.rolling_friction
+            tabs["eta_r"][k] = inter.rolling_damping
+    return tabs
+
+
+def _expected_speed(scene: Scene, body_pos: np.ndarray) -> float:
+    """Fastest impact speed to expect [m/s]: initial speeds, wall speeds (v + omega x size) and the
+    free-fall speed over the height of the scene."""
+    v = float(np.max(np.linalg.norm(scene.body_velocity, axis=1), initial=0.0))
+    for w in scene.walls:
+        lin, ang = w.motion.max_speed_factor
+        v = max(v, lin + ang * max(w.size(), 0.0))
+    g = float(np.linalg.norm(scene.gravity))
+    if g > 0 and len(body_pos) > 1:
+        up = -np.asarray(scene.gravity) / g
+        h = float(np.ptp(body_pos @ up))
+        v = max(v, math.sqrt(2 * g * h))
+    return max(v, 1e-3)
+
+
+def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
+    """Validate ``scene`` and finalise it on ``device``; returns (model, state)."""
+    scene.validate()
+    st = scene.settings
+    device = str(wp.get_device(device))
+    tpl_idx, mat_idx = scene.body_template, scene.body_material
+    nb = len(tpl_idx)
+
+    cache = {}
+    for t, m in set(zip(tpl_idx.tolist(), mat_idx.tolist())):
+        tpl = scene.templates[t]
+        mp = mass_properties(tpl, scene.materials[m].density)
+        cache[(t, m)] = (mp, mp.body_offsets(tpl))
+
+    body_pos = np.zeros((nb, 3))
+    body_quat = np.zeros((nb, 4))
+    body_mass = np.zeros(nb)
+    body_inertia = np.zeros((nb, 3))
+    tq = np.zeros((nb, 4))
+    tcom = np.zeros((nb, 3))
+    starts = np.zeros(nb + 1, dtype=np.int32)
+    locals_, radii, sbody, smat = [], [], [], []
+    r_orient = Rotation.from_quat(scene.body_orientation)
+    positions = scene.body_position
+    for b in range(nb):
+        mp, offs = cache[(int(tpl_idx[b]), int(mat_idx[b]))]
+        tpl = scene.templates[int(tpl_idx[b])]
+        rot_p = Rotation.from_matrix(mp.principal_axes)
+        body_pos[b] = positions[b] + r_orient[b].apply(mp.com)
+        body_quat[b] = (r_orient[b] * rot_p).as_quat()
+        tq[b] = rot_p.as_quat()
+        tcom[b] = mp.com
+        body_mass[b] = mp.mass
+        body_inertia[b] = mp.principal_inertia
+        starts[b + 1] = starts[b] + tpl.n_spheres
+        locals_.append(offs)
+        radii.append(tpl.radii)
+        sbody.append(np.full(tpl.n_spheres, b))
+        smat.append(np.full(tpl.n_spheres, mat_idx[b]))
+    sphere_local = np.concatenate(locals_)
+    sphere_radius = np.concatenate(radii)
+    ns = len(sphere_radius)
+
+    # -- time step --------------------------------------------------------------------------
+    t_r = math.inf
+    for (t, m), _ in cache.items():
+        mat = scene.materials[m]
+        t_r = min(t_r, rayleigh_time_step(float(np.min(scene.templates[t].radii)), mat.density,
+                                          mat.shear_modulus, mat.poisson))
+    v_exp = _expected_speed(scene, body_pos)
+    t_h = math.inf
+    for (t, m), (mp, _) in cache.items():
+        mat = scene.materials[m]
+        r = float(np.min(scene.templates[t].radii))
+        e_pp = effective_youngs_modulus(mat.youngs_modulus, mat.poisson, mat.youngs_modulus, mat.poisson)
+        t_h = min(t_h, hertz_contact_time(0.5 * mp.mass, 0.5 * r, e_pp, v_exp))
+        for w in scene.walls:
+            wm = scene.materials[scene.material_index(w.material)]
+            e_pw = effective_youngs_modulus(mat.youngs_modulus, mat.poisson, wm.youngs_modulus, wm.poisson)
+            t_h = min(t_h, hertz_contact_time(mp.mass, r, e_pw, v_exp))
+    if st.dt is None:
+        dt = st.rayleigh_fraction * t_r
+    else:
+        dt = float(st.dt)
+        if dt > t_r and not st.allow_unsafe_dt:
+            raise SceneError("SolverSettings.dt", dt, f"must be <= the Rayleigh time T_R = {t_r:.4g} s",
+                             "set allow_unsafe_dt=True to override")
+    if dt > 0.25 * t_r:
+        warnings.warn(f"dt = {dt:.4g} s is {dt / t_r:.0%} of the Rayleigh time T_R = {t_r:.4g} s "
+                      "(EDEM practice: 10-40 %, 20 % when particles are densely packed)",
+                      TimeStepWarning, stacklevel=2)
+    if t_h / dt < 10:
+        warnings.warn(f"only {t_h / dt:.1f} steps resolve the fastest expected contact "
+                      f"(T_H = {t_h:.4g} s at {v_exp:.3g} m/s); at least 10 are advised",
+                      TimeStepWarning, stacklevel=2)
+
+    skin = st.skin if st.skin is not None else 0.4 * float(sphere_radius.min())
+    capacity = int(st.contact_capacity) if st.contact_capacity is not None else max(8 * ns, 64)
+    tabs = _pair_tables(scene)
+
+    # -- walls -------------------------------------------------------------------------------
+    nw = len(scene.walls)
+    seg_t, seg_v, seg_r = [], [], []
+    tr_s, tr_c, an_s, an_c = [], [], [], []
+
+    def add_segments(segs, vec: bool):
+        start = len(seg_t)
+        if segs is None:
+            return start, 0
+        for k in range(len(segs.times)):
+            seg_t.append(segs.times[k])
+            val = np.asarray(segs.values[k], dtype=np.float64)
+            rate = np.asarray(segs.rates[k], dtype=np.float64)
+            seg_v.append(val if vec else np.array([float(val), 0.0, 0.0]))
+            seg_r.append(rate if vec else np.array([float(rate), 0.0, 0.0]))
+        return start, len(segs.times)
+
+    for w in scene.walls:
+        s, c = add_segments(w.motion.translation, True)
+        tr_s.append(s)
+        tr_c.append(c)
+        s, c = add_segments(w.motion.angle, False)
+        an_s.append(s)
+        an_c.append(c)
+    if not seg_t:
+        seg_t, seg_v, seg_r = [0.0], [np.zeros(3)], [np.zeros(3)]
+
+    def arr(a, dtype):
+        return wp.array(np.asarray(a), dtype=dtype, device=device)
+
+    nw1 = max(nw, 1)  # keep arrays non-empty
+    model = Model(
+        device=device, sphere_count=ns, body_count=nb, wall_count=nw, material_count=len(scene.materials),
+        dt=dt, gravity=scene.gravity, rolling_model=ROLLING_MODELS.index(st.rolling_model) + 1
+        if st.rolling_model != "none" else 0,
+        clip_attractive=int(st.clip_attractive), max_overlap_fraction=float(st.max_overlap_fraction),
+        skin=float(skin), contact_capacity=capacity, rayleigh_time=t_r, hertz_time=t_h,
+        sphere_radius=arr(sphere_radius, wp.float32),
+        sphere_body=arr(np.concatenate(sbody), wp.int32),
+        sphere_material=arr(np.concatenate(smat), wp.int32),
+        sphere_local=arr(sphere_local, wp.vec3),
+        body_mass=arr(body_mass, wp.float32),
+        body_inertia=arr(body_inertia, wp.vec3),
+        body_inv_inertia=arr(1.0 / body_inertia, wp.vec3),
+        body_sphere_start=arr(starts, wp.int32),
+        body_template=tpl_idx.copy(), body_template_quat=tq, body_template_com=tcom,
+        pair_e_eff=arr(tabs["e"], wp.float32), pair_g_eff=arr(tabs["g"], wp.float32),
+        pair_beta=arr(tabs["beta"], wp.float32), pair_mu=arr(tabs["mu"], wp.float32),
+        pair_mu_r=arr(tabs["mu_r"], wp.float32), pair_eta_r=arr(tabs["eta_r"], wp.float32),
+        wall_kind=arr([WALL_KINDS[w.kind] for w in scene.walls] or [0], wp.int32),
+        wall_params=arr([w.params() for w in scene.walls] or [(0, 0, 0, 0)], wp.vec4),
+        wall_material=arr([scene.material_index(w.material) for w in scene.walls] or [0], wp.int32),
+        wall_base_pos=arr([w.position for w in scene.walls] or [(0, 0, 0)], wp.vec3d),
+        wall_base_quat=arr([w.orientation for w in scene.walls] or [(0, 0, 0, 1)], wp.quatd),
+        wall_axis=arr([w.motion.axis for w in scene.walls] or [(0, 0, 1)], wp.vec3d),
+        wall_tr_start=arr(tr_s or [0], wp.int32), wall_tr_count=arr(tr_c or [0], wp.int32),
+        wall_an_start=arr(an_s or [0], wp.int32), wall_an_count=arr(an_c or [0], wp.int32),
+        seg_t=arr(seg_t, wp.float64), seg_v=arr(seg_v, wp.vec3d), seg_r=arr(seg_r, wp.vec3d),
+        material_names=[m.name for m in scene.materials],
+        wall_names=[w.name or f"{w.kind}{k}" for k, w in enumerate(scene.walls)],
+    )
+    state = State(
+        body_pos=arr(body_pos, wp.vec3), body_quat=arr(body_quat, wp.quat),
+        body_vel=arr(scene.body_velocity, wp.vec3), body_omega=arr(scene.body_angular_velocity, wp.vec3),
+        sphere_pos=wp.zeros(ns, dtype=wp.vec3, device=device),
+        body_force=wp.zeros(nb, dtype=wp.vec3, device=device),
+        body_torque=wp.zeros(nb, dtype=wp.vec3, device=device),
+        body_roll=wp.zeros(nb, dtype=wp.float32, device=device),
+        wall_pos=wp.zeros(nw1, dtype=wp.vec3, device=device),
+        wall_quat=wp.zeros(nw1, dtype=wp.quat, device=device),
+        wall_vel=wp.zeros(nw1, dtype=wp.vec3, device=device),
+        wall_omega=wp.zeros(nw1, dtype=wp.vec3, device=device),
+        wall_force=wp.zeros(nw1, dtype=wp.vec3, device=device),
+        wall_torque=wp.zeros(nw1, dtype=wp.vec3, device=device),
+        step=wp.zeros(1, dtype=wp.int64, device=device),
+    )
+    return model, state

@@ -1,0 +1,213 @@
+"""Contact laws and the kernels that apply them to sphere pairs and to sphere–wall contacts.
+
+Hertz–Mindlin (no slip), EDEM conventions (``../shared/design/physics.md``; EDEM help "Hertz-Mindlin
+(no slip)"; the same constants as LIGGGHTS ``normal_model_hertz.h`` and Chrono DEM-Engine
+``FullHertzianForceModel.cu``). Per contact with overlap delta [m], unit normal n (from body i
+towards body j, or from the sphere into the wall), relative velocity v = v_i - v_j at the contact
+point [m/s]:
+
+* F_n   = 4/3 E* sqrt(R*) delta^1.5 - 2 sqrt(5/6) beta sqrt(S_n m*) v_n,  S_n = 2 E* sqrt(R* delta)  [N]
+* F_t   = -S_t delta_t - 2 sqrt(5/6) beta sqrt(S_t m*) v_t,               S_t = 8 G* sqrt(R* delta)  [N]
+* |F_t| <= mu_s max(F_n, 0); when sliding, F_t is scaled back to the limit and delta_t is reset so
+  that the spring alone carries it (delta_t = -F_t / S_t).
+* delta_t [m], the tangential spring, is kept in the contact history: every step it is projected on
+  the current tangent plane (its length kept, as LIGGGHTS does) and incremented by v_t dt.
+* the force on i is -F_n n + F_t; on j the opposite. F_n is not clipped at 0 unless ``clip`` is set
+  (clipping raises the effective restitution: e = 0.1 gives 0.25, see dem-anchors §2).
+
+Rolling resistance (``physics.md`` §Rolling friction):
+
+* "standard" (EDEM, constant directional torque): tau_i = -mu_r max(F_n, 0) R_i omega_i/|omega_i|,
+  R_i the distance from body i's centre of mass to the contact point. Every contact's torque on a
+  body points along that body's own -omega, so the kernels add the scalar mu_r F_n R_i to the body
+  and the integrator applies the sum, capped so that it never reverses the spin within a step.
+* "epsd" (EDEM "type C", Ai et al. 2011, Powder Technol. 206:269): a rolling spring on the relative
+  rotation theta_r (history, tangential part of omega_i - omega_j integrated over time), stiffness
+  k_r = 2.25 k_n mu_r^2 R*^2 with the secant normal stiffness k_n = F_n,el / delta, capped at
+  mu_r max(F_n, 0) R* (then theta_r is reset to the cap), plus a viscous torque
+  -eta_r 2 sqrt(I_r k_r) omega_rel,t while below the cap; I_r is the sphere-equivalent inertia about
+  the contact point, 1/I_r = sum 1/(1.4 m R_arm^2) (Ai's choice for spheres, applied to the clump's
+  mass and lever arm).
+
+Rolling torques are not added to wall torques (EDEM's default since v2018: they would make the
+geometry torque mesh-size dependent).
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+ROLL_NONE = wp.constant(0)
+ROLL_STANDARD = wp.constant(1)
+ROLL_EPSD = wp.constant(2)
+
+ERR_NAN = wp.constant(1)
+ERR_OVERLAP = wp.constant(2)
+ERR_OVERFLOW = wp.constant(3)
+
+SQRT_5_6 = wp.constant(0.9128709291752769)
+
+
+@wp.func
+def report_error(error: wp.array(dtype=wp.int32), error_step: wp.array(dtype=wp.int64),
+                 step: wp.array(dtype=wp.int64), code: int, body: int):
+    """First error wins: error = [code, body], error_step = [step]."""
+    if wp.atomic_cas(error, 0, 0, code) == 0:
+        error[1] = body
+        error_step[0] = step[0]
+
+
+@wp.func
+def hertz_mindlin(n: wp.vec3, delta: float, v_rel: wp.vec3, shear_in: wp.vec3, r_eff: float,
+                  m_eff: float, e_eff: float, g_eff: float, beta: float, mu: float, dt: float,
+                  clip: int):
+    """Hertz–Mindlin (no slip) force on body i [N] (see the module docstring), the updated
+    tangential spring [m] and the normal force magnitude F_n [N] (positive = repulsive)."""
+    sqrt_rd = wp.sqrt(r_eff * delta)
+    s_n = 2.0 * e_eff * sqrt_rd
+    s_t = 8.0 * g_eff * sqrt_rd
+    damp = -2.0 * SQRT_5_6 * beta
+    v_n = wp.dot(v_rel, n)
+    v_t = v_rel - v_n * n
+    f_n = (4.0 / 3.0) * e_eff * sqrt_rd * delta + damp * wp.sqrt(s_n * m_eff) * v_n
+    if clip != 0:
+        f_n = wp.max(f_n, 0.0)
+    # carry the spring into the current tangent plane, keeping its length
+    s = shear_in
+    s_len = wp.length(s)
+    s = s - wp.dot(s, n) * n
+    s_proj = wp.length(s)
+    if s_proj > 0.0:
+        s = s * (s_len / s_proj)
+    s = s + v_t * dt
+    f_t = -s_t * s - damp * wp.sqrt(s_t * m_eff) * v_t
+    f_lim = mu * wp.max(f_n, 0.0)
+    f_t_len = wp.length(f_t)
+    if f_t_len > f_lim:
+        if f_t_len > 0.0:
+            f_t = f_t * (f_lim / f_t_len)
+        if s_t > 0.0:
+            s = -f_t / s_t
+    return -f_n * n + f_t, s, f_n
+
+
+@wp.func
+def epsd_torque(n: wp.vec3, delta: float, f_n: float, w_rel: wp.vec3, roll_in: wp.vec3, r_eff: float,
+                e_eff: float, mu_r: float, eta_r: float, inertia_r: float, dt: float):
+    """EPSD rolling torque on body i [N m] (see the module docstring) and the updated rolling
+    spring angle [rad]."""
+    w_t = w_rel - wp.dot(w_rel, n) * n
+    th = roll_in
+    th_len = wp.length(th)
+    th = th - wp.dot(th, n) * n
+    th_proj = wp.length(th)
+    if th_proj > 0.0:
+        th = th * (th_len / th_proj)
+    th = th + w_t * dt
+    k_n = (4.0 / 3.0) * e_eff * wp.sqrt(r_eff * delta)
+    k_r = 2.25 * k_n * mu_r * mu_r * r_eff * r_eff
+    m = -k_r * th
+    m_lim = mu_r * wp.max(f_n, 0.0) * r_eff
+    m_len = wp.length(m)
+    if m_len > m_lim:
+        if m_len > 0.0:
+            m = m * (m_lim / m_len)
+        if k_r > 0.0:
+            th = -m / k_r
+    else:
+        m = m - eta_r * 2.0 * wp.sqrt(inertia_r * k_r) * w_t
+    return m, th
+
+
+@wp.kernel
+def pair_forces(
+    # Model:
+    sphere_radius: wp.array(dtype=float),
+    sphere_body: wp.array(dtype=wp.int32),
+    sphere_material: wp.array(dtype=wp.int32),
+    body_mass: wp.array(dtype=float),
+    material_count: int,
+    pair_e_eff: wp.array(dtype=float),
+    pair_g_eff: wp.array(dtype=float),
+    pair_beta: wp.array(dtype=float),
+    pair_mu: wp.array(dtype=float),
+    pair_mu_r: wp.array(dtype=float),
+    pair_eta_r: wp.array(dtype=float),
+    rolling_model: int,
+    clip: int,
+    max_overlap_fraction: float,
+    dt: float,
+    # State in:
+    sphere_pos: wp.array(dtype=wp.vec3),
+    body_pos: wp.array(dtype=wp.vec3),
+    body_vel: wp.array(dtype=wp.vec3),
+    body_omega: wp.array(dtype=wp.vec3),
+    step: wp.array(dtype=wp.int64),
+    # Contacts (read, history updated in place):
+    pair_count: wp.array(dtype=wp.int32),
+    pair_i: wp.array(dtype=wp.int32),
+    pair_j: wp.array(dtype=wp.int32),
+    pair_shear: wp.array(dtype=wp.vec3),
+    pair_roll: wp.array(dtype=wp.vec3),
+    # Out:
+    body_force: wp.array(dtype=wp.vec3),
+    body_torque: wp.array(dtype=wp.vec3),
+    body_roll: wp.array(dtype=float),
+    error: wp.array(dtype=wp.int32),
+    error_step: wp.array(dtype=wp.int64),
+):
+    p = wp.tid()
+    if p >= pair_count[0]:
+        return
+    i = pair_i[p]
+    j = pair_j[p]
+    xi = sphere_pos[i]
+    xj = sphere_pos[j]
+    ri = sphere_radius[i]
+    rj = sphere_radius[j]
+    d = xj - xi
+    dist = wp.length(d)
+    delta = ri + rj - dist
+    if delta <= 0.0 or dist <= 0.0:
+        pair_shear[p] = wp.vec3(0.0)
+        pair_roll[p] = wp.vec3(0.0)
+        return
+    n = d / dist
+    bi = sphere_body[i]
+    bj = sphere_body[j]
+    if delta > max_overlap_fraction * wp.min(ri, rj):
+        report_error(error, error_step, step, ERR_OVERLAP, bi)
+    x_c = xi + n * (ri - 0.5 * delta)
+    arm_i = x_c - body_pos[bi]
+    arm_j = x_c - body_pos[bj]
+    wi = body_omega[bi]
+    wj = body_omega[bj]
+    v_rel = (body_vel[bi] + wp.cross(wi, arm_i)) - (body_vel[bj] + wp.cross(wj, arm_j))
+    mi = body_mass[bi]
+    mj = body_mass[bj]
+    m_eff = mi * mj / (mi + mj)
+    r_eff = ri * rj / (ri + rj)
+    k = sphere_material[i] * material_count + sphere_material[j]
+    f, s, f_n = hertz_mindlin(n, delta, v_rel, pair_shear[p], r_eff, m_eff, pair_e_eff[k], pair_g_eff[k],
+                              pair_beta[k], pair_mu[k], dt, clip)
+    pair_shear[p] = s
+    wp.atomic_add(body_force, bi, f)
+    wp.atomic_add(body_force, bj, -f)
+    ti = wp.cross(arm_i, f)
+    tj = wp.cross(arm_j, -f)
+    mu_r = pair_mu_r[k]
+    if rolling_model == ROLL_STANDARD and mu_r > 0.0:
+        fr = mu_r * wp.max(f_n, 0.0)
+        wp.atomic_add(body_roll, bi, fr * wp.length(arm_i))
+        wp.atomic_add(body_roll, bj, fr * wp.length(arm_j))
+    elif rolling_model == ROLL_EPSD and mu_r > 0.0:
+        la = wp.length(arm_i)
+        lb = wp.length(arm_j)
+        inertia_r = 1.0 / (1.0 / (1.4 * mi * la * la) + 1.0 / (1.4 * mj * lb * lb))
+        m, th = epsd_torque(n, delta, f_n, wi - wj, pair_roll[p], r_eff, pair_e_eff[k], mu_r, pair_eta_r[k],
+                            inertia_r, dt)
+        pair_roll[p] = th
+        ti = ti + m
+        tj = tj - m
+    wp.atomic_add(body_torque, bi, ti)
+    wp.atomic_add(body_torque, bj, tj)

@@ -1,0 +1,161 @@
+"""Rigid-body integration of clumps, sphere updates and diagnostics.
+
+Each body is integrated in its principal frame (diagonal inertia I, stored in the Model):
+
+* translation, semi-implicit (symplectic) Euler:  v += (F/m + g) dt,  x += v dt;
+* rotation through the world-frame angular momentum L = R I R^T omega: L += tau dt (so L is conserved
+  exactly when no torque acts), then the orientation is advanced with an explicit midpoint rule on
+  the exact exponential map, q_half = exp(omega(q) dt/2) q, q' = exp(omega(q_half) dt) q with
+  omega(q) = R(q) I^-1 R(q)^T L, which is second order for the torque-free precession of an
+  asymmetric clump (energy drift tested in tests/test_integrate.py);
+* the EDEM "standard" rolling torque sum M = sum mu_r F_n R_i acts along -omega_hat (omega at the start
+  of the step, as in the contact evaluation) and is capped so that it brings the spin component
+  along omega_hat to zero at most: it never reverses the spin within one step.
+
+The same kernel then places the body's spheres, flags a contact-list rebuild when a sphere has moved
+more than half the skin since the last build, and stops on NaN or infinite values.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from warpdem.engine.contact import ERR_NAN, report_error
+
+
+@wp.func
+def rotate_exp(q: wp.quat, w: wp.vec3, h: float):
+    """exp(w h) q: q rotated by the angle |w| h about w (world frame)."""
+    wl = wp.length(w)
+    if wl * h <= 0.0:
+        return q
+    return wp.normalize(wp.mul(wp.quat_from_axis_angle(w / wl, wl * h), q))
+
+
+@wp.func
+def omega_from_l(q: wp.quat, inv_inertia: wp.vec3, L: wp.vec3):
+    lb = wp.quat_rotate_inv(q, L)
+    return wp.quat_rotate(q, wp.cw_mul(inv_inertia, lb))
+
+
+@wp.func
+def is_finite3(v: wp.vec3):
+    return wp.isfinite(v[0]) and wp.isfinite(v[1]) and wp.isfinite(v[2])
+
+
+@wp.kernel
+def integrate_bodies(
+    # Model:
+    body_mass: wp.array(dtype=float),
+    body_inertia: wp.array(dtype=wp.vec3),
+    body_inv_inertia: wp.array(dtype=wp.vec3),
+    body_sphere_start: wp.array(dtype=wp.int32),
+    sphere_local: wp.array(dtype=wp.vec3),
+    gravity: wp.vec3,
+    half_skin_sq: float,
+    dt: float,
+    # In:
+    body_force: wp.array(dtype=wp.vec3),
+    body_torque: wp.array(dtype=wp.vec3),
+    body_roll: wp.array(dtype=float),
+    step: wp.array(dtype=wp.int64),
+    sphere_ref: wp.array(dtype=wp.vec3),
+    # State (in and out, each thread owns its body and its spheres):
+    body_pos: wp.array(dtype=wp.vec3),
+    body_quat: wp.array(dtype=wp.quat),
+    body_vel: wp.array(dtype=wp.vec3),
+    body_omega: wp.array(dtype=wp.vec3),
+    sphere_pos: wp.array(dtype=wp.vec3),
+    # Out:
+    rebuild: wp.array(dtype=wp.int32),
+    error: wp.array(dtype=wp.int32),
+    error_step: wp.array(dtype=wp.int64),
+):
+    b = wp.tid()
+    m = body_mass[b]
+    v = body_vel[b] + (body_force[b] / m + gravity) * dt
+    x = body_pos[b] + v * dt
+    q = body_quat[b]
+    w0 = body_omega[b]
+    inv_i = body_inv_inertia[b]
+    L = wp.quat_rotate(q, wp.cw_mul(body_inertia[b], wp.quat_rotate_inv(q, w0))) + body_torque[b] * dt
+    roll = body_roll[b]
+    w0l = wp.length(w0)
+    if roll > 0.0 and w0l > 0.0:
+        u = w0 / w0l
+        w1 = omega_from_l(q, inv_i, L)
+        along = wp.dot(w1, u)
+        if along > 0.0:
+            ub = wp.quat_rotate_inv(q, u)
+            mob = wp.dot(ub, wp.cw_mul(inv_i, ub))
+            L = L - wp.min(roll * dt, along / mob) * u
+    w1 = omega_from_l(q, inv_i, L)
+    q_half = rotate_exp(q, w1, 0.5 * dt)
+    q_new = rotate_exp(q, omega_from_l(q_half, inv_i, L), dt)
+    w_new = omega_from_l(q_new, inv_i, L)
+    if not (is_finite3(x) and is_finite3(v) and is_finite3(w_new)):
+        report_error(error, error_step, step, ERR_NAN, b)
+        return
+    body_pos[b] = x
+    body_vel[b] = v
+    body_quat[b] = q_new
+    body_omega[b] = w_new
+    for s in range(body_sphere_start[b], body_sphere_start[b + 1]):
+        p = x + wp.quat_rotate(q_new, sphere_local[s])
+        sphere_pos[s] = p
+        d = p - sphere_ref[s]
+        if wp.dot(d, d) > half_skin_sq:
+            rebuild[0] = 1
+
+
+@wp.kernel
+def place_spheres(
+    body_pos: wp.array(dtype=wp.vec3),
+    body_quat: wp.array(dtype=wp.quat),
+    sphere_body: wp.array(dtype=wp.int32),
+    sphere_local: wp.array(dtype=wp.vec3),
+    sphere_pos: wp.array(dtype=wp.vec3),
+):
+    s = wp.tid()
+    b = sphere_body[s]
+    sphere_pos[s] = body_pos[b] + wp.quat_rotate(body_quat[b], sphere_local[s])
+
+
+@wp.kernel
+def advance_clock(step: wp.array(dtype=wp.int64)):
+    step[0] = step[0] + wp.int64(1)
+
+
+@wp.kernel
+def kinetic_energy(
+    body_mass: wp.array(dtype=float),
+    body_inertia: wp.array(dtype=wp.vec3),
+    body_quat: wp.array(dtype=wp.quat),
+    body_vel: wp.array(dtype=wp.vec3),
+    body_omega: wp.array(dtype=wp.vec3),
+    out: wp.array(dtype=wp.float64),
+):
+    """out += [translational, rotational] kinetic energy [J] (float64 sums)."""
+    b = wp.tid()
+    v = body_vel[b]
+    wb = wp.quat_rotate_inv(body_quat[b], body_omega[b])
+    wp.atomic_add(out, 0, wp.float64(0.5 * body_mass[b] * wp.dot(v, v)))
+    wp.atomic_add(out, 1, wp.float64(0.5 * wp.dot(wb, wp.cw_mul(body_inertia[b], wb))))
+
+
+@wp.kernel
+def count_pair_contacts(
+    pair_count: wp.array(dtype=wp.int32),
+    pair_i: wp.array(dtype=wp.int32),
+    pair_j: wp.array(dtype=wp.int32),
+    sphere_pos: wp.array(dtype=wp.vec3),
+    sphere_radius: wp.array(dtype=float),
+    out: wp.array(dtype=wp.int32),
+):
+    p = wp.tid()
+    if p >= pair_count[0]:
+        return
+    i = pair_i[p]
+    j = pair_j[p]
+    if wp.length(sphere_pos[j] - sphere_pos[i]) < sphere_radius[i] + sphere_radius[j]:
+        wp.atomic_add(out, 0, 1)

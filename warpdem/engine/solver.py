@@ -1,0 +1,249 @@
+"""The step loop: move walls -> (rebuild the contact list if needed) -> sphere-pair forces ->
+sphere-wall forces -> integrate bodies and place spheres -> advance the clock.
+
+Guards (NaN, runaway overlap, contact-list overflow) are device-side flags; the host reads them
+with the rebuild flag after each step (on the CPU that read is a plain memory load) and raises a
+:class:`~warpdem.errors.SimulationError` naming the step, the time and the body. Kinetic energy
+and contact count are computed on the device and read only every ``diagnostics_interval`` steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from warpdem.engine.broadphase import BroadPhase
+from warpdem.engine.builder import build
+from warpdem.engine.contact import ERR_NAN, ERR_OVERLAP, pair_forces
+from warpdem.engine.integrate import (
+    advance_clock,
+    count_pair_contacts,
+    integrate_bodies,
+    kinetic_energy,
+    place_spheres,
+)
+from warpdem.engine.model import Model, State
+from warpdem.engine.walls import count_wall_contacts, wall_forces, wall_kinematics
+from warpdem.errors import SimulationError
+from warpdem.scene import Scene
+
+__all__ = ["Solver", "Simulation", "Diagnostics"]
+
+
+@dataclass
+class Diagnostics:
+    step: int
+    """Steps done."""
+    time: float
+    """Simulated time [s]."""
+    kinetic_energy: float
+    """Translational + rotational kinetic energy [J]."""
+    rotational_energy: float
+    """Rotational part [J]."""
+    contacts: int
+    """Sphere-sphere plus sphere-wall contacts with overlap > 0."""
+    pairs: int
+    """Entries of the contact list (overlapping or within the skin)."""
+    rebuilds: int
+    """Contact-list builds so far."""
+
+
+class Solver:
+    """Advances a (Model, State) pair; owns the contact list (:class:`BroadPhase`) and its
+    history. ``state`` is updated in place."""
+
+    def __init__(self, model: Model, state: State):
+        self.model, self.state = model, state
+        m, d = model, model.device
+        self.sphere_ref = wp.zeros(m.sphere_count, dtype=wp.vec3, device=d)
+        wall_n = max(m.sphere_count * m.wall_count, 1)
+        self.wall_shear = wp.zeros(wall_n, dtype=wp.vec3, device=d)
+        """Tangential spring of each sphere-wall contact [m], shape [S*W]."""
+        self.wall_roll = wp.zeros(wall_n, dtype=wp.vec3, device=d)
+        """EPSD rolling spring of each sphere-wall contact [rad], shape [S*W]."""
+        self.rebuild_flag = wp.ones(1, dtype=wp.int32, device=d)
+        self.error = wp.zeros(2, dtype=wp.int32, device=d)
+        self.error_step = wp.zeros(1, dtype=wp.int64, device=d)
+        self._diag = wp.zeros(2, dtype=wp.float64, device=d)
+        self._ncontact = wp.zeros(1, dtype=wp.int32, device=d)
+        self.steps = 0
+        self._pair_dim = 0
+        wp.launch(place_spheres, dim=m.sphere_count, device=d,
+                  inputs=[state.body_pos, state.body_quat, model.sphere_body, model.sphere_local, state.sphere_pos])
+        self.broadphase = BroadPhase(state.sphere_pos.numpy(), model.sphere_radius.numpy(), model.skin,
+                                     model.contact_capacity, d)
+        self._move_walls()
+
+    @property
+    def time(self) -> float:
+        return self.steps * self.model.dt
+
+    # -- pieces of a step ---------------------------------------------------------------------
+    def _move_walls(self):
+        m, s = self.model, self.state
+        if m.wall_count:
+            wp.launch(wall_kinematics, dim=m.wall_count, device=m.device,
+                      inputs=[wp.float64(m.dt), m.wall_base_pos, m.wall_base_quat, m.wall_axis, m.wall_tr_start,
+                              m.wall_tr_count, m.wall_an_start, m.wall_an_count, m.seg_t, m.seg_v, m.seg_r,
+                              s.step, s.wall_pos, s.wall_quat, s.wall_vel, s.wall_omega, s.wall_force,
+                              s.wall_torque])
+
+    def _rebuild(self):
+        m, s, bp = self.model, self.state, self.broadphase
+        bp.rebuild(s.sphere_pos, m.sphere_radius, m.sphere_body)
+        wp.copy(self.sphere_ref, s.sphere_pos)
+        self.rebuild_flag.zero_()
+        over = int(bp.overflow.numpy()[0])
+        if over:
+            raise SimulationError("contact list overflow", self.steps, self.time,
+                                  detail=f"{over} sphere pairs within the skin but capacity is {bp.capacity}; "
+                                         "raise SolverSettings.contact_capacity")
+        # exact launch size on the CPU (the read is free there); the capacity elsewhere
+        self._pair_dim = int(bp.pair_count.numpy()[0]) if wp.get_device(m.device).is_cpu else bp.capacity
+
+    def _check(self):
+        err = self.error.numpy()
+        if err[0]:
+            code, body = int(err[0]), int(err[1])
+            step = int(self.error_step.numpy()[0])
+            t = step * self.model.dt
+            if code == ERR_NAN:
+                raise SimulationError("non-finite position or velocity", step, t, body,
+                                      "the time step is too large for these stiffnesses or a contact exploded")
+            if code == ERR_OVERLAP:
+                raise SimulationError("runaway overlap", step, t, body,
+                                      f"a contact overlap exceeded {self.model.max_overlap_fraction:g} x the "
+                                      "sphere radius (time step too large, or particles created overlapping)")
+            raise SimulationError(f"engine error {code}", step, t, body)
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` steps."""
+        m, s, d = self.model, self.state, self.model.device
+        for _ in range(int(n)):
+            if self.rebuild_flag.numpy()[0]:
+                self._rebuild()
+            s.body_force.zero_()
+            s.body_torque.zero_()
+            s.body_roll.zero_()
+            pl = self.broadphase.pairs
+            if self._pair_dim:
+                wp.launch(pair_forces, dim=self._pair_dim, device=d, inputs=[
+                    m.sphere_radius, m.sphere_body, m.sphere_material, m.body_mass, m.material_count,
+                    m.pair_e_eff, m.pair_g_eff, m.pair_beta, m.pair_mu, m.pair_mu_r, m.pair_eta_r,
+                    m.rolling_model, m.clip_attractive, m.max_overlap_fraction, m.dt,
+                    s.sphere_pos, s.body_pos, s.body_vel, s.body_omega, s.step,
+                    self.broadphase.pair_count, pl.pair_i, pl.pair_j, pl.shear, pl.roll,
+                    s.body_force, s.body_torque, s.body_roll, self.error, self.error_step])
+            if m.wall_count:
+                wp.launch(wall_forces, dim=m.sphere_count, device=d, inputs=[
+                    m.sphere_radius, m.sphere_body, m.sphere_material, m.body_mass, m.wall_count,
+                    m.wall_kind, m.wall_params, m.wall_material, m.material_count,
+                    m.pair_e_eff, m.pair_g_eff, m.pair_beta, m.pair_mu, m.pair_mu_r, m.pair_eta_r,
+                    m.rolling_model, m.clip_attractive, m.max_overlap_fraction, m.dt,
+                    s.sphere_pos, s.body_pos, s.body_vel, s.body_omega,
+                    s.wall_pos, s.wall_quat, s.wall_vel, s.wall_omega, s.step,
+                    self.wall_shear, self.wall_roll,
+                    s.body_force, s.body_torque, s.body_roll, s.wall_force, s.wall_torque,
+                    self.error, self.error_step])
+            wp.launch(integrate_bodies, dim=m.body_count, device=d, inputs=[
+                m.body_mass, m.body_inertia, m.body_inv_inertia, m.body_sphere_start, m.sphere_local,
+                wp.vec3(*m.gravity), 0.25 * m.skin * m.skin, m.dt,
+                s.body_force, s.body_torque, s.body_roll, s.step, self.sphere_ref,
+                s.body_pos, s.body_quat, s.body_vel, s.body_omega, s.sphere_pos,
+                self.rebuild_flag, self.error, self.error_step])
+            wp.launch(advance_clock, dim=1, device=d, inputs=[s.step])
+            self.steps += 1
+            self._check()
+            self._move_walls()
+
+    def diagnostics(self) -> Diagnostics:
+        """Kinetic energy and contact count now (one device read)."""
+        m, s, d = self.model, self.state, self.model.device
+        self._diag.zero_()
+        self._ncontact.zero_()
+        wp.launch(kinetic_energy, dim=m.body_count, device=d,
+                  inputs=[m.body_mass, m.body_inertia, s.body_quat, s.body_vel, s.body_omega, self._diag])
+        bp = self.broadphase
+        if self._pair_dim:
+            wp.launch(count_pair_contacts, dim=self._pair_dim, device=d,
+                      inputs=[bp.pair_count, bp.pairs.pair_i, bp.pairs.pair_j, s.sphere_pos, m.sphere_radius,
+                              self._ncontact])
+        if m.wall_count:
+            wp.launch(count_wall_contacts, dim=m.sphere_count, device=d,
+                      inputs=[m.sphere_radius, m.wall_count, m.wall_kind, m.wall_params, s.sphere_pos,
+                              s.wall_pos, s.wall_quat, self._ncontact])
+        e = self._diag.numpy()
+        return Diagnostics(self.steps, self.time, float(e[0] + e[1]), float(e[1]), int(self._ncontact.numpy()[0]),
+                           int(bp.pair_count.numpy()[0]), bp.builds)
+
+
+class Simulation:
+    """A scene built on a device, with its solver: the convenient front door.
+
+    >>> sim = Simulation(scene, device="cpu")
+    >>> sim.run(0.5)                      # simulate 0.5 s
+    >>> sim.body_positions()              # numpy (B, 3), centres of mass [m]
+    """
+
+    def __init__(self, scene: Scene, device: str = "cpu"):
+        self.scene = scene
+        self.model, self.state = build(scene, device)
+        self.solver = Solver(self.model, self.state)
+        self.history: list[Diagnostics] = []
+
+    @property
+    def dt(self) -> float:
+        return self.model.dt
+
+    @property
+    def time(self) -> float:
+        return self.solver.time
+
+    def step(self, n: int = 1) -> None:
+        self.solver.step(n)
+
+    def run(self, duration: float | None = None, callback=None, interval: int | None = None) -> None:
+        """Simulate ``duration`` seconds (default: the scene's end time). Every ``interval`` steps
+        (default: the diagnostics interval) the diagnostics are read, appended to ``history`` and
+        passed to ``callback(sim, diag)``; a callback returning True stops the run."""
+        duration = self.scene.settings.end_time if duration is None else float(duration)
+        n_total = int(round(duration / self.dt))
+        interval = int(interval or self.scene.settings.diagnostics_interval)
+        done = 0
+        while done < n_total:
+            k = min(interval, n_total - done)
+            self.solver.step(k)
+            done += k
+            diag = self.solver.diagnostics()
+            self.history.append(diag)
+            if callback is not None and callback(self, diag):
+                break
+
+    # -- host views ------------------------------------------------------------------------------
+    def body_positions(self) -> np.ndarray:
+        return self.state.body_pos.numpy().astype(np.float64)
+
+    def body_velocities(self) -> np.ndarray:
+        return self.state.body_vel.numpy().astype(np.float64)
+
+    def body_angular_velocities(self) -> np.ndarray:
+        return self.state.body_omega.numpy().astype(np.float64)
+
+    def body_orientations(self) -> np.ndarray:
+        return self.state.body_quat.numpy().astype(np.float64)
+
+    def sphere_positions(self) -> np.ndarray:
+        return self.state.sphere_pos.numpy().astype(np.float64)
+
+    def wall_forces(self) -> np.ndarray:
+        """Force of the particles on each wall in the last step [N], shape (W, 3)."""
+        return self.state.wall_force.numpy()[: self.model.wall_count].astype(np.float64)
+
+    def wall_torques(self) -> np.ndarray:
+        return self.state.wall_torque.numpy()[: self.model.wall_count].astype(np.float64)
+
+    def body_forces(self) -> np.ndarray:
+        """Contact force on each body in the last step [N] (gravity excluded), shape (B, 3)."""
+        return self.state.body_force.numpy().astype(np.float64)
