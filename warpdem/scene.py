@@ -103,7 +103,9 @@ class Material:
         object.__setattr__(self, "poisson", nu)
         G, E = self.shear_modulus, self.youngs_modulus
         if (G is None) == (E is None):
-            raise SceneError(f"{pre}.shear_modulus", G, "give exactly one of shear_modulus and youngs_modulus")
+            raise SceneError(
+                f"{pre}.shear_modulus", G, "give exactly one of shear_modulus and youngs_modulus"
+            )
         if G is not None:
             G = _positive(f"{pre}.shear_modulus", G, "Pa", allow_inf=True)
             E = 2.0 * G * (1.0 + nu)
@@ -112,6 +114,10 @@ class Material:
             G = E / (2.0 * (1.0 + nu))
         object.__setattr__(self, "shear_modulus", G)
         object.__setattr__(self, "youngs_modulus", E)
+
+    def renamed(self, name: str) -> Material:
+        """The same material under another name (to give it its own interactions)."""
+        return Material(name, self.density, self.poisson, youngs_modulus=self.youngs_modulus)
 
     @property
     def rigid(self) -> bool:
@@ -208,8 +214,14 @@ class Motion:
         return cls()
 
     @classmethod
-    def constant(cls, velocity=(0.0, 0.0, 0.0), angular_speed: float = 0.0, axis=(0, 0, 1),
-                 start: float = 0.0, stop: float = math.inf) -> Motion:
+    def constant(
+        cls,
+        velocity=(0.0, 0.0, 0.0),
+        angular_speed: float = 0.0,
+        axis=(0, 0, 1),
+        start: float = 0.0,
+        stop: float = math.inf,
+    ) -> Motion:
         """Constant velocity [m/s] and spin [rad/s] about ``axis`` between ``start`` and ``stop`` [s]."""
         v = _vec3("Motion.velocity", velocity)
         w = _finite("Motion.angular_speed", angular_speed)
@@ -373,7 +385,9 @@ class SolverSettings:
         if self.skin is not None:
             self.skin = _positive("SolverSettings.skin", self.skin, "m")
         if self.rolling_model not in ROLLING_MODELS:
-            raise SceneError("SolverSettings.rolling_model", self.rolling_model, f"must be one of {ROLLING_MODELS}")
+            raise SceneError(
+                "SolverSettings.rolling_model", self.rolling_model, f"must be one of {ROLLING_MODELS}"
+            )
         m = _finite("SolverSettings.max_overlap_fraction", self.max_overlap_fraction)
         if not 0.0 < m <= 1.0:
             raise SceneError("SolverSettings.max_overlap_fraction", m, "must lie in (0, 1]")
@@ -419,8 +433,15 @@ class Scene:
                 return k
         raise SceneError("material", name, f"must be one of {[m.name for m in self.materials]}")
 
-    def set_interaction(self, a: str, b: str, friction: float, rolling_friction: float, restitution: float,
-                        rolling_damping: float = 0.3) -> Interaction:
+    def set_interaction(
+        self,
+        a: str,
+        b: str,
+        friction: float,
+        rolling_friction: float,
+        restitution: float,
+        rolling_damping: float = 0.3,
+    ) -> Interaction:
         """Pair parameters of materials ``a`` and ``b`` (symmetric)."""
         for n in (a, b):
             self.material_index(n)
@@ -432,7 +453,9 @@ class Scene:
     def interaction(self, a: str, b: str) -> Interaction:
         key = tuple(sorted((a, b)))
         if key not in self.interactions:
-            raise SceneError(f"Interaction[{a}/{b}]", None, "must be set with Scene.set_interaction before the run")
+            raise SceneError(
+                f"Interaction[{a}/{b}]", None, "must be set with Scene.set_interaction before the run"
+            )
         return self.interactions[key]
 
     # -- templates and bodies --------------------------------------------------------------
@@ -440,34 +463,45 @@ class Scene:
         self.templates.append(template)
         return len(self.templates) - 1
 
-    def add_body(self, template: int | ClumpTemplate, position, material: str | int,
-                 orientation=(0.0, 0.0, 0.0, 1.0), velocity=(0.0, 0.0, 0.0),
-                 angular_velocity=(0.0, 0.0, 0.0)) -> int:
+    def add_body(
+        self,
+        template: int | ClumpTemplate,
+        position,
+        material: str | int,
+        orientation=(0.0, 0.0, 0.0, 1.0),
+        velocity=(0.0, 0.0, 0.0),
+        angular_velocity=(0.0, 0.0, 0.0),
+    ) -> int:
         """Add one clump; returns its body index."""
         if isinstance(template, ClumpTemplate):
             template = self.add_template(template)
         if not 0 <= int(template) < len(self.templates):
             raise SceneError("body.template", template, f"must index one of {len(self.templates)} templates")
         k = len(self._bodies)
-        self._bodies.append((
-            int(template),
-            _vec3(f"body[{k}].position", position),
-            _quat(f"body[{k}].orientation", orientation),
-            _vec3(f"body[{k}].velocity", velocity),
-            _vec3(f"body[{k}].angular_velocity", angular_velocity),
-            self.material_index(material),
-        ))
+        self._bodies.append(
+            (
+                int(template),
+                _vec3(f"body[{k}].position", position),
+                _quat(f"body[{k}].orientation", orientation),
+                _vec3(f"body[{k}].velocity", velocity),
+                _vec3(f"body[{k}].angular_velocity", angular_velocity),
+                self.material_index(material),
+            )
+        )
         return k
 
-    def add_bodies(self, templates, positions, material, orientations=None, velocities=None,
-                   angular_velocities=None) -> range:
+    def add_bodies(
+        self, templates, positions, material, orientations=None, velocities=None, angular_velocities=None
+    ) -> range:
         positions = np.asarray(positions, dtype=np.float64)
         n = len(positions)
         templates = np.broadcast_to(np.asarray(templates), (n,))
         start = len(self._bodies)
         for k in range(n):
             self.add_body(
-                int(templates[k]), positions[k], material,
+                int(templates[k]),
+                positions[k],
+                material,
                 orientation=orientations[k] if orientations is not None else (0, 0, 0, 1),
                 velocity=velocities[k] if velocities is not None else (0, 0, 0),
                 angular_velocity=angular_velocities[k] if angular_velocities is not None else (0, 0, 0),

@@ -4,8 +4,12 @@
 :class:`State`; :class:`Solver` advances them; :class:`Simulation` bundles the three.
 """
 
-from warpdem.engine.builder import TimeStepWarning, build
-from warpdem.engine.model import Model, State
-from warpdem.engine.solver import Diagnostics, Simulation, Solver
+import warp as _wp
+
+_wp.config.quiet = True  # no banner or per-module load lines on stdout (CLI JSON stays clean)
+
+from warpdem.engine.builder import TimeStepWarning, build  # noqa: E402
+from warpdem.engine.model import Model, State  # noqa: E402
+from warpdem.engine.solver import Diagnostics, Simulation, Solver  # noqa: E402
 
 __all__ = ["build", "Model", "State", "Solver", "Simulation", "Diagnostics", "TimeStepWarning"]

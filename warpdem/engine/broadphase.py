@@ -127,7 +127,9 @@ class PairList:
 class BroadPhase:
     """Hash grid + double-buffered persistent pair list."""
 
-    def __init__(self, sphere_pos_host: np.ndarray, radius_host: np.ndarray, skin: float, capacity: int, device):
+    def __init__(
+        self, sphere_pos_host: np.ndarray, radius_host: np.ndarray, skin: float, capacity: int, device
+    ):
         self.device = device
         self.skin = float(skin)
         self.r_max = float(np.max(radius_host))
@@ -160,15 +162,42 @@ class BroadPhase:
         """Rebuild the list around the current positions, carrying the history of surviving pairs."""
         n = sphere_pos.shape[0]
         self.grid.build(sphere_pos, self.cell)
-        wp.launch(count_pairs, dim=n, device=self.device,
-                  inputs=[self.grid.id, sphere_pos, sphere_radius, sphere_body, self.r_max, self.skin, self.counts])
+        wp.launch(
+            count_pairs,
+            dim=n,
+            device=self.device,
+            inputs=[self.grid.id, sphere_pos, sphere_radius, sphere_body, self.r_max, self.skin, self.counts],
+        )
         wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
         old, new = self.lists[self.current], self.lists[1 - self.current]
-        wp.launch(fill_pairs, dim=n, device=self.device,
-                  inputs=[self.grid.id, sphere_pos, sphere_radius, sphere_body, self.r_max, self.skin,
-                          self.counts, self.offsets, self.capacity,
-                          old.sphere_start, old.sphere_count, old.pair_j, old.shear, old.roll,
-                          new.pair_i, new.pair_j, new.shear, new.roll, new.sphere_start, new.sphere_count,
-                          self.pair_count, self.overflow])
+        wp.launch(
+            fill_pairs,
+            dim=n,
+            device=self.device,
+            inputs=[
+                self.grid.id,
+                sphere_pos,
+                sphere_radius,
+                sphere_body,
+                self.r_max,
+                self.skin,
+                self.counts,
+                self.offsets,
+                self.capacity,
+                old.sphere_start,
+                old.sphere_count,
+                old.pair_j,
+                old.shear,
+                old.roll,
+                new.pair_i,
+                new.pair_j,
+                new.shear,
+                new.roll,
+                new.sphere_start,
+                new.sphere_count,
+                self.pair_count,
+                self.overflow,
+            ],
+        )
         self.current = 1 - self.current
         self.builds += 1

@@ -46,10 +46,12 @@ def _pair_tables(scene: Scene):
             if inter is None or (mats[a].rigid and mats[b].rigid):
                 continue
             k = a * m + b
-            tabs["e"][k] = effective_youngs_modulus(mats[a].youngs_modulus, mats[a].poisson,
-                                                    mats[b].youngs_modulus, mats[b].poisson)
-            tabs["g"][k] = effective_shear_modulus(mats[a].shear_modulus, mats[a].poisson,
-                                                   mats[b].shear_modulus, mats[b].poisson)
+            tabs["e"][k] = effective_youngs_modulus(
+                mats[a].youngs_modulus, mats[a].poisson, mats[b].youngs_modulus, mats[b].poisson
+            )
+            tabs["g"][k] = effective_shear_modulus(
+                mats[a].shear_modulus, mats[a].poisson, mats[b].shear_modulus, mats[b].poisson
+            )
             tabs["beta"][k] = damping_ratio(inter.restitution)
             tabs["mu"][k] = inter.friction
             tabs["mu_r"][k] = inter.rolling_friction
@@ -99,8 +101,8 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
     for b in range(nb):
         mp, offs = cache[(int(tpl_idx[b]), int(mat_idx[b]))]
         tpl = scene.templates[int(tpl_idx[b])]
-        rot_p = Rotation.from_matrix(mp.principal_axes)
-        body_pos[b] = positions[b] + r_orient[b].apply(mp.com)
+        rot_p = Rotation.from_matrix(np.array(mp.principal_axes, dtype=np.float64))
+        body_pos[b] = positions[b] + r_orient[b].apply(np.array(mp.com, dtype=np.float64))
         body_quat[b] = (r_orient[b] * rot_p).as_quat()
         tq[b] = rot_p.as_quat()
         tcom[b] = mp.com
@@ -119,8 +121,12 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
     t_r = math.inf
     for (t, m), _ in cache.items():
         mat = scene.materials[m]
-        t_r = min(t_r, rayleigh_time_step(float(np.min(scene.templates[t].radii)), mat.density,
-                                          mat.shear_modulus, mat.poisson))
+        t_r = min(
+            t_r,
+            rayleigh_time_step(
+                float(np.min(scene.templates[t].radii)), mat.density, mat.shear_modulus, mat.poisson
+            ),
+        )
     v_exp = _expected_speed(scene, body_pos)
     t_h = math.inf
     for (t, m), (mp, _) in cache.items():
@@ -137,16 +143,26 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
     else:
         dt = float(st.dt)
         if dt > t_r and not st.allow_unsafe_dt:
-            raise SceneError("SolverSettings.dt", dt, f"must be <= the Rayleigh time T_R = {t_r:.4g} s",
-                             "set allow_unsafe_dt=True to override")
+            raise SceneError(
+                "SolverSettings.dt",
+                dt,
+                f"must be <= the Rayleigh time T_R = {t_r:.4g} s",
+                "set allow_unsafe_dt=True to override",
+            )
     if dt > 0.25 * t_r:
-        warnings.warn(f"dt = {dt:.4g} s is {dt / t_r:.0%} of the Rayleigh time T_R = {t_r:.4g} s "
-                      "(EDEM practice: 10-40 %, 20 % when particles are densely packed)",
-                      TimeStepWarning, stacklevel=2)
+        warnings.warn(
+            f"dt = {dt:.4g} s is {dt / t_r:.0%} of the Rayleigh time T_R = {t_r:.4g} s "
+            "(EDEM practice: 10-40 %, 20 % when particles are densely packed)",
+            TimeStepWarning,
+            stacklevel=2,
+        )
     if t_h / dt < 10:
-        warnings.warn(f"only {t_h / dt:.1f} steps resolve the fastest expected contact "
-                      f"(T_H = {t_h:.4g} s at {v_exp:.3g} m/s); at least 10 are advised",
-                      TimeStepWarning, stacklevel=2)
+        warnings.warn(
+            f"only {t_h / dt:.1f} steps resolve the fastest expected contact "
+            f"(T_H = {t_h:.4g} s at {v_exp:.3g} m/s); at least 10 are advised",
+            TimeStepWarning,
+            stacklevel=2,
+        )
 
     skin = st.skin if st.skin is not None else 0.4 * float(sphere_radius.min())
     capacity = int(st.contact_capacity) if st.contact_capacity is not None else max(8 * ns, 64)
@@ -184,11 +200,20 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
 
     nw1 = max(nw, 1)  # keep arrays non-empty
     model = Model(
-        device=device, sphere_count=ns, body_count=nb, wall_count=nw, material_count=len(scene.materials),
-        dt=dt, gravity=scene.gravity, rolling_model=ROLLING_MODELS.index(st.rolling_model) + 1
-        if st.rolling_model != "none" else 0,
-        clip_attractive=int(st.clip_attractive), max_overlap_fraction=float(st.max_overlap_fraction),
-        skin=float(skin), contact_capacity=capacity, rayleigh_time=t_r, hertz_time=t_h,
+        device=device,
+        sphere_count=ns,
+        body_count=nb,
+        wall_count=nw,
+        material_count=len(scene.materials),
+        dt=dt,
+        gravity=scene.gravity,
+        rolling_model=ROLLING_MODELS.index(st.rolling_model) + 1 if st.rolling_model != "none" else 0,
+        clip_attractive=int(st.clip_attractive),
+        max_overlap_fraction=float(st.max_overlap_fraction),
+        skin=float(skin),
+        contact_capacity=capacity,
+        rayleigh_time=t_r,
+        hertz_time=t_h,
         sphere_radius=arr(sphere_radius, wp.float32),
         sphere_body=arr(np.concatenate(sbody), wp.int32),
         sphere_material=arr(np.concatenate(smat), wp.int32),
@@ -197,25 +222,36 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
         body_inertia=arr(body_inertia, wp.vec3),
         body_inv_inertia=arr(1.0 / body_inertia, wp.vec3),
         body_sphere_start=arr(starts, wp.int32),
-        body_template=tpl_idx.copy(), body_template_quat=tq, body_template_com=tcom,
-        pair_e_eff=arr(tabs["e"], wp.float32), pair_g_eff=arr(tabs["g"], wp.float32),
-        pair_beta=arr(tabs["beta"], wp.float32), pair_mu=arr(tabs["mu"], wp.float32),
-        pair_mu_r=arr(tabs["mu_r"], wp.float32), pair_eta_r=arr(tabs["eta_r"], wp.float32),
+        body_template=tpl_idx.copy(),
+        body_template_quat=tq,
+        body_template_com=tcom,
+        pair_e_eff=arr(tabs["e"], wp.float32),
+        pair_g_eff=arr(tabs["g"], wp.float32),
+        pair_beta=arr(tabs["beta"], wp.float32),
+        pair_mu=arr(tabs["mu"], wp.float32),
+        pair_mu_r=arr(tabs["mu_r"], wp.float32),
+        pair_eta_r=arr(tabs["eta_r"], wp.float32),
         wall_kind=arr([WALL_KINDS[w.kind] for w in scene.walls] or [0], wp.int32),
         wall_params=arr([w.params() for w in scene.walls] or [(0, 0, 0, 0)], wp.vec4),
         wall_material=arr([scene.material_index(w.material) for w in scene.walls] or [0], wp.int32),
         wall_base_pos=arr([w.position for w in scene.walls] or [(0, 0, 0)], wp.vec3d),
         wall_base_quat=arr([w.orientation for w in scene.walls] or [(0, 0, 0, 1)], wp.quatd),
         wall_axis=arr([w.motion.axis for w in scene.walls] or [(0, 0, 1)], wp.vec3d),
-        wall_tr_start=arr(tr_s or [0], wp.int32), wall_tr_count=arr(tr_c or [0], wp.int32),
-        wall_an_start=arr(an_s or [0], wp.int32), wall_an_count=arr(an_c or [0], wp.int32),
-        seg_t=arr(seg_t, wp.float64), seg_v=arr(seg_v, wp.vec3d), seg_r=arr(seg_r, wp.vec3d),
+        wall_tr_start=arr(tr_s or [0], wp.int32),
+        wall_tr_count=arr(tr_c or [0], wp.int32),
+        wall_an_start=arr(an_s or [0], wp.int32),
+        wall_an_count=arr(an_c or [0], wp.int32),
+        seg_t=arr(seg_t, wp.float64),
+        seg_v=arr(seg_v, wp.vec3d),
+        seg_r=arr(seg_r, wp.vec3d),
         material_names=[m.name for m in scene.materials],
         wall_names=[w.name or f"{w.kind}{k}" for k, w in enumerate(scene.walls)],
     )
     state = State(
-        body_pos=arr(body_pos, wp.vec3), body_quat=arr(body_quat, wp.quat),
-        body_vel=arr(scene.body_velocity, wp.vec3), body_omega=arr(scene.body_angular_velocity, wp.vec3),
+        body_pos=arr(body_pos, wp.vec3),
+        body_quat=arr(body_quat, wp.quat),
+        body_vel=arr(scene.body_velocity, wp.vec3),
+        body_omega=arr(scene.body_angular_velocity, wp.vec3),
         sphere_pos=wp.zeros(ns, dtype=wp.vec3, device=device),
         body_force=wp.zeros(nb, dtype=wp.vec3, device=device),
         body_torque=wp.zeros(nb, dtype=wp.vec3, device=device),

@@ -8,8 +8,11 @@ point [m/s]:
 
 * F_n   = 4/3 E* sqrt(R*) delta^1.5 - 2 sqrt(5/6) beta sqrt(S_n m*) v_n,  S_n = 2 E* sqrt(R* delta)  [N]
 * F_t   = -S_t delta_t - 2 sqrt(5/6) beta sqrt(S_t m*) v_t,               S_t = 8 G* sqrt(R* delta)  [N]
-* |F_t| <= mu_s max(F_n, 0); when sliding, F_t is scaled back to the limit and delta_t is reset so
-  that the spring alone carries it (delta_t = -F_t / S_t).
+* |F_t| <= mu_s F_n,el with the elastic normal force F_n,el = 4/3 E* sqrt(R*) delta^1.5 (physics.md's
+  F_n; it is never negative, and since the damping force integrates to zero over a contact,
+  integral F_n,el dt is the normal impulse, so a sliding impact transmits exactly mu_s times the
+  normal impulse); when sliding, F_t is scaled back to the limit and delta_t is reset so that the
+  spring alone carries it (delta_t = -F_t / S_t).
 * delta_t [m], the tangential spring, is kept in the contact history: every step it is projected on
   the current tangent plane (its length kept, as LIGGGHTS does) and incremented by v_t dt.
 * the force on i is -F_n n + F_t; on j the opposite. F_n is not clipped at 0 unless ``clip`` is set
@@ -17,14 +20,14 @@ point [m/s]:
 
 Rolling resistance (``physics.md`` §Rolling friction):
 
-* "standard" (EDEM, constant directional torque): tau_i = -mu_r max(F_n, 0) R_i omega_i/|omega_i|,
+* "standard" (EDEM, constant directional torque): tau_i = -mu_r F_n,el R_i omega_i/|omega_i|,
   R_i the distance from body i's centre of mass to the contact point. Every contact's torque on a
   body points along that body's own -omega, so the kernels add the scalar mu_r F_n R_i to the body
   and the integrator applies the sum, capped so that it never reverses the spin within a step.
 * "epsd" (EDEM "type C", Ai et al. 2011, Powder Technol. 206:269): a rolling spring on the relative
   rotation theta_r (history, tangential part of omega_i - omega_j integrated over time), stiffness
   k_r = 2.25 k_n mu_r^2 R*^2 with the secant normal stiffness k_n = F_n,el / delta, capped at
-  mu_r max(F_n, 0) R* (then theta_r is reset to the cap), plus a viscous torque
+  mu_r F_n,el R* (then theta_r is reset to the cap), plus a viscous torque
   -eta_r 2 sqrt(I_r k_r) omega_rel,t while below the cap; I_r is the sphere-equivalent inertia about
   the contact point, 1/I_r = sum 1/(1.4 m R_arm^2) (Ai's choice for spheres, applied to the clump's
   mass and lever arm).
@@ -49,8 +52,13 @@ SQRT_5_6 = wp.constant(0.9128709291752769)
 
 
 @wp.func
-def report_error(error: wp.array(dtype=wp.int32), error_step: wp.array(dtype=wp.int64),
-                 step: wp.array(dtype=wp.int64), code: int, body: int):
+def report_error(
+    error: wp.array(dtype=wp.int32),
+    error_step: wp.array(dtype=wp.int64),
+    step: wp.array(dtype=wp.int64),
+    code: int,
+    body: int,
+):
     """First error wins: error = [code, body], error_step = [step]."""
     if wp.atomic_cas(error, 0, 0, code) == 0:
         error[1] = body
@@ -58,18 +66,31 @@ def report_error(error: wp.array(dtype=wp.int32), error_step: wp.array(dtype=wp.
 
 
 @wp.func
-def hertz_mindlin(n: wp.vec3, delta: float, v_rel: wp.vec3, shear_in: wp.vec3, r_eff: float,
-                  m_eff: float, e_eff: float, g_eff: float, beta: float, mu: float, dt: float,
-                  clip: int):
+def hertz_mindlin(
+    n: wp.vec3,
+    delta: float,
+    v_rel: wp.vec3,
+    shear_in: wp.vec3,
+    r_eff: float,
+    m_eff: float,
+    e_eff: float,
+    g_eff: float,
+    beta: float,
+    mu: float,
+    dt: float,
+    clip: int,
+):
     """Hertz–Mindlin (no slip) force on body i [N] (see the module docstring), the updated
-    tangential spring [m] and the normal force magnitude F_n [N] (positive = repulsive)."""
+    tangential spring [m] and the elastic normal force F_n = 4/3 E* sqrt(R*) delta^1.5 [N], which
+    sets the Coulomb and rolling limits."""
     sqrt_rd = wp.sqrt(r_eff * delta)
     s_n = 2.0 * e_eff * sqrt_rd
     s_t = 8.0 * g_eff * sqrt_rd
     damp = -2.0 * SQRT_5_6 * beta
     v_n = wp.dot(v_rel, n)
     v_t = v_rel - v_n * n
-    f_n = (4.0 / 3.0) * e_eff * sqrt_rd * delta + damp * wp.sqrt(s_n * m_eff) * v_n
+    f_el = (4.0 / 3.0) * e_eff * sqrt_rd * delta
+    f_n = f_el + damp * wp.sqrt(s_n * m_eff) * v_n
     if clip != 0:
         f_n = wp.max(f_n, 0.0)
     # carry the spring into the current tangent plane, keeping its length
@@ -81,19 +102,30 @@ def hertz_mindlin(n: wp.vec3, delta: float, v_rel: wp.vec3, shear_in: wp.vec3, r
         s = s * (s_len / s_proj)
     s = s + v_t * dt
     f_t = -s_t * s - damp * wp.sqrt(s_t * m_eff) * v_t
-    f_lim = mu * wp.max(f_n, 0.0)
+    f_lim = mu * f_el
     f_t_len = wp.length(f_t)
     if f_t_len > f_lim:
         if f_t_len > 0.0:
             f_t = f_t * (f_lim / f_t_len)
         if s_t > 0.0:
             s = -f_t / s_t
-    return -f_n * n + f_t, s, f_n
+    return -f_n * n + f_t, s, f_el
 
 
 @wp.func
-def epsd_torque(n: wp.vec3, delta: float, f_n: float, w_rel: wp.vec3, roll_in: wp.vec3, r_eff: float,
-                e_eff: float, mu_r: float, eta_r: float, inertia_r: float, dt: float):
+def epsd_torque(
+    n: wp.vec3,
+    delta: float,
+    f_n: float,
+    w_rel: wp.vec3,
+    roll_in: wp.vec3,
+    r_eff: float,
+    e_eff: float,
+    mu_r: float,
+    eta_r: float,
+    inertia_r: float,
+    dt: float,
+):
     """EPSD rolling torque on body i [N m] (see the module docstring) and the updated rolling
     spring angle [rad]."""
     w_t = w_rel - wp.dot(w_rel, n) * n
@@ -107,7 +139,7 @@ def epsd_torque(n: wp.vec3, delta: float, f_n: float, w_rel: wp.vec3, roll_in: w
     k_n = (4.0 / 3.0) * e_eff * wp.sqrt(r_eff * delta)
     k_r = 2.25 * k_n * mu_r * mu_r * r_eff * r_eff
     m = -k_r * th
-    m_lim = mu_r * wp.max(f_n, 0.0) * r_eff
+    m_lim = mu_r * f_n * r_eff
     m_len = wp.length(m)
     if m_len > m_lim:
         if m_len > 0.0:
@@ -188,8 +220,20 @@ def pair_forces(
     m_eff = mi * mj / (mi + mj)
     r_eff = ri * rj / (ri + rj)
     k = sphere_material[i] * material_count + sphere_material[j]
-    f, s, f_n = hertz_mindlin(n, delta, v_rel, pair_shear[p], r_eff, m_eff, pair_e_eff[k], pair_g_eff[k],
-                              pair_beta[k], pair_mu[k], dt, clip)
+    f, s, f_n = hertz_mindlin(
+        n,
+        delta,
+        v_rel,
+        pair_shear[p],
+        r_eff,
+        m_eff,
+        pair_e_eff[k],
+        pair_g_eff[k],
+        pair_beta[k],
+        pair_mu[k],
+        dt,
+        clip,
+    )
     pair_shear[p] = s
     wp.atomic_add(body_force, bi, f)
     wp.atomic_add(body_force, bj, -f)
@@ -197,15 +241,16 @@ def pair_forces(
     tj = wp.cross(arm_j, -f)
     mu_r = pair_mu_r[k]
     if rolling_model == ROLL_STANDARD and mu_r > 0.0:
-        fr = mu_r * wp.max(f_n, 0.0)
+        fr = mu_r * f_n
         wp.atomic_add(body_roll, bi, fr * wp.length(arm_i))
         wp.atomic_add(body_roll, bj, fr * wp.length(arm_j))
     elif rolling_model == ROLL_EPSD and mu_r > 0.0:
         la = wp.length(arm_i)
         lb = wp.length(arm_j)
         inertia_r = 1.0 / (1.0 / (1.4 * mi * la * la) + 1.0 / (1.4 * mj * lb * lb))
-        m, th = epsd_torque(n, delta, f_n, wi - wj, pair_roll[p], r_eff, pair_e_eff[k], mu_r, pair_eta_r[k],
-                            inertia_r, dt)
+        m, th = epsd_torque(
+            n, delta, f_n, wi - wj, pair_roll[p], r_eff, pair_e_eff[k], mu_r, pair_eta_r[k], inertia_r, dt
+        )
         pair_roll[p] = th
         ti = ti + m
         tj = tj - m

@@ -70,10 +70,16 @@ class Solver:
         self._ncontact = wp.zeros(1, dtype=wp.int32, device=d)
         self.steps = 0
         self._pair_dim = 0
-        wp.launch(place_spheres, dim=m.sphere_count, device=d,
-                  inputs=[state.body_pos, state.body_quat, model.sphere_body, model.sphere_local, state.sphere_pos])
-        self.broadphase = BroadPhase(state.sphere_pos.numpy(), model.sphere_radius.numpy(), model.skin,
-                                     model.contact_capacity, d)
+        wp.launch(
+            place_spheres,
+            dim=m.sphere_count,
+            device=d,
+            inputs=[state.body_pos, state.body_quat, model.sphere_body, model.sphere_local, state.sphere_pos],
+        )
+        self.broadphase = BroadPhase(
+            state.sphere_pos.numpy(), model.sphere_radius.numpy(), model.skin, model.contact_capacity, d
+        )
+        self._launches = [self._record(0), self._record(1)]
         self._move_walls()
 
     @property
@@ -84,11 +90,29 @@ class Solver:
     def _move_walls(self):
         m, s = self.model, self.state
         if m.wall_count:
-            wp.launch(wall_kinematics, dim=m.wall_count, device=m.device,
-                      inputs=[wp.float64(m.dt), m.wall_base_pos, m.wall_base_quat, m.wall_axis, m.wall_tr_start,
-                              m.wall_tr_count, m.wall_an_start, m.wall_an_count, m.seg_t, m.seg_v, m.seg_r,
-                              s.step, s.wall_pos, s.wall_quat, s.wall_vel, s.wall_omega, s.wall_force,
-                              s.wall_torque])
+            wp.launch(
+                wall_kinematics,
+                dim=m.wall_count,
+                device=m.device,
+                inputs=[
+                    wp.float64(m.dt),
+                    m.wall_base_pos,
+                    m.wall_base_quat,
+                    m.wall_axis,
+                    m.wall_tr_start,
+                    m.wall_tr_count,
+                    m.wall_an_start,
+                    m.wall_an_count,
+                    m.seg_t,
+                    m.seg_v,
+                    m.seg_r,
+                    s.step,
+                    s.wall_pos,
+                    s.wall_quat,
+                    s.wall_vel,
+                    s.wall_omega,
+                ],
+            )
 
     def _rebuild(self):
         m, s, bp = self.model, self.state, self.broadphase
@@ -97,9 +121,13 @@ class Solver:
         self.rebuild_flag.zero_()
         over = int(bp.overflow.numpy()[0])
         if over:
-            raise SimulationError("contact list overflow", self.steps, self.time,
-                                  detail=f"{over} sphere pairs within the skin but capacity is {bp.capacity}; "
-                                         "raise SolverSettings.contact_capacity")
+            raise SimulationError(
+                "contact list overflow",
+                self.steps,
+                self.time,
+                detail=f"{over} sphere pairs within the skin but capacity is {bp.capacity}; "
+                "raise SolverSettings.contact_capacity",
+            )
         # exact launch size on the CPU (the read is free there); the capacity elsewhere
         self._pair_dim = int(bp.pair_count.numpy()[0]) if wp.get_device(m.device).is_cpu else bp.capacity
 
@@ -110,73 +138,252 @@ class Solver:
             step = int(self.error_step.numpy()[0])
             t = step * self.model.dt
             if code == ERR_NAN:
-                raise SimulationError("non-finite position or velocity", step, t, body,
-                                      "the time step is too large for these stiffnesses or a contact exploded")
+                raise SimulationError(
+                    "non-finite position or velocity",
+                    step,
+                    t,
+                    body,
+                    "the time step is too large for these stiffnesses or a contact exploded",
+                )
             if code == ERR_OVERLAP:
-                raise SimulationError("runaway overlap", step, t, body,
-                                      f"a contact overlap exceeded {self.model.max_overlap_fraction:g} x the "
-                                      "sphere radius (time step too large, or particles created overlapping)")
+                raise SimulationError(
+                    "runaway overlap",
+                    step,
+                    t,
+                    body,
+                    f"a contact overlap exceeded {self.model.max_overlap_fraction:g} x the "
+                    "sphere radius (time step too large, or particles created overlapping)",
+                )
             raise SimulationError(f"engine error {code}", step, t, body)
+
+    def _record(self, which: int) -> dict:
+        """Launch objects of one step for pair-list buffer ``which`` (arguments packed once: a
+        recorded launch costs ~1.5 us on the CPU against ~7 us for ``wp.launch``)."""
+        m, s, d = self.model, self.state, self.model.device
+        pl = self.broadphase.lists[which]
+        rec = {}
+        rec["pairs"] = wp.launch(
+            pair_forces,
+            dim=max(self.broadphase.capacity, 1),
+            device=d,
+            record_cmd=True,
+            inputs=[
+                m.sphere_radius,
+                m.sphere_body,
+                m.sphere_material,
+                m.body_mass,
+                m.material_count,
+                m.pair_e_eff,
+                m.pair_g_eff,
+                m.pair_beta,
+                m.pair_mu,
+                m.pair_mu_r,
+                m.pair_eta_r,
+                m.rolling_model,
+                m.clip_attractive,
+                m.max_overlap_fraction,
+                m.dt,
+                s.sphere_pos,
+                s.body_pos,
+                s.body_vel,
+                s.body_omega,
+                s.step,
+                self.broadphase.pair_count,
+                pl.pair_i,
+                pl.pair_j,
+                pl.shear,
+                pl.roll,
+                s.body_force,
+                s.body_torque,
+                s.body_roll,
+                self.error,
+                self.error_step,
+            ],
+        )
+        if m.wall_count:
+            rec["walls"] = wp.launch(
+                wall_forces,
+                dim=m.sphere_count,
+                device=d,
+                record_cmd=True,
+                inputs=[
+                    m.sphere_radius,
+                    m.sphere_body,
+                    m.sphere_material,
+                    m.body_mass,
+                    m.wall_count,
+                    m.wall_kind,
+                    m.wall_params,
+                    m.wall_material,
+                    m.material_count,
+                    m.pair_e_eff,
+                    m.pair_g_eff,
+                    m.pair_beta,
+                    m.pair_mu,
+                    m.pair_mu_r,
+                    m.pair_eta_r,
+                    m.rolling_model,
+                    m.clip_attractive,
+                    m.max_overlap_fraction,
+                    m.dt,
+                    s.sphere_pos,
+                    s.body_pos,
+                    s.body_vel,
+                    s.body_omega,
+                    s.wall_pos,
+                    s.wall_quat,
+                    s.wall_vel,
+                    s.wall_omega,
+                    s.step,
+                    self.wall_shear,
+                    self.wall_roll,
+                    s.body_force,
+                    s.body_torque,
+                    s.body_roll,
+                    s.wall_force,
+                    s.wall_torque,
+                    self.error,
+                    self.error_step,
+                ],
+            )
+            rec["kinematics"] = wp.launch(
+                wall_kinematics,
+                dim=m.wall_count,
+                device=d,
+                record_cmd=True,
+                inputs=[
+                    wp.float64(m.dt),
+                    m.wall_base_pos,
+                    m.wall_base_quat,
+                    m.wall_axis,
+                    m.wall_tr_start,
+                    m.wall_tr_count,
+                    m.wall_an_start,
+                    m.wall_an_count,
+                    m.seg_t,
+                    m.seg_v,
+                    m.seg_r,
+                    s.step,
+                    s.wall_pos,
+                    s.wall_quat,
+                    s.wall_vel,
+                    s.wall_omega,
+                ],
+            )
+        rec["integrate"] = wp.launch(
+            integrate_bodies,
+            dim=m.body_count,
+            device=d,
+            record_cmd=True,
+            inputs=[
+                m.body_mass,
+                m.body_inertia,
+                m.body_inv_inertia,
+                m.body_sphere_start,
+                m.sphere_local,
+                wp.vec3(*m.gravity),
+                0.25 * m.skin * m.skin,
+                m.dt,
+                s.body_force,
+                s.body_torque,
+                s.body_roll,
+                s.step,
+                self.sphere_ref,
+                s.body_pos,
+                s.body_quat,
+                s.body_vel,
+                s.body_omega,
+                s.sphere_pos,
+                self.rebuild_flag,
+                self.error,
+                self.error_step,
+            ],
+        )
+        rec["clock"] = wp.launch(advance_clock, dim=1, device=d, record_cmd=True, inputs=[s.step])
+        return rec
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps."""
-        m, s, d = self.model, self.state, self.model.device
+        s = self.state
+        accumulators = (s.body_force, s.body_torque, s.body_roll, s.wall_force, s.wall_torque)
+        rebuild_flag = self.rebuild_flag.numpy()  # on the CPU a view of the flag itself
+        error = self.error.numpy()
+        on_cpu = wp.get_device(self.model.device).is_cpu
         for _ in range(int(n)):
-            if self.rebuild_flag.numpy()[0]:
+            if not on_cpu:
+                rebuild_flag = self.rebuild_flag.numpy()
+            if rebuild_flag[0]:
                 self._rebuild()
-            s.body_force.zero_()
-            s.body_torque.zero_()
-            s.body_roll.zero_()
-            pl = self.broadphase.pairs
+            rec = self._launches[self.broadphase.current]
+            for a in accumulators:
+                a.zero_()
             if self._pair_dim:
-                wp.launch(pair_forces, dim=self._pair_dim, device=d, inputs=[
-                    m.sphere_radius, m.sphere_body, m.sphere_material, m.body_mass, m.material_count,
-                    m.pair_e_eff, m.pair_g_eff, m.pair_beta, m.pair_mu, m.pair_mu_r, m.pair_eta_r,
-                    m.rolling_model, m.clip_attractive, m.max_overlap_fraction, m.dt,
-                    s.sphere_pos, s.body_pos, s.body_vel, s.body_omega, s.step,
-                    self.broadphase.pair_count, pl.pair_i, pl.pair_j, pl.shear, pl.roll,
-                    s.body_force, s.body_torque, s.body_roll, self.error, self.error_step])
-            if m.wall_count:
-                wp.launch(wall_forces, dim=m.sphere_count, device=d, inputs=[
-                    m.sphere_radius, m.sphere_body, m.sphere_material, m.body_mass, m.wall_count,
-                    m.wall_kind, m.wall_params, m.wall_material, m.material_count,
-                    m.pair_e_eff, m.pair_g_eff, m.pair_beta, m.pair_mu, m.pair_mu_r, m.pair_eta_r,
-                    m.rolling_model, m.clip_attractive, m.max_overlap_fraction, m.dt,
-                    s.sphere_pos, s.body_pos, s.body_vel, s.body_omega,
-                    s.wall_pos, s.wall_quat, s.wall_vel, s.wall_omega, s.step,
-                    self.wall_shear, self.wall_roll,
-                    s.body_force, s.body_torque, s.body_roll, s.wall_force, s.wall_torque,
-                    self.error, self.error_step])
-            wp.launch(integrate_bodies, dim=m.body_count, device=d, inputs=[
-                m.body_mass, m.body_inertia, m.body_inv_inertia, m.body_sphere_start, m.sphere_local,
-                wp.vec3(*m.gravity), 0.25 * m.skin * m.skin, m.dt,
-                s.body_force, s.body_torque, s.body_roll, s.step, self.sphere_ref,
-                s.body_pos, s.body_quat, s.body_vel, s.body_omega, s.sphere_pos,
-                self.rebuild_flag, self.error, self.error_step])
-            wp.launch(advance_clock, dim=1, device=d, inputs=[s.step])
+                rec["pairs"].set_dim(self._pair_dim)
+                rec["pairs"].launch()
+            if "walls" in rec:
+                rec["walls"].launch()
+            rec["integrate"].launch()
+            rec["clock"].launch()
             self.steps += 1
-            self._check()
-            self._move_walls()
+            if not on_cpu:
+                error = self.error.numpy()
+            if error[0]:
+                self._check()
+            if "kinematics" in rec:
+                rec["kinematics"].launch()
 
     def diagnostics(self) -> Diagnostics:
         """Kinetic energy and contact count now (one device read)."""
         m, s, d = self.model, self.state, self.model.device
         self._diag.zero_()
         self._ncontact.zero_()
-        wp.launch(kinetic_energy, dim=m.body_count, device=d,
-                  inputs=[m.body_mass, m.body_inertia, s.body_quat, s.body_vel, s.body_omega, self._diag])
+        wp.launch(
+            kinetic_energy,
+            dim=m.body_count,
+            device=d,
+            inputs=[m.body_mass, m.body_inertia, s.body_quat, s.body_vel, s.body_omega, self._diag],
+        )
         bp = self.broadphase
         if self._pair_dim:
-            wp.launch(count_pair_contacts, dim=self._pair_dim, device=d,
-                      inputs=[bp.pair_count, bp.pairs.pair_i, bp.pairs.pair_j, s.sphere_pos, m.sphere_radius,
-                              self._ncontact])
+            wp.launch(
+                count_pair_contacts,
+                dim=self._pair_dim,
+                device=d,
+                inputs=[
+                    bp.pair_count,
+                    bp.pairs.pair_i,
+                    bp.pairs.pair_j,
+                    s.sphere_pos,
+                    m.sphere_radius,
+                    self._ncontact,
+                ],
+            )
         if m.wall_count:
-            wp.launch(count_wall_contacts, dim=m.sphere_count, device=d,
-                      inputs=[m.sphere_radius, m.wall_count, m.wall_kind, m.wall_params, s.sphere_pos,
-                              s.wall_pos, s.wall_quat, self._ncontact])
+            wp.launch(
+                count_wall_contacts,
+                dim=m.sphere_count,
+                device=d,
+                inputs=[
+                    m.sphere_radius,
+                    m.wall_count,
+                    m.wall_kind,
+                    m.wall_params,
+                    s.sphere_pos,
+                    s.wall_pos,
+                    s.wall_quat,
+                    self._ncontact,
+                ],
+            )
         e = self._diag.numpy()
-        return Diagnostics(self.steps, self.time, float(e[0] + e[1]), float(e[1]), int(self._ncontact.numpy()[0]),
-                           int(bp.pair_count.numpy()[0]), bp.builds)
+        return Diagnostics(
+            self.steps,
+            self.time,
+            float(e[0] + e[1]),
+            float(e[1]),
+            int(self._ncontact.numpy()[0]),
+            int(bp.pair_count.numpy()[0]),
+            bp.builds,
+        )
 
 
 class Simulation:

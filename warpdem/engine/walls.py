@@ -30,8 +30,14 @@ WALL_KINDS = {"plane": 0, "cylinder": 1, "box": 2}
 
 
 @wp.func
-def segment_eval(t: wp.float64, start: int, count: int, seg_t: wp.array(dtype=wp.float64),
-                 seg_v: wp.array(dtype=wp.vec3d), seg_r: wp.array(dtype=wp.vec3d)):
+def segment_eval(
+    t: wp.float64,
+    start: int,
+    count: int,
+    seg_t: wp.array(dtype=wp.float64),
+    seg_v: wp.array(dtype=wp.vec3d),
+    seg_r: wp.array(dtype=wp.vec3d),
+):
     """Value and rate of a piecewise-linear segment list at time t (see scene.Segments)."""
     if count == 0:
         return wp.vec3d(), wp.vec3d()
@@ -65,8 +71,6 @@ def wall_kinematics(
     wall_quat: wp.array(dtype=wp.quat),
     wall_vel: wp.array(dtype=wp.vec3),
     wall_omega: wp.array(dtype=wp.vec3),
-    wall_force: wp.array(dtype=wp.vec3),
-    wall_torque: wp.array(dtype=wp.vec3),
 ):
     w = wp.tid()
     t = wp.float64(step[0]) * dt
@@ -80,8 +84,6 @@ def wall_kinematics(
     wall_vel[w] = wp.vec3(float(v[0]), float(v[1]), float(v[2]))
     om = axis * ar[0]
     wall_omega[w] = wp.vec3(float(om[0]), float(om[1]), float(om[2]))
-    wall_force[w] = wp.vec3(0.0)
-    wall_torque[w] = wp.vec3(0.0)
 
 
 @wp.func
@@ -199,17 +201,40 @@ def wall_forces(
         v_wall = wall_vel[w] + wp.cross(wall_omega[w], x_c - wx)
         v_rel = body_vel[b] + wp.cross(om, arm) - v_wall
         k = sphere_material[i] * material_count + wall_material[w]
-        f, s, f_n = hertz_mindlin(n, delta, v_rel, wall_shear[h], r, body_mass[b], pair_e_eff[k],
-                                  pair_g_eff[k], pair_beta[k], pair_mu[k], dt, clip)
+        f, s, f_n = hertz_mindlin(
+            n,
+            delta,
+            v_rel,
+            wall_shear[h],
+            r,
+            body_mass[b],
+            pair_e_eff[k],
+            pair_g_eff[k],
+            pair_beta[k],
+            pair_mu[k],
+            dt,
+            clip,
+        )
         wall_shear[h] = s
         t = wp.cross(arm, f)
         mu_r = pair_mu_r[k]
         if rolling_model == ROLL_STANDARD and mu_r > 0.0:
-            wp.atomic_add(body_roll, b, mu_r * wp.max(f_n, 0.0) * wp.length(arm))
+            wp.atomic_add(body_roll, b, mu_r * f_n * wp.length(arm))
         elif rolling_model == ROLL_EPSD and mu_r > 0.0:
             la = wp.length(arm)
-            m, th = epsd_torque(n, delta, f_n, om - wall_omega[w], wall_roll[h], r, pair_e_eff[k], mu_r,
-                                pair_eta_r[k], 1.4 * body_mass[b] * la * la, dt)
+            m, th = epsd_torque(
+                n,
+                delta,
+                f_n,
+                om - wall_omega[w],
+                wall_roll[h],
+                r,
+                pair_e_eff[k],
+                mu_r,
+                pair_eta_r[k],
+                1.4 * body_mass[b] * la * la,
+                dt,
+            )
             wall_roll[h] = th
             t = t + m
         wp.atomic_add(body_force, b, f)

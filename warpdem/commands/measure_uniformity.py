@@ -1,0 +1,121 @@
+"""``warpdem measure uniformity RUN``: throwing uniformity of a run (the paper's Eqs. 5-6)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> None:
+    """Attach ``uniformity`` to the ``measure`` command group."""
+    from warpdem.commands.measure import get_measure_subparsers
+
+    p = get_measure_subparsers(subparsers).add_parser(
+        "uniformity",
+        help="throwing uniformity Y of a run: 3 measuring points x 5 cells (paper Eqs. 5-6)",
+        description=(
+            "Find where each piece came to rest on the ground (RUN/frames.npz), lay three measuring "
+            "points 1 m long and as wide as the spread, equally spaced along the travel, split each "
+            "into 5 cells and report Y = (1 - s/m_bar) * 100 % per point (s: sample SD of the cell "
+            "masses). Pieces still off the ground at the end are excluded and counted."
+        ),
+    )
+    p.add_argument("run", metavar="RUN", help="run folder holding frames.npz (or the .npz file itself)")
+    p.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    p.add_argument("--picture", metavar="OUT.png", help="write the landing map (mass per ground cell) here")
+    p.add_argument(
+        "--travel-axis",
+        choices=("x", "y"),
+        default="x",
+        help="ground axis the machine travels along (default x)",
+    )
+    p.add_argument(
+        "--outlet",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="lateral coordinate of the outlet/centreline the throw distance is taken from [m] (default 0)",
+    )
+    p.add_argument(
+        "--centres",
+        type=float,
+        nargs="+",
+        metavar="M",
+        help="measuring-point centres along the travel [m] (default: 1/4, 1/2, 3/4 of the landed extent)",
+    )
+    p.add_argument(
+        "--point-length", type=float, default=1.0, metavar="M", help="length along travel [m] (default 1)"
+    )
+    p.add_argument(
+        "--spread",
+        type=float,
+        nargs=2,
+        metavar=("LOW", "HIGH"),
+        help="lateral bounds of the points [m] (default: the 2.5-97.5 %% mass quantiles of the landings)",
+    )
+    p.add_argument(
+        "--height",
+        type=float,
+        metavar="M",
+        help="a piece is on the ground while its centre is below this [m] (default 2x the largest radius)",
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        metavar="M/S",
+        help="a piece on the ground is at rest below this speed [m/s] (default 0.05)",
+    )
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    import json
+
+    from warpdem.measure.uniformity import landing_map, uniformity_from_run
+
+    options = {"outlet": args.outlet, "point_length": args.point_length}
+    if args.centres:
+        options["centres"] = args.centres
+    if args.spread:
+        options["spread"] = args.spread
+    if args.speed is not None:
+        options["speed"] = args.speed
+    result = uniformity_from_run(args.run, travel_axis=args.travel_axis, height=args.height, **options)
+    picture = str(landing_map(result, args.picture)) if args.picture else None
+
+    if args.json:
+        out = result.to_dict()
+        out["run"] = str(args.run)
+        out["picture"] = picture
+        print(json.dumps(out, indent=2, allow_nan=False))
+        return 0
+
+    lateral = "y" if result.travel_axis == "x" else "x"
+    lo, hi = result.spread
+    print(f"throwing uniformity of {args.run} (travel along {result.travel_axis})")
+    print(
+        f"  {'point':>5}  {'centre [m]':>10}  {'Y [%]':>7}  {'random floor [%]':>16}  cell mass [kg] / pieces"
+    )
+    for k, (c, y) in enumerate(zip(result.point_centres, result.points, strict=True)):
+        cells = "  ".join(
+            f"{mk:.3g}/{nk}" for mk, nk in zip(result.cell_mass[k], result.cell_count[k], strict=True)
+        )
+        print(f"  {k + 1:>5}  {c:>10.3f}  {y:>7.2f}  {result.random_floor_pct[k]:>16.1f}  {cells}")
+    print(f"  mean Y = {result.mean_pct:.2f} %")
+    print(
+        f"  spread {result.spread_width:.3f} m ({lateral} = {lo:.3f} .. {hi:.3f} m), "
+        f"points {result.point_length:g} m long"
+    )
+    tp = result.throw_percentiles
+    print(
+        f"  throw distance from {lateral} = {result.outlet:g} m: median {tp['p50']:.3f} m, "
+        f"p5 {tp['p5']:.3f} m, p95 {tp['p95']:.3f} m (mass-weighted)"
+    )
+    print(
+        f"  {result.n_landed} of {result.n_total} pieces landed ({result.n_in_points} in the points); "
+        f"{result.n_airborne} still off the ground excluded; "
+        f"{result.n_moving} still moving, taken where they are"
+    )
+    print(f"  masses: {result.mass_source}")
+    if picture:
+        print(f"  landing map: {picture}")
+    return 0

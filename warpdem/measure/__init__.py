@@ -1,0 +1,43 @@
+"""Measurements on frames or photos (never on the engine): the angle of repose, as the paper measured it.
+
+- :func:`measure_angle_from_spheres`: side silhouettes of a pile of spheres, the paper's line fit;
+- :func:`measure_angle_from_image`: the same pipeline on photos of a real pile (scale-free);
+- :func:`measure_angle_heightmap`: an independent 3-D check (the radial slope of a height map);
+- :func:`load_frame`, :func:`render_silhouette`, :func:`write_picture`: inputs and the picture.
+"""
+
+from warpdem.measure.images import (
+    Frame,
+    Silhouette,
+    load_frame,
+    read_image,
+    render_silhouette,
+    select_spheres,
+)
+from warpdem.measure.repose import (
+    HeightMapResult,
+    ReposeResult,
+    ViewAngle,
+    draw_result,
+    measure_angle_from_image,
+    measure_angle_from_spheres,
+    measure_angle_heightmap,
+    write_picture,
+)
+
+__all__ = [
+    "Frame",
+    "Silhouette",
+    "load_frame",
+    "read_image",
+    "render_silhouette",
+    "select_spheres",
+    "HeightMapResult",
+    "ReposeResult",
+    "ViewAngle",
+    "draw_result",
+    "measure_angle_from_image",
+    "measure_angle_from_spheres",
+    "measure_angle_heightmap",
+    "write_picture",
+]

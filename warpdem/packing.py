@@ -1,0 +1,120 @@
+"""Initial placements without overlaps: random clumps in a cylinder, jittered sphere lattices.
+
+Plain NumPy (no Warp): these produce body positions and orientations for a
+:class:`~warpdem.scene.Scene`. Random sequential addition with a uniform cell hash: each candidate
+clump gets a random position in the region and a uniformly random orientation and is kept only if
+none of its spheres overlaps a sphere already placed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from warpdem.clumps import ClumpTemplate
+from warpdem.errors import SceneError
+
+__all__ = ["clumps_in_cylinder", "sphere_lattice"]
+
+
+def clumps_in_cylinder(
+    templates: list[ClumpTemplate],
+    count: int,
+    radius: float,
+    z_min: float,
+    z_max: float,
+    seed: int = 0,
+    weights=None,
+    max_attempts: int = 400,
+    max_tilt_deg: float = 90.0,
+):
+    """``count`` clumps inside the cylinder rho + r <= radius, z_min <= z -+ r <= z_max (axis z).
+
+    Orientations are uniformly random (``max_tilt_deg`` = 90) or, with a smaller ``max_tilt_deg``, a
+    random heading with the template's x axis tilted at most that much from horizontal (rods lie
+    down as they would after a pour, and pack much more densely into a narrow tube).
+    Returns (template index (N,), positions (N, 3), orientations (N, 4) x y z w). Raises
+    SceneError when the region is too small to take them (after ``max_attempts`` per clump)."""
+    rng = np.random.default_rng(seed)
+    weights = np.full(len(templates), 1.0 / len(templates)) if weights is None else np.asarray(weights, float)
+    weights = weights / weights.sum()
+    r_max = max(float(t.radii.max()) for t in templates)
+    cell = 2.0 * r_max
+    table: dict[tuple, list] = {}
+    placed_c, placed_r = [], []
+    choice = rng.choice(len(templates), size=count, p=weights)
+    pos = np.zeros((count, 3))
+    quat = np.zeros((count, 4))
+    for k in range(count):
+        tpl = templates[choice[k]]
+        extent = float(np.max(np.linalg.norm(tpl.offsets, axis=1) + tpl.radii))
+        for _ in range(max_attempts):
+            rho = (radius - extent) * math.sqrt(rng.random())
+            phi = 2 * math.pi * rng.random()
+            p = np.array(
+                [rho * math.cos(phi), rho * math.sin(phi), rng.uniform(z_min + extent, z_max - extent)]
+            )
+            if max_tilt_deg >= 90.0:
+                rot = Rotation.random(random_state=rng)
+            else:
+                tilt = math.radians(max_tilt_deg) * (2 * rng.random() - 1)
+                rot = Rotation.from_euler(
+                    "zyx", [2 * math.pi * rng.random(), tilt, 2 * math.pi * rng.random()]
+                )
+            c = p + rot.apply(np.array(tpl.offsets))
+            ok = True
+            for ci, ri in zip(c, tpl.radii):
+                key = tuple(np.floor(ci / cell).astype(int))
+                for dx in (-1, 0, 1):
+                    for dy in (-1, 0, 1):
+                        for dz in (-1, 0, 1):
+                            for m in table.get((key[0] + dx, key[1] + dy, key[2] + dz), ()):
+                                if np.sum((placed_c[m] - ci) ** 2) < (placed_r[m] + ri) ** 2:
+                                    ok = False
+                                    break
+                            if not ok:
+                                break
+                        if not ok:
+                            break
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if ok:
+                for ci, ri in zip(c, tpl.radii):
+                    table.setdefault(tuple(np.floor(ci / cell).astype(int)), []).append(len(placed_c))
+                    placed_c.append(ci)
+                    placed_r.append(ri)
+                pos[k] = p
+                quat[k] = rot.as_quat()
+                break
+        else:
+            raise SceneError(
+                "clumps_in_cylinder.count",
+                count,
+                f"only {k} clumps fit in r < {radius} m, {z_min} < z < {z_max} m; enlarge the region",
+            )
+    return choice, pos, quat
+
+
+def sphere_lattice(n: int, diameter: float, footprint: float, gap: float = 0.005, seed: int = 0):
+    """``n`` sphere centres in a hexagonal close packing (ABAB layers) of centre distance
+    ``diameter * (1 + gap)``, about ``footprint`` [m] wide in x and y, the first layer resting on
+    z = 0, with a tiny random jitter (gap/4 x diameter) so that the packing is not perfectly regular.
+    Returns positions (n, 3) [m]."""
+    rng = np.random.default_rng(seed)
+    a = diameter * (1.0 + gap)
+    nx = max(1, int(footprint // a))
+    ny = max(1, int(footprint // (a * math.sqrt(3) / 2)))
+    per_layer = nx * ny
+    k = np.arange(n)
+    ix, iy, iz = k % nx, (k // nx) % ny, k // per_layer
+    x = (ix + 0.5 * (iy % 2) + 0.5 * (iz % 2)) * a
+    y = (iy + (iz % 2) / 3.0) * a * math.sqrt(3) / 2
+    z = 0.5 * diameter + iz * a * math.sqrt(2.0 / 3.0)
+    p = np.stack([x - x.mean(), y - y.mean(), z], axis=1)
+    p += rng.uniform(-0.25 * gap, 0.25 * gap, size=p.shape) * diameter
+    p[:, 2] = np.maximum(p[:, 2], 0.5 * diameter)
+    return p
