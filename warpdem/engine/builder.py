@@ -28,7 +28,7 @@ from warpdem.materials import (
 )
 from warpdem.scene import ROLLING_MODELS, Scene
 
-__all__ = ["build", "TimeStepWarning"]
+__all__ = ["build", "upload_walls", "TimeStepWarning"]
 
 
 class TimeStepWarning(UserWarning):
@@ -72,6 +72,75 @@ def _expected_speed(scene: Scene, body_pos: np.ndarray) -> float:
         h = float(np.ptp(body_pos @ up))
         v = max(v, math.sqrt(2 * g * h))
     return max(v, 1e-3)
+
+
+def wall_arrays(scene: Scene) -> dict[str, np.ndarray]:
+    """Host arrays describing the walls and their motion segments (see :class:`Model`)."""
+    seg_t, seg_v, seg_r = [], [], []
+    tr_s, tr_c, an_s, an_c = [], [], [], []
+
+    def add_segments(segs, vec: bool):
+        start = len(seg_t)
+        if segs is None:
+            return start, 0
+        for k in range(len(segs.times)):
+            seg_t.append(segs.times[k])
+            val = np.asarray(segs.values[k], dtype=np.float64)
+            rate = np.asarray(segs.rates[k], dtype=np.float64)
+            seg_v.append(val if vec else np.array([float(val), 0.0, 0.0]))
+            seg_r.append(rate if vec else np.array([float(rate), 0.0, 0.0]))
+        return start, len(segs.times)
+
+    for w in scene.walls:
+        s, c = add_segments(w.motion.translation, True)
+        tr_s.append(s)
+        tr_c.append(c)
+        s, c = add_segments(w.motion.angle, False)
+        an_s.append(s)
+        an_c.append(c)
+    if not seg_t:
+        seg_t, seg_v, seg_r = [0.0], [np.zeros(3)], [np.zeros(3)]
+    walls = scene.walls
+    return {
+        "wall_kind": np.array([WALL_KINDS[w.kind] for w in walls] or [0], dtype=np.int32),
+        "wall_params": np.array([w.params() for w in walls] or [(0, 0, 0, 0)], dtype=np.float32),
+        "wall_material": np.array([scene.material_index(w.material) for w in walls] or [0], dtype=np.int32),
+        "wall_base_pos": np.array([w.position for w in walls] or [(0, 0, 0)], dtype=np.float64),
+        "wall_base_quat": np.array([w.orientation for w in walls] or [(0, 0, 0, 1)], dtype=np.float64),
+        "wall_axis": np.array([w.motion.axis for w in walls] or [(0, 0, 1)], dtype=np.float64),
+        "wall_tr_start": np.array(tr_s or [0], dtype=np.int32),
+        "wall_tr_count": np.array(tr_c or [0], dtype=np.int32),
+        "wall_an_start": np.array(an_s or [0], dtype=np.int32),
+        "wall_an_count": np.array(an_c or [0], dtype=np.int32),
+        "seg_t": np.array(seg_t, dtype=np.float64),
+        "seg_v": np.array(seg_v, dtype=np.float64),
+        "seg_r": np.array(seg_r, dtype=np.float64),
+    }
+
+
+WALL_DTYPES = {
+    "wall_kind": wp.int32,
+    "wall_params": wp.vec4,
+    "wall_material": wp.int32,
+    "wall_base_pos": wp.vec3d,
+    "wall_base_quat": wp.quatd,
+    "wall_axis": wp.vec3d,
+    "wall_tr_start": wp.int32,
+    "wall_tr_count": wp.int32,
+    "wall_an_start": wp.int32,
+    "wall_an_count": wp.int32,
+    "seg_t": wp.float64,
+    "seg_v": wp.vec3d,
+    "seg_r": wp.vec3d,
+}
+
+
+def upload_walls(model: Model, scene: Scene) -> None:
+    """(Re)create the model's wall arrays from ``scene.walls``."""
+    for k, v in wall_arrays(scene).items():
+        setattr(model, k, wp.array(v, dtype=WALL_DTYPES[k], device=model.device))
+    model.wall_count = len(scene.walls)
+    model.wall_names = [w.name or f"{w.kind}{k}" for k, w in enumerate(scene.walls)]
 
 
 def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
@@ -168,36 +237,10 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
     capacity = int(st.contact_capacity) if st.contact_capacity is not None else max(8 * ns, 64)
     tabs = _pair_tables(scene)
 
-    # -- walls -------------------------------------------------------------------------------
-    nw = len(scene.walls)
-    seg_t, seg_v, seg_r = [], [], []
-    tr_s, tr_c, an_s, an_c = [], [], [], []
-
-    def add_segments(segs, vec: bool):
-        start = len(seg_t)
-        if segs is None:
-            return start, 0
-        for k in range(len(segs.times)):
-            seg_t.append(segs.times[k])
-            val = np.asarray(segs.values[k], dtype=np.float64)
-            rate = np.asarray(segs.rates[k], dtype=np.float64)
-            seg_v.append(val if vec else np.array([float(val), 0.0, 0.0]))
-            seg_r.append(rate if vec else np.array([float(rate), 0.0, 0.0]))
-        return start, len(segs.times)
-
-    for w in scene.walls:
-        s, c = add_segments(w.motion.translation, True)
-        tr_s.append(s)
-        tr_c.append(c)
-        s, c = add_segments(w.motion.angle, False)
-        an_s.append(s)
-        an_c.append(c)
-    if not seg_t:
-        seg_t, seg_v, seg_r = [0.0], [np.zeros(3)], [np.zeros(3)]
-
     def arr(a, dtype):
         return wp.array(np.asarray(a), dtype=dtype, device=device)
 
+    nw = len(scene.walls)
     nw1 = max(nw, 1)  # keep arrays non-empty
     model = Model(
         device=device,
@@ -231,22 +274,9 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
         pair_mu=arr(tabs["mu"], wp.float32),
         pair_mu_r=arr(tabs["mu_r"], wp.float32),
         pair_eta_r=arr(tabs["eta_r"], wp.float32),
-        wall_kind=arr([WALL_KINDS[w.kind] for w in scene.walls] or [0], wp.int32),
-        wall_params=arr([w.params() for w in scene.walls] or [(0, 0, 0, 0)], wp.vec4),
-        wall_material=arr([scene.material_index(w.material) for w in scene.walls] or [0], wp.int32),
-        wall_base_pos=arr([w.position for w in scene.walls] or [(0, 0, 0)], wp.vec3d),
-        wall_base_quat=arr([w.orientation for w in scene.walls] or [(0, 0, 0, 1)], wp.quatd),
-        wall_axis=arr([w.motion.axis for w in scene.walls] or [(0, 0, 1)], wp.vec3d),
-        wall_tr_start=arr(tr_s or [0], wp.int32),
-        wall_tr_count=arr(tr_c or [0], wp.int32),
-        wall_an_start=arr(an_s or [0], wp.int32),
-        wall_an_count=arr(an_c or [0], wp.int32),
-        seg_t=arr(seg_t, wp.float64),
-        seg_v=arr(seg_v, wp.vec3d),
-        seg_r=arr(seg_r, wp.vec3d),
         material_names=[m.name for m in scene.materials],
-        wall_names=[w.name or f"{w.kind}{k}" for k, w in enumerate(scene.walls)],
     )
+    upload_walls(model, scene)
     state = State(
         body_pos=arr(body_pos, wp.vec3),
         body_quat=arr(body_quat, wp.quat),

@@ -428,6 +428,25 @@ class Simulation:
             if callback is not None and callback(self, diag):
                 break
 
+    def update_wall(self, index: int, wall) -> None:
+        """Replace wall ``index`` by ``wall`` (same kind) from now on: new shape or new motion, e.g.
+        start lifting the cylinder once the fill has settled. Motion times are absolute simulated
+        times. The sphere-wall contact history of that wall is kept."""
+        from warpdem.engine.builder import upload_walls
+        from warpdem.errors import SceneError
+
+        old = self.scene.walls[index]
+        if wall.kind != old.kind:
+            raise SceneError(
+                f"wall[{index}].kind", wall.kind, f"must stay {old.kind!r} (add a new wall instead)"
+            )
+        wall.validate(f"wall[{index}:{wall.name or wall.kind}]")
+        self.scene.material_index(wall.material)
+        self.scene.walls[index] = wall
+        upload_walls(self.model, self.scene)
+        self.solver._launches = [self.solver._record(0), self.solver._record(1)]
+        self.solver._move_walls()
+
     # -- host views ------------------------------------------------------------------------------
     def body_positions(self) -> np.ndarray:
         return self.state.body_pos.numpy().astype(np.float64)
