@@ -59,6 +59,15 @@ def _pair_tables(scene: Scene):
     return tabs
 
 
+def _angular_momentum(quat: np.ndarray, inertia: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """L = R I R^T omega per body (world frame)."""
+    if len(quat) == 0:
+        return np.zeros((0, 3))
+    R = Rotation.from_quat(quat).as_matrix()
+    wb = np.einsum("bji,bj->bi", R, omega)
+    return np.einsum("bij,bj->bi", R, inertia * wb)
+
+
 def _expected_speed(scene: Scene, body_pos: np.ndarray) -> float:
     """Fastest impact speed to expect [m/s]: initial speeds, wall speeds (v + omega x size) and the
     free-fall speed over the height of the scene."""
@@ -282,6 +291,7 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
         body_quat=arr(body_quat, wp.quat),
         body_vel=arr(scene.body_velocity, wp.vec3),
         body_omega=arr(scene.body_angular_velocity, wp.vec3),
+        body_angmom=arr(_angular_momentum(body_quat, body_inertia, scene.body_angular_velocity), wp.vec3),
         sphere_pos=wp.zeros(ns, dtype=wp.vec3, device=device),
         body_force=wp.zeros(nb, dtype=wp.vec3, device=device),
         body_torque=wp.zeros(nb, dtype=wp.vec3, device=device),

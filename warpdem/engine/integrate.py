@@ -3,8 +3,8 @@
 Each body is integrated in its principal frame (diagonal inertia I, stored in the Model):
 
 * translation, semi-implicit (symplectic) Euler:  v += (F/m + g) dt,  x += v dt;
-* rotation through the world-frame angular momentum L = R I R^T omega: L += tau dt (so L is conserved
-  exactly when no torque acts), then the orientation is advanced with an explicit midpoint rule on
+* rotation through the world-frame angular momentum L (a state variable): L += tau dt (so L is
+  conserved exactly when no torque acts), omega = R I^-1 R^T L is derived from it, and the orientation is advanced with an explicit midpoint rule on
   the exact exponential map, q_half = exp(omega(q) dt/2) q, q' = exp(omega(q_half) dt) q with
   omega(q) = R(q) I^-1 R(q)^T L, which is second order for the torque-free precession of an
   asymmetric clump (energy drift tested in tests/test_integrate.py);
@@ -65,6 +65,7 @@ def integrate_bodies(
     body_quat: wp.array(dtype=wp.quat),
     body_vel: wp.array(dtype=wp.vec3),
     body_omega: wp.array(dtype=wp.vec3),
+    body_angmom: wp.array(dtype=wp.vec3),
     sphere_pos: wp.array(dtype=wp.vec3),
     # Out:
     rebuild: wp.array(dtype=wp.int32),
@@ -78,7 +79,7 @@ def integrate_bodies(
     q = body_quat[b]
     w0 = body_omega[b]
     inv_i = body_inv_inertia[b]
-    L = wp.quat_rotate(q, wp.cw_mul(body_inertia[b], wp.quat_rotate_inv(q, w0))) + body_torque[b] * dt
+    L = body_angmom[b] + body_torque[b] * dt
     roll = body_roll[b]
     w0l = wp.length(w0)
     if roll > 0.0 and w0l > 0.0:
@@ -100,6 +101,7 @@ def integrate_bodies(
     body_vel[b] = v
     body_quat[b] = q_new
     body_omega[b] = w_new
+    body_angmom[b] = L
     for s in range(body_sphere_start[b], body_sphere_start[b + 1]):
         p = x + wp.quat_rotate(q_new, sphere_local[s])
         sphere_pos[s] = p

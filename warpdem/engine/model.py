@@ -123,6 +123,9 @@ class State:
     """Centre-of-mass velocity [m/s], shape [B]."""
     body_omega: wp.array
     """Angular velocity in the world frame [rad/s], shape [B]."""
+    body_angmom: wp.array
+    """Angular momentum about the centre of mass, world frame [kg m^2/s], shape [B]; the integrated
+    variable (so that it is conserved exactly when no torque acts), omega is derived from it."""
     sphere_pos: wp.array
     """Sphere centre [m], shape [S]."""
     body_force: wp.array

@@ -293,6 +293,7 @@ class Solver:
                 s.body_quat,
                 s.body_vel,
                 s.body_omega,
+                s.body_angmom,
                 s.sphere_pos,
                 self.rebuild_flag,
                 self.error,

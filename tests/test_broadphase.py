@@ -1,0 +1,51 @@
+"""Broad phase: the hash-grid pair list against an O(N^2) brute force."""
+
+import numpy as np
+
+from helpers import soft_scene
+from warpdem.clumps import ClumpTemplate
+from warpdem.engine import Simulation
+
+
+def _brute_pairs(pos, rad, body, skin):
+    n = len(pos)
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+    i, j = np.nonzero(np.triu(d < rad[:, None] + rad[None, :] + skin, k=1))
+    keep = body[i] != body[j]
+    return set(zip(i[keep].tolist(), j[keep].tolist()))
+
+
+def test_pair_list_matches_brute_force_on_random_polydisperse_clumps():
+    """Every sphere pair closer than the skin is listed once, and no other; same-clump pairs never."""
+    rng = np.random.default_rng(7)
+    scene = soft_scene(gravity=(0, 0, 0), plane=False, skin=0.002)
+    templates = [
+        scene.add_template(ClumpTemplate.sphere(0.004)),
+        scene.add_template(ClumpTemplate.sphere(0.0015)),
+        scene.add_template(ClumpTemplate.row(4, 0.003, 0.003)),
+    ]
+    n = 400
+    scene.add_bodies(
+        rng.choice(templates, n), rng.uniform(-0.06, 0.06, (n, 3)), "p", orientations=rng.normal(size=(n, 4))
+    )
+    sim = Simulation(scene)
+    sim.solver._rebuild()
+    bp = sim.solver.broadphase
+    k = int(bp.pair_count.numpy()[0])
+    got = list(zip(bp.pairs.pair_i.numpy()[:k].tolist(), bp.pairs.pair_j.numpy()[:k].tolist()))
+    pos = sim.sphere_positions()
+    ref = _brute_pairs(pos, sim.model.sphere_radius.numpy(), sim.model.sphere_body.numpy(), sim.model.skin)
+    assert len(got) == len(set(got)), "a pair is listed twice"
+    assert set(got) == ref
+    assert len(ref) > 100
+
+
+def test_spheres_of_one_clump_never_contact():
+    """A clump of heavily overlapping spheres falls freely: no self-contact forces, no rebuild churn."""
+    scene = soft_scene(plane=False)
+    scene.add_body(ClumpTemplate.row(6, 0.005, 0.002), (0, 0, 0), "p", angular_velocity=(1, 2, 3))
+    sim = Simulation(scene)
+    sim.step(200)
+    assert sim.solver.diagnostics().contacts == 0
+    assert np.allclose(sim.body_forces(), 0.0)
+    assert np.allclose(sim.body_velocities()[0], [0, 0, -9.81 * 200 * sim.dt], rtol=1e-5)
