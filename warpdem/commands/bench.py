@@ -28,9 +28,7 @@ def register(sub) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    import warp as wp
-
-    wp.config.quiet = True
+    import warpdem.engine as engine
     from warpdem.bench import DT, machine, measure, sphere_pile_scene, stalk_pile_scene
     from warpdem.errors import InputError
 

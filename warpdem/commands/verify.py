@@ -23,13 +23,11 @@ def register(sub) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    import warp as wp
-
-    wp.config.quiet = True
+    import warpdem.engine as engine
     from warpdem.errors import InputError
     from warpdem.verify import run_all
 
-    wp.set_device(args.device)
+    engine.set_default_device(args.device)
     try:
         tests = [int(t) for t in args.tests.split(",") if t.strip()] or None
     except ValueError:
@@ -51,5 +49,5 @@ def _run(args: argparse.Namespace) -> int:
                 f"{r.rel_error:>9.2e}  {r.tolerance:>6.3g}  {'pass' if r.passed else 'FAIL'}"
             )
         n_fail = sum(not r.passed for r in rows)
-        print(f"\n{len(rows) - n_fail}/{len(rows)} checks passed on device {wp.get_device()}")
+        print(f"\n{len(rows) - n_fail}/{len(rows)} checks passed on device {engine.default_device()}")
     return 0 if all(r.passed for r in rows) else 1

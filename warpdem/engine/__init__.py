@@ -6,10 +6,28 @@
 
 import warp as _wp
 
-_wp.config.quiet = True  # no banner or per-module load lines on stdout (CLI JSON stays clean)
+# no init banner or per-module load lines on stdout (the CLI's JSON output stays clean)
+_wp.config.quiet = True
+_wp.config.log_level = max(_wp.config.log_level, _wp.LOG_WARNING)
 
 from warpdem.engine.builder import TimeStepWarning, build  # noqa: E402
 from warpdem.engine.model import Model, State  # noqa: E402
-from warpdem.engine.solver import Diagnostics, Simulation, Solver  # noqa: E402
+from warpdem.engine.solver import (  # noqa: E402
+    Diagnostics,
+    Simulation,
+    Solver,
+    default_device,
+    set_default_device,
+)
 
-__all__ = ["build", "Model", "State", "Solver", "Simulation", "Diagnostics", "TimeStepWarning"]
+__all__ = [
+    "build",
+    "Model",
+    "State",
+    "Solver",
+    "Simulation",
+    "Diagnostics",
+    "TimeStepWarning",
+    "default_device",
+    "set_default_device",
+]

@@ -29,7 +29,19 @@ from warpdem.engine.walls import count_wall_contacts, wall_forces, wall_kinemati
 from warpdem.errors import SimulationError
 from warpdem.scene import Scene
 
-__all__ = ["Solver", "Simulation", "Diagnostics"]
+__all__ = ["Solver", "Simulation", "Diagnostics", "default_device", "set_default_device"]
+
+_DEFAULT_DEVICE = "cpu"
+
+
+def set_default_device(device: str) -> None:
+    """Device used by :class:`Simulation` when none is given ("cpu" unless set; e.g. "cuda:0")."""
+    global _DEFAULT_DEVICE
+    _DEFAULT_DEVICE = str(wp.get_device(device))
+
+
+def default_device() -> str:
+    return _DEFAULT_DEVICE
 
 
 @dataclass
@@ -395,7 +407,8 @@ class Simulation:
     >>> sim.body_positions()              # numpy (B, 3), centres of mass [m]
     """
 
-    def __init__(self, scene: Scene, device: str = "cpu"):
+    def __init__(self, scene: Scene, device: str | None = None):
+        device = device or _DEFAULT_DEVICE
         self.scene = scene
         self.model, self.state = build(scene, device)
         self.solver = Solver(self.model, self.state)
