@@ -72,19 +72,25 @@ def stalk_pile_scene(count: int = 500, seed: int = 0, fill_height: float = 1.2) 
     return scene
 
 
-def sphere_pile_scene(n: int, seed: int = 0) -> Scene:
-    """``n`` 10 mm spheres close-packed in a square box (floor + four side planes)."""
+def sphere_pile_scene(n: int, seed: int = 0, layers: int = 10) -> Scene:
+    """``n`` 10 mm spheres close-packed in ``layers`` layers in a rectangular box (floor + four side
+    planes). Every size has the same height, so the piles differ only in width and the per-sphere
+    cost can be compared across sizes."""
     scene = Scene(settings=SolverSettings(dt=DT, end_time=1.0), seed=seed)
     peer_materials(scene)
-    side = (n * math.pi * DIAMETER**3 / 6 / 0.74) ** (1 / 3)
+    per_layer = max(1, math.ceil(n / layers))
+    side = math.sqrt(per_layer * DIAMETER**2 * math.sqrt(3) / 2) + DIAMETER
     pos = sphere_lattice(n, DIAMETER, side, seed=seed)
     tpl = scene.add_template(ClumpTemplate.sphere(DIAMETER / 2))
     scene.add_bodies(np.full(n, tpl), pos, "stalk")
-    half = np.abs(pos[:, :2]).max() + DIAMETER / 2 + 1e-4
+    # side walls tight around the packing in x and in y, so that edge spheres have no gap to fall into
+    half = np.abs(pos[:, :2]).max(axis=0) + DIAMETER / 2 + 1e-5
     scene.add_wall(Plane(material="steel", name="floor"))
-    for normal in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0)):
-        nrm = np.array(normal, float)
-        scene.add_wall(Plane.facing(nrm, point=tuple(-nrm * half), material="steel"))
+    for axis in (0, 1):
+        for sign in (1.0, -1.0):
+            nrm = np.zeros(3)
+            nrm[axis] = sign
+            scene.add_wall(Plane.facing(nrm, point=tuple(-nrm * half[axis]), material="steel"))
     return scene
 
 

@@ -99,7 +99,7 @@ def clumps_in_cylinder(
     return choice, pos, quat
 
 
-def sphere_lattice(n: int, diameter: float, footprint: float, gap: float = 0.005, seed: int = 0):
+def sphere_lattice(n: int, diameter: float, footprint: float, gap: float = 2e-4, seed: int = 0):
     """``n`` sphere centres in a hexagonal close packing (ABAB layers) of centre distance
     ``diameter * (1 + gap)``, about ``footprint`` [m] wide in x and y, the first layer resting on
     z = 0, with a tiny random jitter (gap/4 x diameter) so that the packing is not perfectly regular.

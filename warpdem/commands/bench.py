@@ -21,8 +21,14 @@ def register(sub) -> None:
         "--sizes", default="1000,10000,100000", help="sphere-pile sizes (comma-separated; '' = none)"
     )
     p.add_argument("--clumps", type=int, default=500, help="clumps in the pile benchmark (0 = skip it)")
-    p.add_argument("--settle", type=float, default=0.6, help="simulated settling time of the clump pile [s]")
+    p.add_argument("--settle", type=float, default=1.5, help="simulated settling time of the clump pile [s]")
     p.add_argument("--steps", type=int, default=2000, help="timed steps of the clump pile")
+    p.add_argument(
+        "--pile-settle",
+        type=float,
+        default=0.05,
+        help="simulated settling time of each sphere pile before timing [s]",
+    )
     p.add_argument("--budget", type=float, default=1.0e7, help="timed sphere-steps per sphere pile")
     p.set_defaults(func=_run)
 
@@ -51,7 +57,13 @@ def _run(args: argparse.Namespace) -> int:
     for n in sizes:
         steps = max(50, int(args.budget / n))
         results.append(
-            measure(sphere_pile_scene(n), f"sphere pile {n}", steps, settle_steps=200, device=args.device)
+            measure(
+                sphere_pile_scene(n),
+                f"sphere pile {n}",
+                steps,
+                settle_steps=int(args.pile_settle / DT),
+                device=args.device,
+            )
         )
     head = results[0]
     out = {
