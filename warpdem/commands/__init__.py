@@ -12,4 +12,5 @@ COMMAND_MODULES = [
     "warpdem.commands.doe",
     "warpdem.commands.measure",
     "warpdem.commands.measure_uniformity",
+    "warpdem.commands.simulate",
 ]

@@ -201,8 +201,11 @@ def pair_forces(
     dist = wp.length(d)
     delta = ri + rj - dist
     if delta <= 0.0 or dist <= 0.0:
-        pair_shear[p] = wp.vec3(0.0)
-        pair_roll[p] = wp.vec3(0.0)
+        # a pair within the skin but apart: forget its springs (write only if needed: most stay 0)
+        if wp.length_sq(pair_shear[p]) > 0.0:
+            pair_shear[p] = wp.vec3(0.0)
+        if rolling_model == ROLL_EPSD:
+            pair_roll[p] = wp.vec3(0.0)
         return
     n = d / dist
     bi = sphere_body[i]

@@ -82,18 +82,27 @@ def integrate_bodies(
     L = body_angmom[b] + body_torque[b] * dt
     roll = body_roll[b]
     w0l = wp.length(w0)
+    # isotropic bodies (single spheres): omega = L / I in every frame, the rotation is exact
+    iso = inv_i[0] == inv_i[1] and inv_i[1] == inv_i[2]
     if roll > 0.0 and w0l > 0.0:
         u = w0 / w0l
-        w1 = omega_from_l(q, inv_i, L)
-        along = wp.dot(w1, u)
-        if along > 0.0:
+        mob = inv_i[0]
+        w1 = inv_i[0] * L
+        if not iso:
+            w1 = omega_from_l(q, inv_i, L)
             ub = wp.quat_rotate_inv(q, u)
             mob = wp.dot(ub, wp.cw_mul(inv_i, ub))
+        along = wp.dot(w1, u)
+        if along > 0.0:
             L = L - wp.min(roll * dt, along / mob) * u
-    w1 = omega_from_l(q, inv_i, L)
-    q_half = rotate_exp(q, w1, 0.5 * dt)
-    q_new = rotate_exp(q, omega_from_l(q_half, inv_i, L), dt)
-    w_new = omega_from_l(q_new, inv_i, L)
+    w_new = inv_i[0] * L
+    q_new = q
+    if iso:
+        q_new = rotate_exp(q, w_new, dt)
+    else:
+        q_half = rotate_exp(q, omega_from_l(q, inv_i, L), 0.5 * dt)
+        q_new = rotate_exp(q, omega_from_l(q_half, inv_i, L), dt)
+        w_new = omega_from_l(q_new, inv_i, L)
     if not (is_finite3(x) and is_finite3(v) and is_finite3(w_new)):
         report_error(error, error_step, step, ERR_NAN, b)
         return

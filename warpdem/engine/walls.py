@@ -189,8 +189,10 @@ def wall_forces(
         n_out, dist, c = wall_closest(wall_kind[w], wall_params[w], wp.quat_rotate_inv(wq, x - wx))
         delta = r - dist
         if delta <= 0.0:
-            wall_shear[h] = wp.vec3(0.0)
-            wall_roll[h] = wp.vec3(0.0)
+            if wp.length_sq(wall_shear[h]) > 0.0:
+                wall_shear[h] = wp.vec3(0.0)
+            if rolling_model == ROLL_EPSD:
+                wall_roll[h] = wp.vec3(0.0)
             continue
         if delta > max_overlap_fraction * r:
             report_error(error, error_step, step, ERR_OVERLAP, b)
