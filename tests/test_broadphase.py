@@ -33,7 +33,7 @@ def test_pair_list_matches_brute_force_on_random_polydisperse_clumps():
     bp = sim.solver.broadphase
     k = int(bp.pair_count.numpy()[0])
     got = list(zip(bp.pairs.pair_i.numpy()[:k].tolist(), bp.pairs.pair_j.numpy()[:k].tolist()))
-    pos = sim.sphere_positions()
+    pos = sim.state.sphere_pos.numpy().astype(float)  # engine order, as the pair indices
     ref = _brute_pairs(pos, sim.model.sphere_radius.numpy(), sim.model.sphere_body.numpy(), sim.model.skin)
     assert len(got) == len(set(got)), "a pair is listed twice"
     assert set(got) == ref

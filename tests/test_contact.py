@@ -22,8 +22,8 @@ def test_isolated_pair_conserves_momentum():
         orientation=(0, 0, 0.3826834, 0.9238795),
     )
     sim = Simulation(scene)
-    m = sim.model.body_mass.numpy().astype(float)
-    inertia = sim.model.body_inertia.numpy().astype(float)
+    m = sim.body_masses()
+    inertia = sim.model.to_user(sim.model.body_inertia.numpy()).astype(float)
 
     def momenta():
         x, v, w, q = (

@@ -26,9 +26,9 @@ def test_nan_stops_the_run():
     scene.add_body(sphere(), (0.1, 0, 0.5), "p")
     sim = Simulation(scene)
     sim.step(10)
-    v = sim.state.body_vel.numpy()
+    v = sim.body_velocities()
     v[1, 0] = np.nan
-    sim.state.body_vel.assign(v)
+    sim.set_body_velocities(v)
     with pytest.raises(SimulationError, match=r"non-finite .* at step 10 .*body 1") as err:
         sim.step(5)
     assert err.value.body == 1 and err.value.step == 10

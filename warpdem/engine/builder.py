@@ -59,6 +59,25 @@ def _pair_tables(scene: Scene):
     return tabs
 
 
+def _scene_order(a: np.ndarray, order: np.ndarray) -> np.ndarray:
+    out = np.empty_like(a)
+    out[order] = a
+    return out
+
+
+def morton_order(points: np.ndarray, bits: int = 10) -> np.ndarray:
+    """Indices that sort ``points`` (N, 3) along a Z-order curve of 2^bits cells per axis."""
+    if len(points) < 2:
+        return np.arange(len(points))
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    q = ((points - lo) / np.maximum(hi - lo, 1e-12) * (2**bits - 1)).astype(np.uint64)
+    code = np.zeros(len(points), dtype=np.uint64)
+    for bit in range(bits):
+        for axis in range(3):
+            code |= ((q[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
+    return np.argsort(code, kind="stable")
+
+
 def _angular_momentum(quat: np.ndarray, inertia: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """L = R I R^T omega per body (world frame)."""
     if len(quat) == 0:
@@ -174,8 +193,12 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
     tcom = np.zeros((nb, 3))
     starts = np.zeros(nb + 1, dtype=np.int32)
     locals_, radii, sbody, smat = [], [], [], []
-    r_orient = Rotation.from_quat(scene.body_orientation)
-    positions = scene.body_position
+    # bodies are stored in Morton (Z-curve) order of their initial positions, so that neighbours in
+    # space are neighbours in memory; body_user maps the engine's index to the scene's
+    order = morton_order(scene.body_position)
+    r_orient = Rotation.from_quat(scene.body_orientation[order])
+    positions = scene.body_position[order]
+    tpl_idx, mat_idx = tpl_idx[order], mat_idx[order]
     for b in range(nb):
         mp, offs = cache[(int(tpl_idx[b]), int(mat_idx[b]))]
         tpl = scene.templates[int(tpl_idx[b])]
@@ -274,9 +297,10 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
         body_inertia=arr(body_inertia, wp.vec3),
         body_inv_inertia=arr(1.0 / body_inertia, wp.vec3),
         body_sphere_start=arr(starts, wp.int32),
-        body_template=tpl_idx.copy(),
-        body_template_quat=tq,
-        body_template_com=tcom,
+        body_template=_scene_order(tpl_idx, order),
+        body_user=order.astype(np.int64),
+        body_template_quat=_scene_order(tq, order),
+        body_template_com=_scene_order(tcom, order),
         pair_e_eff=arr(tabs["e"], wp.float32),
         pair_g_eff=arr(tabs["g"], wp.float32),
         pair_beta=arr(tabs["beta"], wp.float32),
@@ -289,9 +313,11 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
     state = State(
         body_pos=arr(body_pos, wp.vec3),
         body_quat=arr(body_quat, wp.quat),
-        body_vel=arr(scene.body_velocity, wp.vec3),
-        body_omega=arr(scene.body_angular_velocity, wp.vec3),
-        body_angmom=arr(_angular_momentum(body_quat, body_inertia, scene.body_angular_velocity), wp.vec3),
+        body_vel=arr(scene.body_velocity[order], wp.vec3),
+        body_omega=arr(scene.body_angular_velocity[order], wp.vec3),
+        body_angmom=arr(
+            _angular_momentum(body_quat, body_inertia, scene.body_angular_velocity[order]), wp.vec3
+        ),
         sphere_pos=wp.zeros(ns, dtype=wp.vec3, device=device),
         body_force=wp.zeros(nb, dtype=wp.vec3, device=device),
         body_torque=wp.zeros(nb, dtype=wp.vec3, device=device),

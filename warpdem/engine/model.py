@@ -64,11 +64,14 @@ class Model:
     body_sphere_start: wp.array = None
     """First sphere of each body, shape [B+1]."""
     body_template: np.ndarray = None
-    """Template index of each body (host), shape [B]."""
+    """Template index of each body (host, scene order), shape [B]."""
+    body_user: np.ndarray = None
+    """Scene (user) index of each engine body (host), shape [B]: the engine stores bodies in a
+    spatial (Morton) order for memory locality; host views translate back with :meth:`to_user`."""
     body_template_quat: np.ndarray = None
-    """Rotation from the template frame to the principal frame (host, x y z w), shape [B, 4]."""
+    """Rotation from the template frame to the principal frame (host, scene order, x y z w), shape [B, 4]."""
     body_template_com: np.ndarray = None
-    """Centre of mass in the template frame [m] (host), shape [B, 3]."""
+    """Centre of mass in the template frame [m] (host, scene order), shape [B, 3]."""
     pair_e_eff: wp.array = None
     """E* of each material pair [Pa], shape [M*M]."""
     pair_g_eff: wp.array = None
@@ -148,3 +151,27 @@ class State:
     """Torque of the particles about each wall's origin, last step [N m], shape [W]."""
     step: wp.array
     """Steps done, int64, shape [1]; the time is step * dt."""
+
+
+def _to_user(model: Model, a: np.ndarray) -> np.ndarray:
+    """A per-body array in engine order -> scene order."""
+    out = np.empty_like(a)
+    out[model.body_user] = a
+    return out
+
+
+def _sphere_user_order(model: Model) -> np.ndarray:
+    """Engine sphere indices listed body by body in scene order (cached on the model)."""
+    cached = getattr(model, "_sphere_user_order", None)
+    if cached is None:
+        start = model.body_sphere_start.numpy()
+        inv = np.argsort(model.body_user)
+        cached = (
+            np.concatenate([np.arange(start[k], start[k + 1]) for k in inv]) if len(inv) else np.zeros(0, int)
+        )
+        model._sphere_user_order = cached
+    return cached
+
+
+Model.to_user = _to_user
+Model.sphere_user_order = property(_sphere_user_order)

@@ -147,6 +147,8 @@ class Solver:
         err = self.error.numpy()
         if err[0]:
             code, body = int(err[0]), int(err[1])
+            if 0 <= body < self.model.body_count:
+                body = int(self.model.body_user[body])  # the scene's numbering
             step = int(self.error_step.numpy()[0])
             t = step * self.model.dt
             if code == ERR_NAN:
@@ -463,27 +465,49 @@ class Simulation:
 
     # -- host views ------------------------------------------------------------------------------
     def body_positions(self) -> np.ndarray:
-        return self.state.body_pos.numpy().astype(np.float64)
+        """Centres of mass [m], shape (B, 3), in the scene's body order."""
+        return self._bodies(self.state.body_pos)
 
     def body_velocities(self) -> np.ndarray:
-        return self.state.body_vel.numpy().astype(np.float64)
+        return self._bodies(self.state.body_vel)
 
     def body_angular_velocities(self) -> np.ndarray:
-        return self.state.body_omega.numpy().astype(np.float64)
+        return self._bodies(self.state.body_omega)
 
     def body_orientations(self) -> np.ndarray:
-        return self.state.body_quat.numpy().astype(np.float64)
+        """Principal-frame orientations (x, y, z, w), shape (B, 4)."""
+        return self._bodies(self.state.body_quat)
+
+    def body_forces(self) -> np.ndarray:
+        """Contact force on each body in the last step [N] (gravity excluded), shape (B, 3)."""
+        return self._bodies(self.state.body_force)
+
+    def body_masses(self) -> np.ndarray:
+        return self._bodies(self.model.body_mass)
+
+    def set_body_velocities(self, velocities) -> None:
+        """Overwrite the centre-of-mass velocities [m/s] (scene order), shape (B, 3)."""
+        v = np.asarray(velocities, dtype=np.float32).reshape(-1, 3)
+        self.state.body_vel.assign(v[self.model.body_user])
 
     def sphere_positions(self) -> np.ndarray:
-        return self.state.sphere_pos.numpy().astype(np.float64)
+        """Sphere centres [m], shape (S, 3), body by body in the scene's order."""
+        return self.state.sphere_pos.numpy()[self.model.sphere_user_order].astype(np.float64)
+
+    def sphere_bodies(self) -> np.ndarray:
+        """Scene body index of each sphere of :meth:`sphere_positions`."""
+        return self.model.body_user[self.model.sphere_body.numpy()[self.model.sphere_user_order]]
+
+    def sphere_radii(self) -> np.ndarray:
+        return self.model.sphere_radius.numpy()[self.model.sphere_user_order].astype(np.float64)
 
     def wall_forces(self) -> np.ndarray:
         """Force of the particles on each wall in the last step [N], shape (W, 3)."""
         return self.state.wall_force.numpy()[: self.model.wall_count].astype(np.float64)
 
     def wall_torques(self) -> np.ndarray:
+        """Torque of the particles about each wall's origin in the last step [N m], shape (W, 3)."""
         return self.state.wall_torque.numpy()[: self.model.wall_count].astype(np.float64)
 
-    def body_forces(self) -> np.ndarray:
-        """Contact force on each body in the last step [N] (gravity excluded), shape (B, 3)."""
-        return self.state.body_force.numpy().astype(np.float64)
+    def _bodies(self, arr) -> np.ndarray:
+        return self.model.to_user(arr.numpy()).astype(np.float64)

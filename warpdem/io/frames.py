@@ -55,23 +55,27 @@ class FrameRecorder:
     def __init__(self, sim):
         self.sim = sim
         m = sim.model
+        self._spheres = m.sphere_user_order
         self.static = {
-            "sphere_radius": m.sphere_radius.numpy().copy(),
-            "sphere_body": m.sphere_body.numpy().copy(),
-            "body_mass": m.body_mass.numpy().copy(),
+            "sphere_radius": m.sphere_radius.numpy()[self._spheres].copy(),
+            "sphere_body": m.body_user[m.sphere_body.numpy()[self._spheres]].astype(np.int32),
+            "body_mass": m.to_user(m.body_mass.numpy()),
             "body_template": np.asarray(m.body_template).copy(),
             "wall_names": np.array(m.wall_names, dtype=str),
         }
         self.frames: dict[str, list] = {k: [] for k in FRAME_KEYS}
 
     def record(self) -> None:
-        s, w = self.sim.state, self.sim.model.wall_count
+        s, m, w = self.sim.state, self.sim.model, self.sim.model.wall_count
         self.frames["time"].append(self.sim.time)
-        self.frames["sphere_pos"].append(s.sphere_pos.numpy().copy())
-        self.frames["body_pos"].append(s.body_pos.numpy().copy())
-        self.frames["body_quat"].append(s.body_quat.numpy().copy())
-        self.frames["body_vel"].append(s.body_vel.numpy().copy())
-        self.frames["body_omega"].append(s.body_omega.numpy().copy())
+        self.frames["sphere_pos"].append(s.sphere_pos.numpy()[self._spheres])
+        for key, arr in (
+            ("body_pos", s.body_pos),
+            ("body_quat", s.body_quat),
+            ("body_vel", s.body_vel),
+            ("body_omega", s.body_omega),
+        ):
+            self.frames[key].append(m.to_user(arr.numpy()))
         self.frames["wall_pos"].append(s.wall_pos.numpy()[:w].copy())
         self.frames["wall_quat"].append(s.wall_quat.numpy()[:w].copy())
         self.frames["wall_force"].append(s.wall_force.numpy()[:w].copy())
