@@ -1,0 +1,353 @@
+"""Run specifications: everything that determines a simulation's result, and its content hash.
+
+A run is a pure function of (procedure, scene, parameter overrides, seed, fidelity, device, code
+version); :meth:`RunSpec.key` hashes exactly these, so the run cache can tell a finished run from a
+new one. The code version is a content hash of the warpdem package sources (and of the procedure's
+own module when it lives outside the package), so an edited engine or procedure invalidates the
+cache instead of silently serving results of the old code.
+
+Replicates are the same spec with different seeds (:func:`replicate`); :func:`summarize` and
+:func:`result_stats` give the simulation's own scatter over them.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import importlib.util
+import json
+import math
+import operator
+import re
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path, PurePath
+from typing import Any
+
+import warpdem
+from warpdem.errors import InputError
+
+__all__ = [
+    "RunSpec",
+    "code_version",
+    "package_digest",
+    "tree_digest",
+    "replicate",
+    "result_value",
+    "result_stats",
+    "summarize",
+]
+
+KEY_SCHEMA = "warpdem.run/1"
+"""Version of the key's layout: bump it when :meth:`RunSpec.identity` changes meaning."""
+
+SOURCE_SUFFIXES = (".py", ".json", ".usda", ".dat")
+"""Files of the warpdem package that can change a result (code and packaged data)."""
+
+DOWNSTREAM = ("doe", "calib", "report", "commands", "cli.py")
+"""Parts of the package downstream of the runs (statistics, reports, the command line): by the
+one-way data flow a procedure never calls them, so editing them keeps the cache valid."""
+
+_PROCEDURE_RE = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*$")
+
+
+# --- code version -----------------------------------------------------------------------------
+
+
+def tree_digest(
+    root: str | Path, suffixes: Iterable[str] = SOURCE_SUFFIXES, exclude: Iterable[str] = ()
+) -> str:
+    """sha256 (hex) over the relative paths and contents of the files under ``root`` with the given
+    suffixes, in sorted order (``__pycache__`` and the top-level entries in ``exclude`` skipped):
+    the same tree gives the same digest on any machine, and any edit, added or removed file
+    changes it."""
+    root = Path(root)
+    suffixes, exclude = tuple(suffixes), set(exclude)
+    files = []
+    for path in root.rglob("*"):
+        rel = path.relative_to(root)
+        if rel.parts[0] in exclude or "__pycache__" in rel.parts:
+            continue
+        if path.is_file() and path.suffix in suffixes:
+            files.append((rel.as_posix(), path))
+    h = hashlib.sha256()
+    for rel, path in sorted(files):
+        h.update(rel.encode())
+        h.update(b"\0")
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+@cache
+def package_digest() -> str:
+    """Content hash of the installed warpdem package's sources but the :data:`DOWNSTREAM` parts
+    (computed once per process: the engine a process has imported does not change under it
+    either)."""
+    return tree_digest(Path(warpdem.__file__).parent, exclude=DOWNSTREAM)
+
+
+@cache
+def _external_module_digest(module: str) -> str:
+    """sha256 of a procedure's module file when it lives outside the warpdem package, else ''."""
+    try:
+        spec = importlib.util.find_spec(module)
+    except (ImportError, ValueError):
+        return ""
+    if spec is None or not spec.origin or not Path(spec.origin).is_file():
+        return ""
+    origin = Path(spec.origin).resolve()
+    if origin.is_relative_to(Path(warpdem.__file__).parent.resolve()):
+        return ""  # already covered by package_digest()
+    return hashlib.sha256(origin.read_bytes()).hexdigest()
+
+
+def code_version(procedure: str | None = None) -> str:
+    """``"<warpdem version>+<16 hex digits>"``: the version string plus a content hash of the
+    warpdem sources and, for a procedure defined outside the package (a study's own module), of
+    that module's file. Helpers the module imports from elsewhere are not covered."""
+    digest = package_digest()
+    if procedure:
+        extra = _external_module_digest(procedure.partition(":")[0])
+        if extra:
+            digest = hashlib.sha256(f"{digest}:{extra}".encode()).hexdigest()
+    return f"{warpdem.__version__}+{digest[:16]}"
+
+
+def _file_digest(scene: str) -> str:
+    path = Path(scene)
+    if scene and path.is_file():
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    return ""
+
+
+# --- canonical values -------------------------------------------------------------------------
+
+
+def _plain(value: Any, where: str) -> Any:
+    """``value`` as plain JSON types (numpy scalars and arrays converted), or an InputError."""
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise InputError(f"{where} = {value!r} is not allowed: parameters must be finite")
+        return float(value)
+    if type(value).__module__ == "numpy" and hasattr(value, "tolist"):
+        return _plain(value.tolist(), where)
+    if isinstance(value, PurePath):
+        return str(value)
+    if isinstance(value, Mapping):
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise InputError(f"{where} has the key {k!r}: parameter names must be strings")
+            out[k] = _plain(v, f"{where}[{k!r}]")
+        return out
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    raise InputError(
+        f"{where} = {value!r} ({type(value).__name__}) is not allowed: parameters must be numbers, "
+        "strings, booleans, None, or lists and dicts of those"
+    )
+
+
+def canonical_json(obj: Any) -> str:
+    """JSON with sorted keys, no whitespace, floats as ``repr`` (Python's json does that): the same
+    value gives the same text, whatever the dict order."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+
+
+# --- the spec ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One simulation run: what to call and everything that determines its result.
+
+    ``procedure`` is called as ``f(params, fidelity, seed, out_dir, device) -> dict`` with a
+    JSON-serialisable result; it writes its files (frames, pictures) into ``out_dir``.
+    """
+
+    procedure: str
+    """Dotted name ``"package.module:function"`` of the procedure."""
+    scene: str = ""
+    """Scene name or path; when it names a file, the file's content is hashed too."""
+    params: Mapping[str, Any] = field(default_factory=dict)
+    """Parameter overrides (plain JSON values; numpy scalars and arrays are converted)."""
+    seed: int = 0
+    """Random seed handed to the procedure; the runner adds no randomness of its own."""
+    fidelity: str = "quick"
+    """Fidelity preset (``smoke``, ``quick``, ``paper``), interpreted by the procedure."""
+    device: str = "cpu"
+    """Warp device the procedure runs on (``cpu``, ``cuda``, ``cuda:1``)."""
+    code_version: str | None = None
+    """Version of the code that computes the run; ``None`` means :func:`code_version` now."""
+    scene_digest: str | None = None
+    """sha256 of the scene file's content ('' when ``scene`` is not a file); ``None``: compute."""
+
+    def __post_init__(self):
+        set_ = object.__setattr__
+        if not isinstance(self.procedure, str) or not _PROCEDURE_RE.match(self.procedure):
+            raise InputError(
+                f"RunSpec.procedure = {self.procedure!r} is not allowed: expected "
+                '"package.module:function", e.g. "warpdem.procedures.cylinder_lift:run_for_runner"'
+            )
+        if isinstance(self.scene, PurePath):
+            set_(self, "scene", str(self.scene))
+        if not isinstance(self.scene, str):
+            raise InputError(f"RunSpec.scene = {self.scene!r} is not allowed: expected a name or a path")
+        if not isinstance(self.params, Mapping):
+            raise InputError(f"RunSpec.params = {self.params!r} is not allowed: expected a dict")
+        set_(self, "params", _plain(self.params, "RunSpec.params"))
+        try:
+            seed = operator.index(self.seed)
+        except TypeError:
+            seed = -1
+        if isinstance(self.seed, bool) or seed < 0:
+            raise InputError(f"RunSpec.seed = {self.seed!r} is not allowed: expected an integer >= 0")
+        set_(self, "seed", int(seed))
+        for name in ("fidelity", "device"):
+            value = getattr(self, name)
+            if not isinstance(value, str) or not value:
+                raise InputError(f"RunSpec.{name} = {value!r} is not allowed: expected a non-empty string")
+        if self.code_version is None:
+            set_(self, "code_version", code_version(self.procedure))
+        if self.scene_digest is None:
+            set_(self, "scene_digest", _file_digest(self.scene))
+
+    def __hash__(self) -> int:
+        return hash(self.key())
+
+    def identity(self, *, with_seed: bool = True) -> dict:
+        """The fields that determine the result, as hashed by :meth:`key`."""
+        out = {
+            "schema": KEY_SCHEMA,
+            "procedure": self.procedure,
+            "scene": self.scene,
+            "scene_digest": self.scene_digest,
+            "params": self.params,
+            "fidelity": self.fidelity,
+            "device": self.device,
+            "code_version": self.code_version,
+        }
+        if with_seed:
+            out["seed"] = self.seed
+        return out
+
+    def key(self) -> str:
+        """sha256 (64 hex digits) of the canonical JSON of :meth:`identity`: the run cache's key."""
+        cached = self.__dict__.get("_key")
+        if cached is None:
+            cached = hashlib.sha256(canonical_json(self.identity()).encode()).hexdigest()
+            object.__setattr__(self, "_key", cached)
+        return cached
+
+    def point_key(self) -> str:
+        """Like :meth:`key` without the seed: replicates of one design point share it."""
+        return hashlib.sha256(canonical_json(self.identity(with_seed=False)).encode()).hexdigest()
+
+    def to_dict(self) -> dict:
+        """Plain dict of the fields (JSON-serialisable); :meth:`from_dict` gives the spec back."""
+        return {f.name: copy.deepcopy(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
+        """The spec of a :meth:`to_dict` dict (a stored spec keeps its code version and key)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise InputError(f"RunSpec fields {unknown} are unknown: expected some of {sorted(names)}")
+        if "procedure" not in data:
+            raise InputError("RunSpec.procedure is missing")
+        return cls(**dict(data))
+
+    def describe(self, width: int = 100) -> str:
+        """One short line for logs: procedure, scene, seed, fidelity and the overrides."""
+        module, _, func = self.procedure.partition(":")
+        parts = [f"{module.rpartition('.')[2]}:{func}"]
+        if self.scene:
+            parts.append(Path(self.scene).stem if "/" in self.scene else self.scene)
+        parts += [f"seed={self.seed}", self.fidelity]
+        if self.device != "cpu":
+            parts.append(self.device)
+        parts += [f"{k}={_short(v)}" for k, v in sorted(self.params.items())]
+        text = " ".join(parts)
+        return text if len(text) <= width else text[: width - 1] + "…"
+
+
+def _short(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    text = json.dumps(value) if not isinstance(value, str) else value
+    return text if len(text) <= 24 else text[:23] + "…"
+
+
+# --- replicates and their scatter -------------------------------------------------------------
+
+
+def replicate(spec: RunSpec, n: int, *, base_seed: int | None = None) -> list[RunSpec]:
+    """``n`` copies of ``spec`` with seeds ``base_seed + k`` (k = 0..n-1; ``base_seed`` defaults to
+    ``spec.seed``). The first k replicates of a longer list are the same runs, so raising the
+    replicate count reuses the cache; design points given the same base seed share seeds (common
+    random numbers, which sharpen comparisons between points)."""
+    n = operator.index(n)
+    if n < 1:
+        raise InputError(f"replicate n = {n} is not allowed: expected at least 1")
+    base = spec.seed if base_seed is None else operator.index(base_seed)
+    return [dataclasses.replace(spec, seed=base + k) for k in range(n)]
+
+
+def result_value(result: Mapping[str, Any] | None, name: str) -> Any:
+    """The field ``name`` of a result dict; dots go into nested dicts (``"angle.left"``)."""
+    value: Any = result
+    for part in name.split("."):
+        if not isinstance(value, Mapping) or part not in value:
+            raise KeyError(name)
+        value = value[part]
+    return value
+
+
+def result_stats(records: Iterable[Any], name: str) -> dict:
+    """Mean and sample standard deviation (ddof = 1; NaN below 2 values) of the result field
+    ``name`` over the finished records; ``n_failed`` counts the others."""
+    values, failed = [], 0
+    for rec in records:
+        if rec.status != "done":
+            failed += 1
+            continue
+        try:
+            values.append(float(result_value(rec.result, name)))
+        except KeyError:
+            raise InputError(
+                f"result field {name!r} is missing from run {rec.key[:16]} "
+                f"(it has {sorted(rec.result or {})})"
+            ) from None
+    n = len(values)
+    mean = math.fsum(values) / n if n else math.nan
+    sd = math.sqrt(math.fsum((v - mean) ** 2 for v in values) / (n - 1)) if n > 1 else math.nan
+    return {"n": n, "n_failed": failed, "mean": mean, "sd": sd, "values": values}
+
+
+def summarize(records: Iterable[Any], name: str):
+    """One row per design point (records grouped by :meth:`RunSpec.point_key`, in first-seen
+    order): its scene, fidelity, device, parameters, ``n``, ``n_failed``, ``mean``, ``sd`` of the
+    result field ``name`` and the seeds. Returns a pandas DataFrame."""
+    import pandas as pd
+
+    groups: dict[str, list] = {}
+    for rec in records:
+        groups.setdefault(rec.spec.point_key(), []).append(rec)
+    rows = []
+    for recs in groups.values():
+        spec = recs[0].spec
+        stats = result_stats(recs, name)
+        row = {"scene": spec.scene, "fidelity": spec.fidelity, "device": spec.device}
+        row.update(spec.params)
+        row.update({k: stats[k] for k in ("n", "n_failed", "mean", "sd")})
+        row["seeds"] = [r.spec.seed for r in recs]
+        rows.append(row)
+    return pd.DataFrame(rows)
