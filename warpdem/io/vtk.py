@@ -23,7 +23,7 @@ import numpy as np
 
 from warpdem.errors import InputError
 
-__all__ = ["write_vtp", "write_pvd", "write_frames_vtk", "read_vtp", "read_pvd"]
+__all__ = ["write_vtp", "write_pvd", "write_frames_vtk", "read_vtp", "read_pvd", "write_text_atomically"]
 
 _VTK_TYPES = {
     np.dtype(np.float32): "Float32",
@@ -35,11 +35,13 @@ _VTK_TYPES = {
 _NP_TYPES = {v: k for k, v in _VTK_TYPES.items()}
 
 
-def _atomic_write(path: Path, text: str) -> Path:
+def write_text_atomically(path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="ascii") as f:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
         os.replace(tmp, path)
     except BaseException:
@@ -93,7 +95,7 @@ def write_vtp(path, points, point_data: dict | None = None, *, encoding: str = "
         _data_array("offsets", np.arange(1, n + 1, dtype=np.int64), encoding),
         "</Verts>\n</Piece>\n</PolyData>\n</VTKFile>\n",
     ]
-    return _atomic_write(Path(path), "".join(out))
+    return write_text_atomically(path, "".join(out))
 
 
 def write_pvd(path, entries) -> Path:
@@ -103,7 +105,7 @@ def write_pvd(path, entries) -> Path:
         '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
         f"<Collection>\n{rows}</Collection>\n</VTKFile>\n"
     )
-    return _atomic_write(Path(path), text)
+    return write_text_atomically(path, text)
 
 
 def write_frames_vtk(folder, frames: dict, *, name: str = "particles", encoding: str = "binary") -> Path:

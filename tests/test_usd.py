@@ -1,0 +1,779 @@
+"""USD scenes: the assets load, a scene survives export and reload, motions and units are read
+right, bad stages fail naming prim and attribute, frames export as USD and VTK, and
+``warpdem simulate`` runs a scene end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pxr = pytest.importorskip("pxr")
+
+from pxr import Gf, Sdf, Usd, UsdGeom  # noqa: E402
+
+import warpdem.usd as wu  # noqa: E402
+from warpdem.clumps import ClumpTemplate  # noqa: E402
+from warpdem.errors import InputError  # noqa: E402
+from warpdem.scene import Box, CylinderShell, Material, Motion, Plane, Scene, SolverSettings  # noqa: E402
+
+ASSETS = Path(__file__).resolve().parents[1] / "assets"
+SMALL = ["Factory.count=12", "CottonStalk.shearModulus=1e7"]
+
+
+def _stage(
+    tmp_path,
+    body: str,
+    header: str = 'metersPerUnit = 1\n    upAxis = "Z"\n    kilogramsPerUnit = 1',
+    edit=None,
+) -> Path:
+    """A stage file with the standard materials (referenced) and ``body`` under /World;
+    ``edit = (prim path, attribute, type name, value)`` is then authored on it (an over)."""
+    for name in ("materials.usda", "stalks.usda"):
+        if not (tmp_path / name).exists():
+            shutil.copy(ASSETS / name, tmp_path / name)
+    text = f"""#usda 1.0
+(
+    {header}
+    timeCodesPerSecond = 100
+)
+def Xform "World"
+{{
+    def Scope "Materials" (prepend references = @./materials.usda@</Materials>)
+    {{
+    }}
+    def PointInstancer "Stalks" (prepend references = @./stalks.usda@</Stalks>)
+    {{
+    }}
+{body}
+}}
+"""
+    path = tmp_path / f"s{len(list(tmp_path.glob('s*.usda')))}.usda"
+    path.write_text(text)
+    if edit is not None:
+        stage = Usd.Stage.Open(str(path))
+        prim_path, attr, type_name, value = edit
+        stage.GetPrimAtPath(prim_path).CreateAttribute(attr, getattr(Sdf.ValueTypeNames, type_name)).Set(
+            value
+        )
+        stage.GetRootLayer().Save()
+    return path
+
+
+FACTORY = """
+    def Cube "Factory" (prepend apiSchemas = ["WarpDemFactoryAPI", "MaterialBindingAPI"])
+    {
+        double size = 0.2
+        double3 xformOp:translate = (0, 0, 0.2)
+        uniform token[] xformOpOrder = ["xformOp:translate"]
+        int warpdem:factory:count = 4
+        rel warpdem:factory:templates = </World/Stalks/Prototypes/stalk_30mm>
+        rel material:binding:physics = </World/Materials/CottonStalk>
+    }
+"""
+FLOOR = """
+    def Plane "Floor" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
+    {
+        rel material:binding:physics = </World/Materials/Q235>
+    }
+"""
+
+
+# -- assets -----------------------------------------------------------------------------------------
+def test_materials_and_stalks_assets():
+    """materials.usda holds the paper's stalk and Q235 values and pairs; stalks.usda the 5 lengths."""
+    d = wu.load_stage(_copy_rig("cylinder_lift.usda"))
+    mats = {m.name: m for m in d.materials}
+    assert mats["CottonStalk"].density == 1170 and mats["CottonStalk"].poisson == 0.35
+    assert mats["CottonStalk"].shear_modulus == pytest.approx(0.69e9)
+    assert mats["Q235"].density == 7850 and mats["Q235"].shear_modulus == pytest.approx(79.4e9)
+    pair = d.pairs[("CottonStalk", "Q235")]
+    assert (pair["friction"], pair["rolling_friction"], pair["restitution"]) == (0.45, 0.075, 0.5)
+    assert d.pairs[("CottonStalk", "CottonStalk")]["friction"] == 0.45
+    lengths = [t.offsets[:, 0].max() - t.offsets[:, 0].min() + 2 * t.radii[0] for t in d.templates]
+    assert [t.name for t in d.templates] == [f"stalk_{L}mm" for L in (30, 35, 40, 45, 50)]
+    np.testing.assert_allclose(lengths, [0.030, 0.035, 0.040, 0.045, 0.050], atol=1e-12)
+    assert all(np.all(t.radii == 0.005) for t in d.templates)
+
+
+def _copy_rig(name: str, tmp: Path | None = None) -> Path:
+    if tmp is None:
+        return ASSETS / name
+    for f in ("materials.usda", "stalks.usda", name):
+        shutil.copy(ASSETS / f, tmp / f)
+    return tmp / name
+
+
+def test_cylinder_lift_asset():
+    """cylinder_lift.usda: a 120 x 240 mm steel tube on a platform, 500 stalks, lifted at 50 mm/s at rest."""
+    d = wu.load_stage(ASSETS / "cylinder_lift.usda")
+    walls = {w.name: w for w in d.walls}
+    assert [(w.name, w.kind) for w in d.walls] == [("Platform", "plane"), ("Tube", "cylinder")]
+    tube = walls["Tube"]
+    assert (tube.radius, tube.height, tube.thickness) == (0.06, 0.24, 0.003)
+    np.testing.assert_allclose(tube.position, (0, 0, 0), atol=1e-12)
+    assert tube.material == "Q235" and walls["Platform"].material == "Q235"
+    (f,) = d.factories
+    assert f.count == 500 and f.material == "CottonStalk" and f.weights == (0.2,) * 5
+    ((k, lift),) = d.procedure.triggered
+    assert d.walls[k].name == "Tube" and d.wall_triggers[k] == "rest"
+    np.testing.assert_allclose(lift.translation.rate(1.0), (0, 0, 0.05), rtol=1e-7)
+    np.testing.assert_allclose(lift.translation(10.0), (0, 0, 0.30), rtol=1e-7)
+    ls = wu.load_scene(ASSETS / "cylinder_lift.usda", SMALL)
+    assert ls.scene.body_count == 12 and ls.procedure.active
+    r = np.hypot(ls.scene.body_position[:, 0], ls.scene.body_position[:, 1])
+    assert np.all(r < 0.06) and np.all(ls.scene.body_position[:, 2] > 0)
+    assert not ls.scene.walls[1].motion.translation  # waits for rest
+
+
+def test_plate_draw_asset():
+    """plate_draw.usda: a 250 x 150 x 250 mm box whose 3 mm front plate is pulled up 300 mm at rest."""
+    d = wu.load_stage(ASSETS / "plate_draw.usda")
+    names = [w.name for w in d.walls]
+    assert names == ["Platform", "BackWall", "SideWallLeft", "SideWallRight", "Plate"]
+    plate = d.walls[4]
+    np.testing.assert_allclose(plate.half_extents, (0.0015, 0.075, 0.125), rtol=1e-12)
+    back, left = d.walls[1], d.walls[2]
+    assert back.position[0] + back.half_extents[0] == pytest.approx(-0.125)
+    assert left.position[1] - left.half_extents[1] == pytest.approx(0.075)
+    ((k, pull),) = d.procedure.triggered
+    assert k == 4
+    np.testing.assert_allclose(pull.translation(3.0), (0, 0, 0.15), atol=1e-12)
+    np.testing.assert_allclose(pull.translation.rate(3.0), (0, 0, 0.05), atol=1e-12)
+    ls = wu.load_scene(ASSETS / "plate_draw.usda", SMALL)
+    p = ls.scene.body_position
+    assert ls.scene.body_count == 12 and np.all(np.abs(p[:, 0]) < 0.125) and np.all(np.abs(p[:, 1]) < 0.075)
+
+
+def test_throwing_machine_asset():
+    """throwing_machine.usda loads (auger 1000 r/min, machine 8 km/h, 8 kg feed) and load_scene says
+    that its mesh walls and timed feed are not supported by the engine yet."""
+    path = ASSETS / "throwing_machine.usda"
+    d = wu.load_stage(path)
+    assert {m.name for m in d.mesh_walls} == {"Trough", "Flight"}
+    flight = next(m for m in d.mesh_walls if m.name == "Flight")
+    assert flight.motion.angle.rate(1.0) == pytest.approx(1000 * 2 * math.pi / 60, rel=1e-6)
+    np.testing.assert_allclose(flight.motion.axis, (0, 1, 0), atol=1e-9)
+    np.testing.assert_allclose(flight.motion.translation.rate(1.0), (8 / 3.6, 0, 0), rtol=1e-6)
+    shaft = next(w for w in d.walls if w.name == "Shaft")
+    assert shaft.kind == "cylinder" and shaft.radius + shaft.thickness == pytest.approx(0.03)
+    (f,) = d.factories
+    assert (f.mass, f.rate, f.count) == (8.0, pytest.approx(0.8), 0)
+    with pytest.raises(InputError) as e:
+        wu.load_scene(path)
+    msg = str(e.value)
+    assert "/World/Machine/Trough" in msg and "/World/Machine/Auger/Flight" in msg
+    assert "not yet supported by the engine" in msg and "warpdem:factory:rate" in msg
+    ok = wu.load_scene(
+        path,
+        [
+            "Trough.collisionEnabled=0",
+            "Flight.collisionEnabled=0",
+            "Feed.rate=0",
+            "Feed.mass=0.05",
+            "CottonStalk.shearModulus=1e7",
+        ],
+    )
+    from warpdem.clumps import mass_properties
+
+    placed = sum(mass_properties(ok.scene.templates[t], 1170).mass for t in ok.scene.body_template)
+    assert placed == pytest.approx(0.05, rel=0.25)  # ceil(target / mean clump mass) clumps
+    assert {"/World/Machine/Trough", "/World/Machine/Auger/Flight"} <= set(ok.description.visual_only)
+
+
+# -- round trip -------------------------------------------------------------------------------------
+def _scene() -> Scene:
+    scene = Scene(
+        gravity=(0, 0.5, -9.81), settings=SolverSettings(dt=2e-5, end_time=0.3, rolling_model="epsd"), seed=7
+    )
+    scene.add_material(Material("stalk", 1170, 0.35, shear_modulus=1e7))
+    scene.add_material(Material("steel", 7850, 0.3, shear_modulus=79.4e9))
+    scene.set_interaction("stalk", "stalk", 0.45, 0.075, 0.5)
+    scene.set_interaction("stalk", "steel", 0.36, 0.07, 0.45, rolling_damping=0.2)
+    scene.add_template(ClumpTemplate.stalk(0.03))
+    scene.add_template(ClumpTemplate("tri", [[0, 0, 0], [0.004, 0, 0], [0, 0.004, 0]], [0.003, 0.003, 0.002]))
+    scene.add_body(
+        0, (0.01, 0.02, 0.1), "stalk", (0, 0, math.sin(0.3), math.cos(0.3)), (0.1, 0, 0), (0, 0, 1.5)
+    )
+    scene.add_body(1, (0.0, -0.02, 0.12), "stalk")
+    scene.add_wall(Plane(material="steel", name="floor"))
+    scene.add_wall(
+        CylinderShell(
+            material="steel",
+            radius=0.06,
+            height=0.24,
+            thickness=0.003,
+            name="tube",
+            position=(0, 0, 0.001),
+            motion=Motion.constant(velocity=(0, 0, 0.05), start=0.2),
+        )
+    )
+    scene.add_wall(
+        Box(
+            material="steel",
+            half_extents=(0.0015, 0.075, 0.125),
+            position=(0.125, 0, 0.125),
+            name="plate",
+            motion=Motion.keyframes(
+                [0.1, 0.4, 1.0],
+                positions=[(0, 0, 0), (0, 0, 0.1), (0, 0, 0.2)],
+                angles=[0, 0.5, 7.0],
+                axis=(1, 0, 0),
+            ),
+        )
+    )
+    scene.add_wall(
+        Box(
+            material="steel",
+            half_extents=(0.01, 0.02, 0.03),
+            position=(0.3, 0, 0.1),
+            orientation=(0, 0, math.sin(0.2), math.cos(0.2)),
+            name="spinner",
+            motion=Motion.constant(angular_speed=104.7, axis=(0.6, 0, 0.8)),
+        )
+    )
+    scene.add_wall(
+        Box(
+            material="steel",
+            half_extents=(0.01, 0.02, 0.03),
+            position=(0.5, 0, 0.1),
+            name="tilted",
+            motion=Motion.keyframes([0, 1], angles=[0, 10.0], axis=(0.6, 0, 0.8)),
+        )
+    )
+    return scene
+
+
+def _same_rotation(a, b, tol):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert min(np.abs(a - b).max(), np.abs(a + b).max()) < tol
+
+
+@pytest.mark.parametrize("ext", ["usda", "usdc"])
+def test_round_trip(tmp_path, ext):
+    """Scene -> export_scene -> load_scene gives the same materials, pairs, templates, bodies,
+    walls and motions (to float32 precision where USD stores float32)."""
+    a = _scene()
+    b = wu.load_scene(wu.export_scene(a, tmp_path / f"scene.{ext}")).scene
+    np.testing.assert_allclose(b.gravity, a.gravity, rtol=1e-7)
+    assert b.seed == 7 and b.settings == a.settings
+    assert [(m.name, m.density, m.poisson, m.shear_modulus) for m in b.materials] == [
+        (m.name, m.density, m.poisson, m.shear_modulus) for m in a.materials
+    ]
+    assert b.interactions == a.interactions
+    for ta, tb in zip(a.templates, b.templates):
+        assert ta.name == tb.name
+        np.testing.assert_array_equal(ta.offsets, tb.offsets)
+        np.testing.assert_array_equal(ta.radii, tb.radii)
+    np.testing.assert_array_equal(b.body_template, a.body_template)
+    np.testing.assert_allclose(b.body_position, a.body_position, atol=1e-8)
+    np.testing.assert_allclose(b.body_velocity, a.body_velocity, atol=1e-7)
+    np.testing.assert_allclose(b.body_angular_velocity, a.body_angular_velocity, rtol=1e-6, atol=1e-6)
+    for qa, qb in zip(a.body_orientation, b.body_orientation):
+        _same_rotation(qa, qb, 1e-7)
+    ts = np.linspace(-0.1, 2.0, 43)
+    for wa, wb in zip(a.walls, b.walls):
+        assert (wa.kind, wa.name, wa.material) == (wb.kind, wb.name, wb.material)
+        np.testing.assert_allclose(wb.params(), wa.params(), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(wb.position, wa.position, atol=1e-12)
+        _same_rotation(wa.orientation, wb.orientation, 1e-12)
+        for part in ("translation", "angle"):
+            sa, sb = getattr(wa.motion, part), getattr(wb.motion, part)
+            assert (sa is None) == (sb is None), (wa.name, part)
+            if sa is not None:
+                for t in ts:
+                    np.testing.assert_allclose(sb(t), sa(t), rtol=1e-6, atol=1e-9)
+                    np.testing.assert_allclose(sb.rate(t), sa.rate(t), rtol=1e-6, atol=1e-9)
+        if wa.motion.angle is not None:
+            np.testing.assert_allclose(wb.motion.axis, wa.motion.axis, atol=1e-7)
+
+
+# -- motion -------------------------------------------------------------------------------------------
+def test_time_sampled_translate_and_rotate(tmp_path):
+    """Time-sampled translate and rotateZ give, between samples, USD's interpolated position and
+    angle, and their exact rates; two turns in one segment stay two turns."""
+    body = (
+        FLOOR
+        + FACTORY
+        + """
+    def Xform "Lift" (prepend apiSchemas = ["PhysicsRigidBodyAPI"])
+    {
+        bool physics:kinematicEnabled = 1
+        double3 xformOp:translate.timeSamples = { 0: (0, 0, 0.1), 50: (0, 0, 0.3), 150: (0.2, 0, 0.3) }
+        double xformOp:rotateZ.timeSamples = { 0: 0, 100: 720 }
+        uniform token[] xformOpOrder = ["xformOp:translate", "xformOp:rotateZ"]
+        def Cube "Plate" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
+        {
+            double size = 0.1
+            rel material:binding:physics = </World/Materials/Q235>
+        }
+    }
+"""
+    )
+    path = _stage(tmp_path, body)
+    d = wu.load_stage(path)
+    plate = next(w for w in d.walls if w.name == "Plate")
+    stage = Usd.Stage.Open(str(path))
+    xf = UsdGeom.Xformable(stage.GetPrimAtPath("/World/Lift/Plate"))
+    m = plate.motion
+    for t in (0.0, 0.125, 0.37, 0.5, 0.8, 1.2, 1.6):
+        usd = np.array(xf.ComputeLocalToWorldTransform(Usd.TimeCode(100 * t)).ExtractTranslation())
+        np.testing.assert_allclose(np.asarray(plate.position) + m.translation(t), usd, atol=1e-12)
+    np.testing.assert_allclose(m.translation.rate(0.3), (0, 0, 0.4), rtol=1e-12)
+    np.testing.assert_allclose(m.translation.rate(0.9), (0.2, 0, 0), rtol=1e-12)
+    np.testing.assert_allclose(m.translation.rate(2.0), (0, 0, 0), atol=1e-15)
+    np.testing.assert_allclose(m.axis, (0, 0, 1), atol=1e-12)
+    assert float(m.angle(0.125)) == pytest.approx(math.pi / 2, rel=1e-12)
+    assert float(m.angle(1.0)) == pytest.approx(4 * math.pi, rel=1e-12)
+    assert float(m.angle.rate(0.5)) == pytest.approx(4 * math.pi, rel=1e-12)
+
+
+def _sampled_wall(tmp_path, ops: str, order: str):
+    body = (
+        FLOOR
+        + FACTORY
+        + f"""
+    def Cube "Gate" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
+    {{
+        double size = 0.1
+{ops}
+        uniform token[] xformOpOrder = {order}
+        rel material:binding:physics = </World/Materials/Q235>
+    }}
+"""
+    )
+    return _stage(tmp_path, body)
+
+
+def test_orient_samples_and_multi_axis_rotation(tmp_path):
+    """Time-sampled orient (slerp) becomes a rotation about its fixed axis at the slerp's rate; a
+    rotation about changing axes is refused naming the prim and xformOpOrder."""
+    c, s = math.cos(math.radians(60)), math.sin(math.radians(60))  # 120 deg about (0.6, 0, 0.8)
+    q1 = f"({c}, {0.6 * s}, 0, {0.8 * s})"
+    path = _sampled_wall(
+        tmp_path,
+        f"        quatd xformOp:orient.timeSamples = {{ 0: (1, 0, 0, 0), 200: {q1} }}",
+        '["xformOp:orient"]',
+    )
+    gate = next(w for w in wu.load_stage(path).walls if w.name == "Gate")
+    np.testing.assert_allclose(gate.motion.axis, (0.6, 0, 0.8), atol=1e-9)
+    assert float(gate.motion.angle.rate(1.0)) == pytest.approx(math.radians(60), rel=1e-9)
+    assert float(gate.motion.angle(5.0)) == pytest.approx(math.radians(120), rel=1e-9)
+    bad = _sampled_wall(
+        tmp_path,
+        "        float3 xformOp:rotateXYZ.timeSamples = { 0: (0, 0, 0), 100: (90, 90, 0) }",
+        '["xformOp:rotateXYZ"]',
+    )
+    with pytest.raises(InputError, match=r"/World/Gate.xformOpOrder.*more than one axis"):
+        wu.load_stage(bad)
+
+
+def test_constant_spin_from_degrees(tmp_path):
+    """physics:angularVelocity is read in deg/s and becomes rad/s; a translating parent adds its
+    velocity; start and stop times bound the motion."""
+    body = (
+        FLOOR
+        + FACTORY
+        + """
+    def Xform "Cart" (prepend apiSchemas = ["PhysicsRigidBodyAPI"])
+    {
+        bool physics:kinematicEnabled = 1
+        vector3f physics:velocity = (0.5, 0, 0)
+        def Xform "Rotor" (prepend apiSchemas = ["PhysicsRigidBodyAPI", "WarpDemMotionAPI"])
+        {
+            bool physics:kinematicEnabled = 1
+            vector3f physics:angularVelocity = (0, 0, 360)
+            double warpdem:motion:startTime = 0.5
+            double warpdem:motion:stopTime = 2.5
+            double3 xformOp:translate = (0.3, 0, 0.2)
+            uniform token[] xformOpOrder = ["xformOp:translate"]
+            def Cube "Blade" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
+            {
+                rel material:binding:physics = </World/Materials/Q235>
+            }
+        }
+    }
+"""
+    )
+    d = wu.load_stage(_stage(tmp_path, body))
+    blade = next(w for w in d.walls if w.name == "Blade")
+    m = blade.motion
+    assert float(m.angle.rate(1.0)) == pytest.approx(2 * math.pi, rel=1e-7)
+    assert float(m.angle.rate(0.2)) == 0.0 and float(m.angle(3.0)) == pytest.approx(4 * math.pi, rel=1e-7)
+    np.testing.assert_allclose(m.translation.rate(7.0), (0.5, 0, 0))
+    np.testing.assert_allclose(blade.position, (0.3, 0, 0.2), atol=1e-12)
+
+
+def test_rotation_off_the_origin_is_refused(tmp_path):
+    """A collider whose origin is off its body's spin axis is refused, naming the prim."""
+    body = (
+        FLOOR
+        + FACTORY
+        + """
+    def Xform "Rotor" (prepend apiSchemas = ["PhysicsRigidBodyAPI"])
+    {
+        bool physics:kinematicEnabled = 1
+        vector3f physics:angularVelocity = (0, 0, 360)
+        def Cube "Paddle" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
+        {
+            double3 xformOp:translate = (0.2, 0, 0)
+            uniform token[] xformOpOrder = ["xformOp:translate"]
+            rel material:binding:physics = </World/Materials/Q235>
+        }
+    }
+"""
+    )
+    with pytest.raises(InputError, match=r"/World/Rotor/Paddle.*rotation axis"):
+        wu.load_stage(_stage(tmp_path, body))
+
+
+# -- errors -----------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "header, match",
+    [
+        ('metersPerUnit = 1\n    upAxis = "Y"', r"upAxis = 'Y'.*must be \"Z\""),
+        ('metersPerUnit = 0.01\n    upAxis = "Z"', r"metersPerUnit = 0.01.*must be 1"),
+        ('upAxis = "Z"', r"metersPerUnit = <not authored>"),
+        ('metersPerUnit = 1\n    upAxis = "Z"\n    kilogramsPerUnit = 0.001', r"kilogramsPerUnit = 0.001"),
+    ],
+)
+def test_units_rejected(tmp_path, header, match):
+    """Y-up, centimetre, unauthored-unit and gram stages are refused with the metadata named."""
+    path = _stage(tmp_path, FLOOR + FACTORY, header)
+    with pytest.raises(InputError, match=match) as e:
+        wu.load_stage(path)
+    assert str(path) in str(e.value)
+
+
+BALL = """
+    def Sphere "Ball" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
+    {
+        rel material:binding:physics = </World/Materials/Q235>
+    }
+"""
+NO_BINDING = """
+    def Plane "Floor" (prepend apiSchemas = ["PhysicsCollisionAPI"])
+    {
+    }
+"""
+BAD_BINDING = """
+    def Plane "Floor" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
+    {
+        rel material:binding:physics = </World/Materials/Unobtainium>
+    }
+"""
+TUBE = """
+    def Cylinder "Tube" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
+    {
+        double warpdem:wall:thickness = 0.003
+        rel material:binding:physics = </World/Materials/Q235>
+    }
+"""
+FOAM = """
+    def Material "Foam" (prepend apiSchemas = ["PhysicsMaterialAPI", "WarpDemMaterialAPI"])
+    {
+        double warpdem:youngsModulus = 1e6
+    }
+    def Plane "Floor" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
+    {
+        rel material:binding:physics = </World/Foam>
+    }
+"""
+RUBBER = """
+    def PhysicsScene "PhysicsScene" (prepend apiSchemas = ["WarpDemSceneAPI"])
+    {
+        uniform token warpdem:pairCombineMode = "none"
+    }
+    def Material "Rubber" (prepend apiSchemas = ["PhysicsMaterialAPI", "WarpDemMaterialAPI"])
+    {
+        float physics:density = 1100
+        double warpdem:youngsModulus = 1e7
+    }
+    def Scope "stalk_rubber" (prepend apiSchemas = ["WarpDemMaterialPairAPI"])
+    {
+        rel warpdem:pair:materials = [</World/Materials/CottonStalk>, </World/Rubber>]
+        float warpdem:pair:staticFriction = 0.8
+        float warpdem:pair:rollingFriction = 0.1
+    }
+    def Plane "Floor" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
+    {
+        rel material:binding:physics = </World/Rubber>
+    }
+"""
+S0 = "/World/Stalks/Prototypes/stalk_30mm/s0"
+PAIR = "/World/Materials/Pairs/stalk_steel"
+BAD_STAGES = {
+    "no-binding": (NO_BINDING, None, "/World/Floor.material:binding:physics = <missing>"),
+    "unknown-material": (
+        BAD_BINDING,
+        None,
+        "/World/Floor.material:binding:physics = </World/Materials/Unobtainium>",
+    ),
+    "missing-density": (FOAM, None, "/World/Foam.physics:density = 0.0: must be > 0"),
+    "pair-missing-value": (RUBBER, None, "/World/stalk_rubber.warpdem:pair:restitution = <missing>"),
+    "negative-radius": (FLOOR, (S0, "radius", "Double", -0.005), f"{S0}.radius = -0.005"),
+    "negative-friction": (
+        FLOOR,
+        (PAIR, "warpdem:pair:staticFriction", "Float", -0.2),
+        f"{PAIR}.warpdem:pair:staticFriction = -0.2",
+    ),
+    "unknown-attribute": (
+        FLOOR,
+        ("/World/Floor", "warpdem:rolingFriction", "Float", 0.1),
+        "warpdem:rolingFriction",
+    ),
+    "wrong-type": (
+        FLOOR + TUBE.replace("double warpdem", "float warpdem"),
+        None,
+        "/World/Tube.warpdem:wall:thickness = <float value>: must be of type double",
+    ),
+    "sphere-wall": (FLOOR + BALL, None, "/World/Ball"),
+    "empty-factory": (
+        FLOOR,
+        ("/World/Factory", "warpdem:factory:count", "Int", 0),
+        "/World/Factory.warpdem:factory:count = 0",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_STAGES))
+def test_bad_stage_names_prim_and_attribute(tmp_path, case):
+    """A malformed stage raises InputError naming the file, the prim path and the attribute."""
+    body, edit, where = BAD_STAGES[case]
+    path = _stage(tmp_path, body + FACTORY, edit=edit)
+    with pytest.raises(InputError) as e:
+        wu.load_scene(path)
+    assert where in str(e.value) and str(path) in str(e.value)
+
+
+def test_unknown_attribute_suggests_the_right_one(tmp_path):
+    """A misspelt warpdem: attribute is refused with the closest schema attribute suggested."""
+    path = _stage(tmp_path, FLOOR + FACTORY, edit=("/World/Factory", "warpdem:factory:cont", "Int", 3))
+    with pytest.raises(InputError, match="did you mean warpdem:factory:count"):
+        wu.load_stage(path)
+
+
+def test_overrides_and_edited_copy(tmp_path):
+    """--set overrides and an edited copy of an asset change the loaded scene (tube radius, lift
+    speed, pair friction); bad override names fail clearly."""
+    src = _copy_rig("cylinder_lift.usda", tmp_path)
+    text = src.read_text().replace("double radius = 0.06", "double radius = 0.07")
+    src.write_text(text)
+    d = wu.load_stage(
+        src, ["Cylinder.velocity=0,0,0.1", "stalk_steel.staticFriction=0.3", "/World/Factory.seed=9"]
+    )
+    tube = d.walls[1]
+    assert tube.radius == 0.07
+    np.testing.assert_allclose(d.procedure.triggered[0][1].translation.rate(1.0), (0, 0, 0.1), rtol=1e-7)
+    assert d.pairs[("CottonStalk", "Q235")]["friction"] == 0.3 and d.factories[0].seed == 9
+    assert [o["attribute"] for o in d.overrides] == [
+        "physics:velocity",
+        "warpdem:pair:staticFriction",
+        "warpdem:factory:seed",
+    ]
+    assert "0.06" not in str(wu.load_stage(src).walls[1].radius)  # the file itself holds the edit
+    for bad, match in (
+        ("Nope.count=1", "no prim of that name"),
+        ("Factory.zzz=1", "matches no attribute"),
+        ("Factory.count=abc", "cannot be parsed"),
+        ("Factory.count", "NAME=VALUE"),
+    ):
+        with pytest.raises(InputError, match=match):
+            wu.load_stage(src, [bad])
+
+
+def test_schema_is_documented():
+    """Every warpdem: schema attribute has a type, a fallback and a documentation string."""
+    rows = wu.schema_attributes()
+    names = {r["name"] for r in rows}
+    assert {
+        "warpdem:shearModulus",
+        "warpdem:factory:count",
+        "warpdem:motion:trigger",
+        "warpdem:timeStep",
+        "warpdem:pair:materials",
+        "warpdem:procedure:restEnergyRatio",
+        "warpdem:wall:thickness",
+    } <= names
+    assert all(r["doc"] for r in rows)
+    assert (wu.SCHEMA_DIR / "plugInfo.json").is_file() and (wu.SCHEMA_DIR / "generatedSchema.usda").is_file()
+    assert Usd.SchemaRegistry().FindAppliedAPIPrimDefinition("WarpDemFactoryAPI") is not None
+
+
+def test_late_registration_still_loads():
+    """Importing warpdem.usd after pxr opened a stage warns, and stages still load and export."""
+    import subprocess
+    import sys
+
+    code = (
+        f"from pxr import Usd; s = Usd.Stage.Open({str(ASSETS / 'plate_draw.usda')!r})\n"
+        "import warnings; warnings.simplefilter('always')\n"
+        "import warpdem.usd as wu\n"
+        f"ls = wu.load_scene({str(ASSETS / 'cylinder_lift.usda')!r}, ['Factory.count=3'])\n"
+        "print(ls.scene.body_count, ls.scene.walls[1].radius, ls.procedure.active)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["3", "0.06", "True"] and "ignores warpdem's schemas" in r.stderr
+
+
+# -- export -----------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def short_run():
+    """A few stalk clumps dropped into a tube: 150 steps, a frame every 30."""
+    from warpdem.engine import Simulation
+    from warpdem.io.frames import FrameRecorder
+
+    ls = wu.load_scene(
+        ASSETS / "cylinder_lift.usda",
+        [
+            "Factory.count=6",
+            "CottonStalk.shearModulus=1e7",
+            "Factory.height=0.2",
+            "Factory.translate=0,0,0.12",
+        ],
+    )
+    sim = Simulation(ls.scene)
+    rec = FrameRecorder(sim)
+    rec.record()
+    sim.run(150 * sim.dt, lambda s, d: rec.record(), 30)
+    frames = rec.arrays()
+    return ls.scene, sim, frames
+
+
+def test_frames_usd_export(tmp_path, short_run):
+    """write_frames_usd writes a PointInstancer whose positions and orientations at each time code
+    are the clumps' template frames of the frame arrays; walls are time-sampled Xforms."""
+    scene, sim, frames = short_run
+    path = wu.write_frames_usd(
+        tmp_path / "frames.usdc",
+        frames,
+        scene,
+        template_quat=sim.model.body_template_quat,
+        template_com=sim.model.body_template_com,
+    )
+    stage = Usd.Stage.Open(str(path))
+    pi = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Particles"))
+    tcs = pi.GetPositionsAttr().GetTimeSamples()
+    assert len(tcs) == len(frames["time"]) == 6
+    tf = wu.export.template_frames(frames, scene, sim.model.body_template_quat, sim.model.body_template_com)
+    tcps = stage.GetTimeCodesPerSecond()
+    for f, t in enumerate(frames["time"]):
+        tc = Usd.TimeCode(t * tcps)
+        np.testing.assert_allclose(np.asarray(pi.GetPositionsAttr().Get(tc)), tf["position"][f], atol=1e-7)
+        np.testing.assert_allclose(
+            np.asarray(pi.GetPositionsAttr().Get(tc)), frames["body_pos"][f], atol=1e-6
+        )
+    # the prototype frame: spheres of the templates placed by the instance transforms = sphere_pos
+    last = Usd.TimeCode(frames["time"][-1] * tcps)
+    xforms = pi.ComputeInstanceTransformsAtTime(last, last)
+    sb = frames["sphere_body"]
+    first = np.searchsorted(sb, np.arange(len(frames["body_template"])))
+    for b, m in enumerate(xforms):
+        c = scene.templates[int(frames["body_template"][b])].offsets[0]
+        p = np.array(Gf.Matrix4d(m).Transform(Gf.Vec3d(*c)))
+        np.testing.assert_allclose(p, frames["sphere_pos"][-1][first[b]], atol=2e-6)
+    assert len(pi.GetProtoIndicesAttr().Get()) == len(frames["body_template"])
+    wall = UsdGeom.Xformable(stage.GetPrimAtPath("/World/Walls/Tube"))
+    assert wall.TransformMightBeTimeVarying() or len(frames["time"]) == 1
+    back = wu.read_frames_usd(path)
+    np.testing.assert_allclose(back["time"], frames["time"], rtol=1e-9)
+    np.testing.assert_allclose(back["position"], tf["position"], atol=1e-7)
+
+
+def test_frames_vtk_export(tmp_path, short_run):
+    """write_frames_vtk writes a .pvd index and one .vtp per frame, valid XML with one point per
+    sphere and the sphere positions and radii as data."""
+    import xml.etree.ElementTree as ET
+
+    from warpdem.io.vtk import read_pvd, read_vtp, write_frames_vtk
+
+    _, _, frames = short_run
+    for encoding in ("binary", "ascii"):
+        pvd = write_frames_vtk(tmp_path / encoding, frames, encoding=encoding)
+        entries = read_pvd(pvd)
+        assert len(entries) == len(frames["time"])
+        n = frames["sphere_pos"].shape[1]
+        for f, (t, vtp) in enumerate(entries):
+            assert t == pytest.approx(frames["time"][f])
+            piece = ET.parse(vtp).getroot().find("PolyData/Piece")
+            assert int(piece.get("NumberOfPoints")) == n == int(piece.get("NumberOfVerts"))
+            data = read_vtp(vtp)
+            np.testing.assert_allclose(data["Points"], frames["sphere_pos"][f], atol=1e-6)
+            np.testing.assert_allclose(data["radius"], frames["sphere_radius"])
+
+
+# -- the command ------------------------------------------------------------------------------------
+def test_simulate_command(tmp_path, capsys):
+    """`warpdem simulate assets/cylinder_lift.usda --set ... --json` runs a tiny configuration and
+    writes frames (npz, USD with time samples for every clump, VTK) and run.json."""
+    from warpdem.cli import main
+
+    out = tmp_path / "run"
+    sets = [
+        "Factory.count=5",
+        "CottonStalk.shearModulus=1e7",
+        "Factory.height=0.15",
+        "Factory.translate=0,0,0.1",
+        "PhysicsScene.settleMinTime=0.005",
+        "PhysicsScene.settleMaxTime=0.02",
+        "PhysicsScene.afterRestTime=0.02",
+        "PhysicsScene.outputInterval=0.005",
+    ]
+    argv = ["simulate", str(ASSETS / "cylinder_lift.usda"), "--out", str(out), "--device", "cpu", "--json"]
+    for s in sets:
+        argv += ["--set", s]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    for key in (
+        "scene",
+        "overrides",
+        "seed",
+        "device",
+        "warpdem_version",
+        "dt",
+        "rayleigh_time",
+        "steps",
+        "wall_time_s",
+        "final_kinetic_energy",
+    ):
+        assert key in summary
+    assert summary["bodies"] == 5 and summary["steps"] > 0 and summary["dt"] < summary["rayleigh_time"]
+    assert summary["rest_time"] == pytest.approx(0.02, abs=0.006)
+    assert summary["simulated_time"] == pytest.approx(summary["rest_time"] + 0.02, abs=2 * summary["dt"])
+    assert json.loads((out / "run.json").read_text())["steps"] == summary["steps"]
+    assert (out / "frames.npz").is_file() and (out / "vtk" / "particles.pvd").is_file()
+    stage = Usd.Stage.Open(str(out / "frames.usdc"))
+    pi = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Particles"))
+    tcs = pi.GetPositionsAttr().GetTimeSamples()
+    assert len(tcs) == summary["frames"] > 2 and len(pi.GetPositionsAttr().Get(tcs[-1])) == 5
+    assert Sdf.Layer.FindOrOpen(str(out / "frames.usdc")) is not None
+
+
+def test_simulate_starts_the_triggered_motion(tmp_path):
+    """simulate() on plate_draw.usda settles the fill, then pulls the plate at 50 mm/s from the
+    moment of rest: the recorded plate height follows 0.05 m/s x (t - t_rest)."""
+    from warpdem.commands.simulate import simulate
+    from warpdem.io.frames import load_frames
+
+    sets = [
+        "Factory.count=4",
+        "CottonStalk.shearModulus=1e7",
+        "Factory.scale=0.24,0.14,0.05",
+        "Factory.translate=0,0,0.03",
+        "PhysicsScene.settleMinTime=0.005",
+        "PhysicsScene.settleMaxTime=0.03",
+        "PhysicsScene.afterRestTime=0.04",
+        "PhysicsScene.outputInterval=0.01",
+    ]
+    summary = simulate(ASSETS / "plate_draw.usda", sets, out=tmp_path, formats=("npz",))
+    f = load_frames(tmp_path)
+    k = list(f["wall_names"]).index("Plate")
+    t, z = f["time"], f["wall_pos"][:, k, 2]
+    expected = 0.125 + 0.05 * np.clip(t - summary["rest_time"], 0.0, None)
+    np.testing.assert_allclose(z, expected, atol=1e-6)
+    assert z[-1] > 0.125 + 0.0015

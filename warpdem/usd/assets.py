@@ -1,0 +1,402 @@
+"""Generators of the parametric assets in ``assets/``: the stalk clump templates and the
+simplified throwing machine (its auger flight and trough are triangle meshes computed here).
+
+Regenerate after changing a dimension::
+
+    python -m warpdem.usd.assets stalks assets/stalks.usda [--spacing 0.005]
+    python -m warpdem.usd.assets throwing-machine assets/throwing_machine.usda [--auger-diameter 0.25 ...]
+
+Every dimension is a keyword of :func:`write_throwing_machine` (SI units); the values used are
+also recorded in the meshes' ``customData["warpdemGenerator"]`` so the file says how it was made.
+Dimensions: ``../shared/research/rigs.md`` §6.2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+from pxr import Gf, Sdf, UsdGeom, UsdPhysics, UsdShade, Vt
+
+from warpdem.clumps import ClumpTemplate
+from warpdem.usd.export import new_stage, save_stage_atomically
+from warpdem.usd.stage import apply_api, author
+
+__all__ = ["write_stalks", "write_throwing_machine", "auger_flight_mesh", "trough_mesh", "STALK_LENGTHS"]
+
+STALK_LENGTHS = (0.030, 0.035, 0.040, 0.045, 0.050)
+"""The paper's cut lengths [m], 20 % each."""
+
+_STALK_DOC = """Cotton-stalk clump templates: the five cut lengths of the paper (30, 35, 40, 45, 50 mm, 20 %
+each; diameter 10 mm, the measured mean 10.29 mm rounded as in the paper). Each template is a row of
+10 mm spheres along x whose outer surfaces sit at +-L/2. Sphere spacing (a documented choice, the
+paper does not give it): as close to half-overlapping (5 mm) as the length allows, which keeps the
+surface ripple at 13 % of the radius so stalks slide on each other and on walls rather than catch
+(warpdem.clumps.ClumpTemplate.stalk). The recipe is kept on each prototype (WarpDemClumpAPI:
+length, diameter, spacing; 0 = the default spacing); after editing it, regenerate the spheres with
+    python -m warpdem.usd.assets stalks assets/stalks.usda --spacing S
+(the loader refuses spheres that disagree with the recipe). Referenced by the rig files as
+</Stalks> (a PointInstancer without instances: its prototypes are the templates)."""
+
+
+def write_stalks(
+    path: str | os.PathLike, lengths=STALK_LENGTHS, diameter: float = 0.010, spacing: float | None = None
+) -> Path:
+    """Write the stalk templates as a PointInstancer ``/Stalks`` with one prototype per length."""
+    stage, tmp, path = new_stage(path, _STALK_DOC)
+    stage.RemovePrim("/World")
+    pi = UsdGeom.PointInstancer.Define(stage, "/Stalks")
+    stage.SetDefaultPrim(pi.GetPrim())
+    UsdGeom.Scope.Define(stage, "/Stalks/Prototypes")
+    protos = []
+    for length in lengths:
+        tpl = ClumpTemplate.stalk(length, diameter, spacing)
+        p = f"/Stalks/Prototypes/{tpl.name}"
+        x = UsdGeom.Xform.Define(stage, p)
+        prim = x.GetPrim()
+        UsdPhysics.RigidBodyAPI.Apply(prim)
+        apply_api(prim, "WarpDemClumpAPI")
+        author(prim, "warpdem:clump:recipe", "stalk")
+        author(prim, "warpdem:clump:length", float(length))
+        author(prim, "warpdem:clump:diameter", float(diameter))
+        author(prim, "warpdem:clump:spacing", float(spacing or 0.0))
+        for k, (c, r) in enumerate(zip(tpl.offsets, tpl.radii)):
+            s = UsdGeom.Sphere.Define(stage, f"{p}/s{k}")
+            s.CreateRadiusAttr(float(r))
+            s.AddTranslateOp().Set(Gf.Vec3d(*map(float, c)))
+            s.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(0.55, 0.42, 0.25)]))
+            UsdPhysics.CollisionAPI.Apply(s.GetPrim())
+        protos.append(Sdf.Path(p))
+    pi.CreatePrototypesRel().SetTargets(protos)
+    return save_stage_atomically(stage, tmp, path)
+
+
+# -- meshes ----------------------------------------------------------------------------------------
+def auger_flight_mesh(
+    outer_radius: float,
+    inner_radius: float,
+    pitch: float,
+    length: float,
+    thickness: float,
+    segments_per_turn: int = 48,
+):
+    """A closed (watertight) single-start helical flight about +y, from y = 0 to ``length``: a
+    rectangle (radial ``inner_radius``..``outer_radius``, axial ``thickness``) swept along the
+    helix y = pitch * phi / (2 pi), x = r cos(phi), z = r sin(phi). Turning it positively about +y
+    conveys towards +y. Returns (points (N, 3), faceVertexCounts (F,), faceVertexIndices)."""
+    turns = length / pitch
+    n = max(2, int(math.ceil(turns * segments_per_turn)) + 1)
+    phi = np.linspace(0.0, 2 * math.pi * turns, n)
+    y = pitch * phi / (2 * math.pi)
+    h = 0.5 * thickness
+    # clip the swept rectangle to 0 <= y <= length at the ends
+    y = np.clip(y, h, length - h)
+    corners = [(inner_radius, -h), (outer_radius, -h), (outer_radius, h), (inner_radius, h)]
+    pts = np.zeros((n, 4, 3))
+    for c, (r, dy) in enumerate(corners):
+        pts[:, c] = np.stack([r * np.cos(phi), y + dy, r * np.sin(phi)], axis=1)
+    quads = []
+    for k in range(n - 1):
+        a, b = 4 * k, 4 * (k + 1)
+        for c in range(4):
+            d = (c + 1) % 4
+            quads.append((a + c, a + d, b + d, b + c))
+    quads.append((3, 2, 1, 0))  # start cap
+    e = 4 * (n - 1)
+    quads.append((e, e + 1, e + 2, e + 3))  # end cap
+    idx = np.asarray(quads, dtype=np.int32)
+    return pts.reshape(-1, 3), np.full(len(idx), 4, dtype=np.int32), idx.ravel()
+
+
+def trough_mesh(
+    radius: float,
+    side_height: float,
+    length: float,
+    window_start: float,
+    window_arc_deg: float = 90.0,
+    arc_segments: int = 24,
+    station_step: float = 0.05,
+):
+    """An open U-trough along +y (a single sheet, normals inwards): a half cylinder of ``radius``
+    below the axis (z = 0) and vertical sides up to z = ``side_height``, from y = 0 to ``length``.
+    The outlet window: faces with y > ``window_start`` on the rear-lower arc (from -x down through
+    ``window_arc_deg``) are left out. Returns (points, faceVertexCounts, faceVertexIndices)."""
+    phi = np.linspace(math.pi, 2 * math.pi, arc_segments + 1)
+    profile = [(-radius, side_height, None)]
+    profile += [(radius * math.cos(p), radius * math.sin(p), p) for p in phi]
+    profile += [(radius, side_height, None)]
+    ny = max(2, int(math.ceil(length / station_step)) + 1)
+    ys = np.linspace(0.0, length, ny)
+    if window_start not in ys:
+        ys = np.unique(np.append(ys, window_start))
+    m = len(profile)
+    pts = np.array([(x, y, z) for y in ys for (x, z, _) in profile], dtype=np.float64)
+    lo, hi = math.pi, math.pi + math.radians(window_arc_deg)
+    quads = []
+    for j in range(len(ys) - 1):
+        for i in range(m - 1):
+            p0, p1 = profile[i][2], profile[i + 1][2]
+            in_arc = p0 is not None and p1 is not None and lo - 1e-9 <= p0 and p1 <= hi + 1e-9
+            if in_arc and ys[j] >= window_start - 1e-12:
+                continue
+            a, b = j * m + i, (j + 1) * m + i
+            quads.append((a, b, b + 1, a + 1))
+    idx = np.asarray(quads, dtype=np.int32)
+    return pts, np.full(len(idx), 4, dtype=np.int32), idx.ravel()
+
+
+def _mesh(stage, path, pts, counts, idx, generator: dict, material):
+    mesh = UsdGeom.Mesh.Define(stage, path)
+    mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.asarray(pts, dtype=np.float32)))
+    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.asarray(counts, dtype=np.int32)))
+    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(idx, dtype=np.int32)))
+    mesh.CreateSubdivisionSchemeAttr("none")
+    mesh.CreateDoubleSidedAttr(True)
+    prim = mesh.GetPrim()
+    UsdPhysics.CollisionAPI.Apply(prim)
+    UsdPhysics.MeshCollisionAPI.Apply(prim).CreateApproximationAttr("none")
+    prim.SetCustomDataByKey("warpdemGenerator", generator)
+    _bind(prim, material)
+    return mesh
+
+
+def _bind(prim, material: str):
+    """Bind the physics material at path ``material`` (it may live in a referenced layer)."""
+    UsdShade.MaterialBindingAPI.Apply(prim)
+    prim.CreateRelationship("material:binding:physics").SetTargets([Sdf.Path(material)])
+
+
+def _box(stage, path, centre, half, material=None, collide=True):
+    c = UsdGeom.Cube.Define(stage, path)
+    c.CreateSizeAttr(1.0)
+    c.AddTranslateOp().Set(Gf.Vec3d(*map(float, centre)))
+    c.AddScaleOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*(2.0 * float(h) for h in half)))
+    if collide:
+        UsdPhysics.CollisionAPI.Apply(c.GetPrim())
+        _bind(c.GetPrim(), material)
+    return c
+
+
+_MACHINE_DOC = """Simplified side-throwing stalk machine (the paper's throwing test, section 3.7:
+screw auger at 1000 r/min, forward speed 8 km/h, feed 8 kg over 10 s; EDEM model "simplified" from
+SolidWorks).
+The paper gives no dimensions; these follow ../shared/research/rigs.md section 6.2 (Chinese straw
+augers and returners):
+  axes: x = travel (+x at 8 km/h = {speed:.4g} m/s, /World/Machine physics:velocity), y = auger axis
+  (conveys +y), z = up; auger axis {axis_height:g} m above the ground.
+  auger flight (Mesh, generated): OD {od:g} m, pitch {pitch:g} m, single start, {thick:g} m thick,
+  flighted length {length:g} m, on a {shaft:g} m shaft (Cylinder, a solid rod); spins at
+  {rpm:g} r/min about +y (/World/Machine/Auger physics:angularVelocity, deg/s).
+  trough (Mesh, generated, open sheet): U-trough of inner radius {tr:g} m (15 mm radial clearance),
+  straight sides to axis + {tr:g} m, closed end plate at y = 0 (Cube), top cover over
+  y > {mouth:g} m (Cube); the feed mouth is the open top over 0 < y < {mouth:g} m (the full trough
+  width: simplified from 0.20 m); outlet window cut over the last pitch, {arc:g} deg of arc on the
+  rear-lower side, plus the open end at y = {length:g} m.
+  feed: a factory (Cube) over the mouth, {rate:g} kg/s for {feed_time:g} s = {mass:g} kg of the
+  five stalk lengths, random orientations, initial velocity of the machine plus 1.5 m/s down.
+  ground: Plane z = 0 (Soil), visual extent x in [-1, 26] m, y in [-1, {ground_y:g}] m.
+  measuring strips (visual only): 1 m long in x at x = 6, 11, 16 m, each split into 5 cells across
+  the spread (the paper's uniformity Y = 1 - s/mean).
+The engine does not run triangle-mesh walls or timed factories yet: warpdem.usd.load_stage reads
+this file; load_scene reports what is missing. Edit dimensions by regenerating:
+    python -m warpdem.usd.assets throwing-machine assets/throwing_machine.usda --auger-diameter 0.25 ..."""
+
+
+def write_throwing_machine(
+    path: str | os.PathLike,
+    *,
+    auger_diameter: float = 0.25,
+    shaft_diameter: float = 0.06,
+    pitch: float = 0.20,
+    flight_thickness: float = 0.004,
+    auger_length: float = 2.2,
+    trough_radius: float = 0.14,
+    axis_height: float = 0.60,
+    mouth_length: float = 1.5,
+    window_arc_deg: float = 90.0,
+    rpm: float = 1000.0,
+    travel_speed: float = 8.0 / 3.6,
+    feed_rate: float = 0.8,
+    feed_time: float = 10.0,
+    end_time: float = 13.0,
+    materials: str = "./materials.usda",
+    stalks: str = "./stalks.usda",
+) -> Path:
+    """Write the simplified throwing machine (see the layer doc for what each part is)."""
+    mass = feed_rate * feed_time
+    ground_y = auger_length + 6.0
+    doc = _MACHINE_DOC.format(
+        speed=travel_speed,
+        axis_height=axis_height,
+        od=auger_diameter,
+        pitch=pitch,
+        thick=flight_thickness,
+        length=auger_length,
+        shaft=shaft_diameter,
+        rpm=rpm,
+        tr=trough_radius,
+        mouth=mouth_length,
+        arc=window_arc_deg,
+        rate=feed_rate,
+        feed_time=feed_time,
+        mass=mass,
+        ground_y=ground_y,
+    )
+    stage, tmp, path = new_stage(path, doc, 100.0)
+    sp = UsdPhysics.Scene.Define(stage, "/World/PhysicsScene")
+    sp.CreateGravityDirectionAttr(Gf.Vec3f(0, 0, -1))
+    sp.CreateGravityMagnitudeAttr(9.81)
+    prim = sp.GetPrim()
+    apply_api(prim, "WarpDemSceneAPI")
+    author(prim, "warpdem:endTime", float(end_time))
+    author(prim, "warpdem:outputInterval", 0.05)
+    author(prim, "warpdem:pairCombineMode", "none")
+    mats = stage.DefinePrim("/World/Materials", "Scope")
+    mats.GetReferences().AddReference(materials, "/Materials")
+    st = stage.DefinePrim("/World/Stalks", "PointInstancer")
+    st.GetReferences().AddReference(stalks, "/Stalks")
+    steel, soil, stalk = "/World/Materials/Q235", "/World/Materials/Soil", "/World/Materials/CottonStalk"
+    ground = UsdGeom.Plane.Define(stage, "/World/Ground")
+    ground.CreateAxisAttr("Z")
+    ground.CreateWidthAttr(27.0)
+    ground.CreateLengthAttr(ground_y + 1.0)
+    ground.AddTranslateOp().Set(Gf.Vec3d(12.5, 0.5 * (ground_y - 1.0), 0.0))
+    UsdPhysics.CollisionAPI.Apply(ground.GetPrim())
+    _bind(ground.GetPrim(), soil)
+    machine = UsdGeom.Xform.Define(stage, "/World/Machine")
+    mp = machine.GetPrim()
+    rb = UsdPhysics.RigidBodyAPI.Apply(mp)
+    rb.CreateKinematicEnabledAttr(True)
+    rb.CreateVelocityAttr(Gf.Vec3f(float(travel_speed), 0.0, 0.0))
+    apply_api(mp, "WarpDemMotionAPI")
+    # trough (machine frame: the auger axis is the line x = 0, z = axis_height)
+    pts, counts, idx = trough_mesh(
+        trough_radius, trough_radius, auger_length, auger_length - pitch, window_arc_deg
+    )
+    pts[:, 2] += axis_height
+    _mesh(
+        stage,
+        "/World/Machine/Trough",
+        pts,
+        counts,
+        idx,
+        {
+            "function": "warpdem.usd.assets.trough_mesh",
+            "radius": trough_radius,
+            "side_height": trough_radius,
+            "length": auger_length,
+            "window_start": auger_length - pitch,
+            "window_arc_deg": window_arc_deg,
+        },
+        steel,
+    )
+    t = 0.005
+    top = axis_height + trough_radius
+    _box(
+        stage,
+        "/World/Machine/EndPlate",
+        (0.0, -0.5 * t, axis_height),
+        (trough_radius, 0.5 * t, trough_radius),
+        steel,
+    )
+    cover_len = auger_length - mouth_length
+    _box(
+        stage,
+        "/World/Machine/Cover",
+        (0.0, mouth_length + 0.5 * cover_len, top + 0.5 * t),
+        (trough_radius, 0.5 * cover_len, 0.5 * t),
+        steel,
+    )
+    auger = UsdGeom.Xform.Define(stage, "/World/Machine/Auger")
+    auger.AddTranslateOp().Set(Gf.Vec3d(0.0, 0.0, axis_height))
+    ap = auger.GetPrim()
+    rb = UsdPhysics.RigidBodyAPI.Apply(ap)
+    rb.CreateKinematicEnabledAttr(True)
+    rb.CreateAngularVelocityAttr(Gf.Vec3f(0.0, float(rpm * 6.0), 0.0))  # r/min -> deg/s
+    apply_api(ap, "WarpDemMotionAPI")
+    pts, counts, idx = auger_flight_mesh(
+        0.5 * auger_diameter, 0.5 * shaft_diameter, pitch, auger_length, flight_thickness
+    )
+    _mesh(
+        stage,
+        "/World/Machine/Auger/Flight",
+        pts,
+        counts,
+        idx,
+        {
+            "function": "warpdem.usd.assets.auger_flight_mesh",
+            "outer_radius": 0.5 * auger_diameter,
+            "inner_radius": 0.5 * shaft_diameter,
+            "pitch": pitch,
+            "length": auger_length,
+            "thickness": flight_thickness,
+        },
+        steel,
+    )
+    shaft = UsdGeom.Cylinder.Define(stage, "/World/Machine/Auger/Shaft")
+    shaft.CreateAxisAttr("Y")
+    shaft.CreateRadiusAttr(0.5 * shaft_diameter)
+    shaft.CreateHeightAttr(float(auger_length))
+    shaft.AddTranslateOp().Set(Gf.Vec3d(0.0, 0.5 * auger_length, 0.0))
+    UsdPhysics.CollisionAPI.Apply(shaft.GetPrim())
+    _bind(shaft.GetPrim(), steel)
+    feed = _box(
+        stage,
+        "/World/Machine/Feed",
+        (0.0, 0.5 * mouth_length, top + 0.35 - trough_radius + 0.05),
+        (0.1, 0.5 * mouth_length, 0.05),
+        collide=False,
+    )
+    fp = feed.GetPrim()
+    feed.CreatePurposeAttr("guide")
+    apply_api(fp, "WarpDemFactoryAPI")
+    author(fp, "warpdem:factory:mass", float(mass))
+    author(fp, "warpdem:factory:rate", float(feed_rate))
+    author(fp, "warpdem:factory:velocity", Gf.Vec3f(float(travel_speed), 0.0, -1.5))
+    author(fp, "warpdem:factory:seed", 1)
+    fp.CreateRelationship("warpdem:factory:templates").SetTargets(
+        [Sdf.Path(f"/World/Stalks/Prototypes/stalk_{L * 1e3:g}mm") for L in STALK_LENGTHS]
+    )
+    author(fp, "warpdem:factory:weights", Vt.FloatArray([0.2] * 5))
+    _bind(fp, stalk)
+    UsdGeom.Scope.Define(stage, "/World/MeasuringStrips")
+    for k, x in enumerate((6.0, 11.0, 16.0)):
+        c = _box(
+            stage,
+            f"/World/MeasuringStrips/Point{k + 1}",
+            (x, 0.5 * ground_y, 0.001),
+            (0.5, 0.5 * ground_y, 0.001),
+            collide=False,
+        )
+        c.CreatePurposeAttr("guide")
+    return save_stage_atomically(stage, tmp, path)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m warpdem.usd.assets", description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="what", required=True)
+    s = sub.add_parser("stalks")
+    s.add_argument("path")
+    s.add_argument("--diameter", type=float, default=0.010)
+    s.add_argument("--spacing", type=float, default=None)
+    m = sub.add_parser("throwing-machine")
+    m.add_argument("path")
+    import inspect
+
+    for name, par in inspect.signature(write_throwing_machine).parameters.items():
+        if par.kind is par.KEYWORD_ONLY:
+            m.add_argument("--" + name.replace("_", "-"), type=type(par.default), default=par.default)
+    args = ap.parse_args(argv)
+    if args.what == "stalks":
+        print(write_stalks(args.path, diameter=args.diameter, spacing=args.spacing))
+    else:
+        kw = {k: v for k, v in vars(args).items() if k not in ("what", "path")}
+        print(write_throwing_machine(args.path, **kw))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
