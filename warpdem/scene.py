@@ -414,6 +414,8 @@ class Scene:
         self.interactions: dict[tuple[str, str], Interaction] = {}
         self.templates: list[ClumpTemplate] = []
         self.walls: list[Wall] = []
+        self.effects: list[tuple] = []
+        """Enabled contact and body effects: (Effect, validated parameters)."""
         self._bodies: list[tuple] = []
 
     # -- materials -------------------------------------------------------------------------
@@ -531,6 +533,23 @@ class Scene:
         self.material_index(wall.material)
         self.walls.append(wall)
         return k
+
+    # -- effects -----------------------------------------------------------------------------
+    def add_effect(self, effect, conditions: dict | None = None, **params):
+        """Enable an effect (a name from :mod:`warpdem.effects` or an Effect) with its parameters.
+        Contact and body terms go into the engine's kernels; a property law is applied to this
+        scene now, for the test ``conditions`` (e.g. ``{"moisture": 35.0}``)."""
+        from warpdem import effects as registry
+
+        eff = registry.get(effect)
+        values = eff.resolve(params)
+        if eff.kind == "property":
+            eff.apply(self, values, dict(conditions or {}))
+        else:
+            if any(e.name == eff.name for e, _ in self.effects):
+                raise SceneError("Scene.effects", eff.name, "is already enabled")
+            self.effects.append((eff, values))
+        return eff
 
     # -- whole-scene validation --------------------------------------------------------------
     def validate(self) -> None:

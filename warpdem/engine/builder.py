@@ -16,6 +16,7 @@ import warp as wp
 from scipy.spatial.transform import Rotation
 
 from warpdem.clumps import mass_properties
+from warpdem.engine.compose import effect_kernels
 from warpdem.engine.model import Model, State
 from warpdem.engine.walls import WALL_KINDS
 from warpdem.errors import SceneError
@@ -266,6 +267,12 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
         )
 
     skin = st.skin if st.skin is not None else 0.4 * float(sphere_radius.min())
+    enabled = [(e, p, k) for k, (e, p) in enumerate(scene.effects)]
+    reach = max([e.reach(p) for e, p, _ in enabled if e.kind == "contact" and e.reach] + [0.0])
+    kernels = effect_kernels(enabled)
+    effect_vec = [e.vector(p) for e, p, _ in enabled] or [(0.0, 0.0, 0.0, 0.0)]
+    densities = np.array([scene.materials[int(m)].density for m in mat_idx])
+    body_radius = (3.0 * body_mass / (4.0 * math.pi * densities)) ** (1.0 / 3.0)
     capacity = int(st.contact_capacity) if st.contact_capacity is not None else max(8 * ns, 64)
     tabs = _pair_tables(scene)
 
@@ -299,6 +306,11 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
         body_sphere_start=arr(starts, wp.int32),
         body_template=_scene_order(tpl_idx, order),
         body_user=order.astype(np.int64),
+        body_radius=arr(body_radius, wp.float32),
+        effect_params=arr(effect_vec, wp.vec4),
+        contact_reach=float(reach),
+        kernels=kernels,
+        effect_names=[e.name for e, _, _ in enabled],
         body_template_quat=_scene_order(tq, order),
         body_template_com=_scene_order(tcom, order),
         pair_e_eff=arr(tabs["e"], wp.float32),

@@ -151,111 +151,146 @@ def epsd_torque(
     return m, th
 
 
-@wp.kernel
-def pair_forces(
-    # Model:
-    sphere_radius: wp.array(dtype=float),
-    sphere_body: wp.array(dtype=wp.int32),
-    sphere_material: wp.array(dtype=wp.int32),
-    body_mass: wp.array(dtype=float),
-    material_count: int,
-    pair_e_eff: wp.array(dtype=float),
-    pair_g_eff: wp.array(dtype=float),
-    pair_beta: wp.array(dtype=float),
-    pair_mu: wp.array(dtype=float),
-    pair_mu_r: wp.array(dtype=float),
-    pair_eta_r: wp.array(dtype=float),
-    rolling_model: int,
-    clip: int,
-    max_overlap_fraction: float,
-    dt: float,
-    # State in:
-    sphere_pos: wp.array(dtype=wp.vec3),
-    body_pos: wp.array(dtype=wp.vec3),
-    body_vel: wp.array(dtype=wp.vec3),
-    body_omega: wp.array(dtype=wp.vec3),
-    step: wp.array(dtype=wp.int64),
-    # Contacts (read, history updated in place):
-    pair_count: wp.array(dtype=wp.int32),
-    pair_i: wp.array(dtype=wp.int32),
-    pair_j: wp.array(dtype=wp.int32),
-    pair_shear: wp.array(dtype=wp.vec3),
-    pair_roll: wp.array(dtype=wp.vec3),
-    # Out:
-    body_force: wp.array(dtype=wp.vec3),
-    body_torque: wp.array(dtype=wp.vec3),
-    body_roll: wp.array(dtype=float),
-    error: wp.array(dtype=wp.int32),
-    error_step: wp.array(dtype=wp.int64),
-):
-    p = wp.tid()
-    if p >= pair_count[0]:
-        return
-    i = pair_i[p]
-    j = pair_j[p]
-    xi = sphere_pos[i]
-    xj = sphere_pos[j]
-    ri = sphere_radius[i]
-    rj = sphere_radius[j]
-    d = xj - xi
-    dist = wp.length(d)
-    delta = ri + rj - dist
-    if delta <= 0.0 or dist <= 0.0:
-        # a pair within the skin but apart: forget its springs (write only if needed: most stay 0)
-        if wp.length_sq(pair_shear[p]) > 0.0:
-            pair_shear[p] = wp.vec3(0.0)
-        if rolling_model == ROLL_EPSD:
-            pair_roll[p] = wp.vec3(0.0)
-        return
-    n = d / dist
-    bi = sphere_body[i]
-    bj = sphere_body[j]
-    if delta > max_overlap_fraction * wp.min(ri, rj):
-        report_error(error, error_step, step, ERR_OVERLAP, bi)
-    x_c = xi + n * (ri - 0.5 * delta)
-    arm_i = x_c - body_pos[bi]
-    arm_j = x_c - body_pos[bj]
-    wi = body_omega[bi]
-    wj = body_omega[bj]
-    v_rel = (body_vel[bi] + wp.cross(wi, arm_i)) - (body_vel[bj] + wp.cross(wj, arm_j))
-    mi = body_mass[bi]
-    mj = body_mass[bj]
-    m_eff = mi * mj / (mi + mj)
-    r_eff = ri * rj / (ri + rj)
-    k = sphere_material[i] * material_count + sphere_material[j]
-    f, s, f_n = hertz_mindlin(
-        n,
-        delta,
-        v_rel,
-        pair_shear[p],
-        r_eff,
-        m_eff,
-        pair_e_eff[k],
-        pair_g_eff[k],
-        pair_beta[k],
-        pair_mu[k],
-        dt,
-        clip,
-    )
-    pair_shear[p] = s
-    wp.atomic_add(body_force, bi, f)
-    wp.atomic_add(body_force, bj, -f)
-    ti = wp.cross(arm_i, f)
-    tj = wp.cross(arm_j, -f)
-    mu_r = pair_mu_r[k]
-    if rolling_model == ROLL_STANDARD and mu_r > 0.0:
-        fr = mu_r * f_n
-        wp.atomic_add(body_roll, bi, fr * wp.length(arm_i))
-        wp.atomic_add(body_roll, bj, fr * wp.length(arm_j))
-    elif rolling_model == ROLL_EPSD and mu_r > 0.0:
-        la = wp.length(arm_i)
-        lb = wp.length(arm_j)
-        inertia_r = 1.0 / (1.0 / (1.4 * mi * la * la) + 1.0 / (1.4 * mj * lb * lb))
-        m, th = epsd_torque(
-            n, delta, f_n, wi - wj, pair_roll[p], r_eff, pair_e_eff[k], mu_r, pair_eta_r[k], inertia_r, dt
-        )
-        pair_roll[p] = th
-        ti = ti + m
-        tj = tj - m
-    wp.atomic_add(body_torque, bi, ti)
-    wp.atomic_add(body_torque, bj, tj)
+@wp.func
+def no_extra_normal(delta: float, r_eff: float, e_eff: float, v_n: float, prm: wp.array(dtype=wp.vec4)):
+    """The default: no effect adds a normal force."""
+    return 0.0
+
+
+def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
+    """The sphere-pair force kernel with ``extra_normal(delta, r_eff, e_eff, v_n, params) -> F [N]``
+    (positive = repulsive) added along the normal: the composed contact terms of the enabled
+    effects (:mod:`warpdem.effects`). It is evaluated for every listed pair with
+    delta > -reach, so cohesive terms act across a gap; Hertz-Mindlin only where delta > 0."""
+
+    def pair_forces(
+        # Model:
+        sphere_radius: wp.array(dtype=float),
+        sphere_body: wp.array(dtype=wp.int32),
+        sphere_material: wp.array(dtype=wp.int32),
+        body_mass: wp.array(dtype=float),
+        material_count: int,
+        pair_e_eff: wp.array(dtype=float),
+        pair_g_eff: wp.array(dtype=float),
+        pair_beta: wp.array(dtype=float),
+        pair_mu: wp.array(dtype=float),
+        pair_mu_r: wp.array(dtype=float),
+        pair_eta_r: wp.array(dtype=float),
+        rolling_model: int,
+        clip: int,
+        max_overlap_fraction: float,
+        dt: float,
+        reach: float,
+        effect_params: wp.array(dtype=wp.vec4),
+        # State in:
+        sphere_pos: wp.array(dtype=wp.vec3),
+        body_pos: wp.array(dtype=wp.vec3),
+        body_vel: wp.array(dtype=wp.vec3),
+        body_omega: wp.array(dtype=wp.vec3),
+        step: wp.array(dtype=wp.int64),
+        # Contacts (read, history updated in place):
+        pair_count: wp.array(dtype=wp.int32),
+        pair_i: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        pair_shear: wp.array(dtype=wp.vec3),
+        pair_roll: wp.array(dtype=wp.vec3),
+        # Out:
+        body_force: wp.array(dtype=wp.vec3),
+        body_torque: wp.array(dtype=wp.vec3),
+        body_roll: wp.array(dtype=float),
+        error: wp.array(dtype=wp.int32),
+        error_step: wp.array(dtype=wp.int64),
+    ):
+        p = wp.tid()
+        if p >= pair_count[0]:
+            return
+        i = pair_i[p]
+        j = pair_j[p]
+        xi = sphere_pos[i]
+        xj = sphere_pos[j]
+        ri = sphere_radius[i]
+        rj = sphere_radius[j]
+        d = xj - xi
+        dist = wp.length(d)
+        delta = ri + rj - dist
+        if delta <= 0.0 or dist <= 0.0:
+            # a pair within the skin but apart: forget its springs (write only if needed: most stay 0)
+            if wp.length_sq(pair_shear[p]) > 0.0:
+                pair_shear[p] = wp.vec3(0.0)
+            if rolling_model == ROLL_EPSD:
+                pair_roll[p] = wp.vec3(0.0)
+            if delta <= -reach or dist <= 0.0:
+                return
+        n = d / dist
+        bi = sphere_body[i]
+        bj = sphere_body[j]
+        if delta > max_overlap_fraction * wp.min(ri, rj):
+            report_error(error, error_step, step, ERR_OVERLAP, bi)
+        x_c = xi + n * (ri - 0.5 * delta)
+        arm_i = x_c - body_pos[bi]
+        arm_j = x_c - body_pos[bj]
+        wi = body_omega[bi]
+        wj = body_omega[bj]
+        v_rel = (body_vel[bi] + wp.cross(wi, arm_i)) - (body_vel[bj] + wp.cross(wj, arm_j))
+        mi = body_mass[bi]
+        mj = body_mass[bj]
+        m_eff = mi * mj / (mi + mj)
+        r_eff = ri * rj / (ri + rj)
+        k = sphere_material[i] * material_count + sphere_material[j]
+        f = -extra_normal(delta, r_eff, pair_e_eff[k], wp.dot(v_rel, n), effect_params) * n
+        if delta > 0.0:
+            f_hm, s, f_n = hertz_mindlin(
+                n,
+                delta,
+                v_rel,
+                pair_shear[p],
+                r_eff,
+                m_eff,
+                pair_e_eff[k],
+                pair_g_eff[k],
+                pair_beta[k],
+                pair_mu[k],
+                dt,
+                clip,
+            )
+            pair_shear[p] = s
+            f = f + f_hm
+            ti = wp.cross(arm_i, f)
+            tj = wp.cross(arm_j, -f)
+            mu_r = pair_mu_r[k]
+            if rolling_model == ROLL_STANDARD and mu_r > 0.0:
+                fr = mu_r * f_n
+                wp.atomic_add(body_roll, bi, fr * wp.length(arm_i))
+                wp.atomic_add(body_roll, bj, fr * wp.length(arm_j))
+            elif rolling_model == ROLL_EPSD and mu_r > 0.0:
+                la = wp.length(arm_i)
+                lb = wp.length(arm_j)
+                inertia_r = 1.0 / (1.0 / (1.4 * mi * la * la) + 1.0 / (1.4 * mj * lb * lb))
+                m, th = epsd_torque(
+                    n,
+                    delta,
+                    f_n,
+                    wi - wj,
+                    pair_roll[p],
+                    r_eff,
+                    pair_e_eff[k],
+                    mu_r,
+                    pair_eta_r[k],
+                    inertia_r,
+                    dt,
+                )
+                pair_roll[p] = th
+                ti = ti + m
+                tj = tj - m
+            wp.atomic_add(body_torque, bi, ti)
+            wp.atomic_add(body_torque, bj, tj)
+        else:
+            wp.atomic_add(body_torque, bi, wp.cross(arm_i, f))
+            wp.atomic_add(body_torque, bj, wp.cross(arm_j, -f))
+        wp.atomic_add(body_force, bi, f)
+        wp.atomic_add(body_force, bj, -f)
+
+    return wp.kernel(module="unique")(pair_forces) if unique else wp.kernel(pair_forces)
+
+
+pair_forces = make_pair_kernel()

@@ -43,80 +43,97 @@ def is_finite3(v: wp.vec3):
     return wp.isfinite(v[0]) and wp.isfinite(v[1]) and wp.isfinite(v[2])
 
 
-@wp.kernel
-def integrate_bodies(
-    # Model:
-    body_mass: wp.array(dtype=float),
-    body_inertia: wp.array(dtype=wp.vec3),
-    body_inv_inertia: wp.array(dtype=wp.vec3),
-    body_sphere_start: wp.array(dtype=wp.int32),
-    sphere_local: wp.array(dtype=wp.vec3),
-    gravity: wp.vec3,
-    half_skin_sq: float,
-    dt: float,
-    # In:
-    body_force: wp.array(dtype=wp.vec3),
-    body_torque: wp.array(dtype=wp.vec3),
-    body_roll: wp.array(dtype=float),
-    step: wp.array(dtype=wp.int64),
-    sphere_ref: wp.array(dtype=wp.vec3),
-    # State (in and out, each thread owns its body and its spheres):
-    body_pos: wp.array(dtype=wp.vec3),
-    body_quat: wp.array(dtype=wp.quat),
-    body_vel: wp.array(dtype=wp.vec3),
-    body_omega: wp.array(dtype=wp.vec3),
-    body_angmom: wp.array(dtype=wp.vec3),
-    sphere_pos: wp.array(dtype=wp.vec3),
-    # Out:
-    rebuild: wp.array(dtype=wp.int32),
-    error: wp.array(dtype=wp.int32),
-    error_step: wp.array(dtype=wp.int64),
-):
-    b = wp.tid()
-    m = body_mass[b]
-    v = body_vel[b] + (body_force[b] / m + gravity) * dt
-    x = body_pos[b] + v * dt
-    q = body_quat[b]
-    w0 = body_omega[b]
-    inv_i = body_inv_inertia[b]
-    L = body_angmom[b] + body_torque[b] * dt
-    roll = body_roll[b]
-    w0l = wp.length(w0)
-    # isotropic bodies (single spheres): omega = L / I in every frame, the rotation is exact
-    iso = inv_i[0] == inv_i[1] and inv_i[1] == inv_i[2]
-    if roll > 0.0 and w0l > 0.0:
-        u = w0 / w0l
-        mob = inv_i[0]
-        w1 = inv_i[0] * L
-        if not iso:
-            w1 = omega_from_l(q, inv_i, L)
-            ub = wp.quat_rotate_inv(q, u)
-            mob = wp.dot(ub, wp.cw_mul(inv_i, ub))
-        along = wp.dot(w1, u)
-        if along > 0.0:
-            L = L - wp.min(roll * dt, along / mob) * u
-    w_new = inv_i[0] * L
-    q_new = q
-    if iso:
-        q_new = rotate_exp(q, w_new, dt)
-    else:
-        q_half = rotate_exp(q, omega_from_l(q, inv_i, L), 0.5 * dt)
-        q_new = rotate_exp(q, omega_from_l(q_half, inv_i, L), dt)
-        w_new = omega_from_l(q_new, inv_i, L)
-    if not (is_finite3(x) and is_finite3(v) and is_finite3(w_new)):
-        report_error(error, error_step, step, ERR_NAN, b)
-        return
-    body_pos[b] = x
-    body_vel[b] = v
-    body_quat[b] = q_new
-    body_omega[b] = w_new
-    body_angmom[b] = L
-    for s in range(body_sphere_start[b], body_sphere_start[b + 1]):
-        p = x + wp.quat_rotate(q_new, sphere_local[s])
-        sphere_pos[s] = p
-        d = p - sphere_ref[s]
-        if wp.dot(d, d) > half_skin_sq:
-            rebuild[0] = 1
+@wp.func
+def no_extra_body(v: wp.vec3, m: float, r_eq: float, prm: wp.array(dtype=wp.vec4)):
+    """The default: no body force beyond gravity and contacts."""
+    return wp.vec3(0.0)
+
+
+def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
+    """The body integrator with ``extra_body(v, m, r_eq, params) -> F [N]``, the composed body
+    forces of the enabled effects (air drag, ...), evaluated at the start-of-step velocity."""
+
+    def integrate_bodies(
+        # Model:
+        body_mass: wp.array(dtype=float),
+        body_inertia: wp.array(dtype=wp.vec3),
+        body_inv_inertia: wp.array(dtype=wp.vec3),
+        body_sphere_start: wp.array(dtype=wp.int32),
+        sphere_local: wp.array(dtype=wp.vec3),
+        body_radius: wp.array(dtype=float),
+        effect_params: wp.array(dtype=wp.vec4),
+        gravity: wp.vec3,
+        half_skin_sq: float,
+        dt: float,
+        # In:
+        body_force: wp.array(dtype=wp.vec3),
+        body_torque: wp.array(dtype=wp.vec3),
+        body_roll: wp.array(dtype=float),
+        step: wp.array(dtype=wp.int64),
+        sphere_ref: wp.array(dtype=wp.vec3),
+        # State (in and out, each thread owns its body and its spheres):
+        body_pos: wp.array(dtype=wp.vec3),
+        body_quat: wp.array(dtype=wp.quat),
+        body_vel: wp.array(dtype=wp.vec3),
+        body_omega: wp.array(dtype=wp.vec3),
+        body_angmom: wp.array(dtype=wp.vec3),
+        sphere_pos: wp.array(dtype=wp.vec3),
+        # Out:
+        rebuild: wp.array(dtype=wp.int32),
+        error: wp.array(dtype=wp.int32),
+        error_step: wp.array(dtype=wp.int64),
+    ):
+        b = wp.tid()
+        m = body_mass[b]
+        v0 = body_vel[b]
+        v = v0 + ((body_force[b] + extra_body(v0, m, body_radius[b], effect_params)) / m + gravity) * dt
+        x = body_pos[b] + v * dt
+        q = body_quat[b]
+        w0 = body_omega[b]
+        inv_i = body_inv_inertia[b]
+        L = body_angmom[b] + body_torque[b] * dt
+        roll = body_roll[b]
+        w0l = wp.length(w0)
+        # isotropic bodies (single spheres): omega = L / I in every frame, the rotation is exact
+        iso = inv_i[0] == inv_i[1] and inv_i[1] == inv_i[2]
+        if roll > 0.0 and w0l > 0.0:
+            u = w0 / w0l
+            mob = inv_i[0]
+            w1 = inv_i[0] * L
+            if not iso:
+                w1 = omega_from_l(q, inv_i, L)
+                ub = wp.quat_rotate_inv(q, u)
+                mob = wp.dot(ub, wp.cw_mul(inv_i, ub))
+            along = wp.dot(w1, u)
+            if along > 0.0:
+                L = L - wp.min(roll * dt, along / mob) * u
+        w_new = inv_i[0] * L
+        q_new = q
+        if iso:
+            q_new = rotate_exp(q, w_new, dt)
+        else:
+            q_half = rotate_exp(q, omega_from_l(q, inv_i, L), 0.5 * dt)
+            q_new = rotate_exp(q, omega_from_l(q_half, inv_i, L), dt)
+            w_new = omega_from_l(q_new, inv_i, L)
+        if not (is_finite3(x) and is_finite3(v) and is_finite3(w_new)):
+            report_error(error, error_step, step, ERR_NAN, b)
+            return
+        body_pos[b] = x
+        body_vel[b] = v
+        body_quat[b] = q_new
+        body_omega[b] = w_new
+        body_angmom[b] = L
+        for s in range(body_sphere_start[b], body_sphere_start[b + 1]):
+            p = x + wp.quat_rotate(q_new, sphere_local[s])
+            sphere_pos[s] = p
+            d = p - sphere_ref[s]
+            if wp.dot(d, d) > half_skin_sq:
+                rebuild[0] = 1
+
+    return wp.kernel(module="unique")(integrate_bodies) if unique else wp.kernel(integrate_bodies)
+
+
+integrate_bodies = make_integrate_kernel()
 
 
 @wp.kernel

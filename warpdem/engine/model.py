@@ -110,6 +110,16 @@ class Model:
     """Segment start values (translation [m], or angle [rad] in x), float64, shape [K]."""
     seg_r: wp.array = None
     """Segment rates ([m/s] or [rad/s] in x), float64, shape [K]."""
+    body_radius: wp.array = None
+    """Volume-equivalent radius of each body [m], shape [B] (for body-force effects such as drag)."""
+    effect_params: wp.array = None
+    """Parameter vector of each enabled effect, shape [max(E, 1)]."""
+    contact_reach: float = 0.0
+    """Largest gap [m] across which an enabled contact effect acts (0 without effects)."""
+    kernels: tuple = ()
+    """(pair, wall, integrate) kernels, composed with the enabled effects."""
+    effect_names: list = field(default_factory=list)
+    """Names of the enabled contact and body effects, in parameter order."""
     material_names: list = field(default_factory=list)
     """Material names by index."""
     wall_names: list = field(default_factory=list)

@@ -16,16 +16,15 @@ import warp as wp
 
 from warpdem.engine.broadphase import BroadPhase
 from warpdem.engine.builder import build
-from warpdem.engine.contact import ERR_NAN, ERR_OVERLAP, pair_forces
+from warpdem.engine.contact import ERR_NAN, ERR_OVERLAP
 from warpdem.engine.integrate import (
     advance_clock,
     count_pair_contacts,
-    integrate_bodies,
     kinetic_energy,
     place_spheres,
 )
 from warpdem.engine.model import Model, State
-from warpdem.engine.walls import count_wall_contacts, wall_forces, wall_kinematics
+from warpdem.engine.walls import count_wall_contacts, wall_kinematics
 from warpdem.errors import SimulationError
 from warpdem.scene import Scene
 
@@ -88,8 +87,14 @@ class Solver:
             device=d,
             inputs=[state.body_pos, state.body_quat, model.sphere_body, model.sphere_local, state.sphere_pos],
         )
+        # the list keeps pairs within skin + reach (cohesive effects act across a gap); it is
+        # rebuilt when a sphere moved skin/2
         self.broadphase = BroadPhase(
-            state.sphere_pos.numpy(), model.sphere_radius.numpy(), model.skin, model.contact_capacity, d
+            state.sphere_pos.numpy(),
+            model.sphere_radius.numpy(),
+            model.skin + model.contact_reach,
+            model.contact_capacity,
+            d,
         )
         self._launches = [self._record(0), self._record(1)]
         self._move_walls()
@@ -176,8 +181,9 @@ class Solver:
         m, s, d = self.model, self.state, self.model.device
         pl = self.broadphase.lists[which]
         rec = {}
+        pair_kernel, wall_kernel, integrate_kernel = m.kernels
         rec["pairs"] = wp.launch(
-            pair_forces,
+            pair_kernel,
             dim=max(self.broadphase.capacity, 1),
             device=d,
             record_cmd=True,
@@ -197,6 +203,8 @@ class Solver:
                 m.clip_attractive,
                 m.max_overlap_fraction,
                 m.dt,
+                m.contact_reach,
+                m.effect_params,
                 s.sphere_pos,
                 s.body_pos,
                 s.body_vel,
@@ -216,7 +224,7 @@ class Solver:
         )
         if m.wall_count:
             rec["walls"] = wp.launch(
-                wall_forces,
+                wall_kernel,
                 dim=m.sphere_count,
                 device=d,
                 record_cmd=True,
@@ -240,6 +248,8 @@ class Solver:
                     m.clip_attractive,
                     m.max_overlap_fraction,
                     m.dt,
+                    m.contact_reach,
+                    m.effect_params,
                     s.sphere_pos,
                     s.body_pos,
                     s.body_vel,
@@ -285,7 +295,7 @@ class Solver:
                 ],
             )
         rec["integrate"] = wp.launch(
-            integrate_bodies,
+            integrate_kernel,
             dim=m.body_count,
             device=d,
             record_cmd=True,
@@ -295,6 +305,8 @@ class Solver:
                 m.body_inv_inertia,
                 m.body_sphere_start,
                 m.sphere_local,
+                m.body_radius,
+                m.effect_params,
                 wp.vec3(*m.gravity),
                 0.25 * m.skin * m.skin,
                 m.dt,

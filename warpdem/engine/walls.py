@@ -19,6 +19,7 @@ from warpdem.engine.contact import (
     ROLL_STANDARD,
     epsd_torque,
     hertz_mindlin,
+    no_extra_normal,
     report_error,
 )
 
@@ -134,115 +135,133 @@ def wall_closest(kind: int, prm: wp.vec4, p: wp.vec3):
     return box_closest(p, wp.vec3(prm[0], prm[1], prm[2]))
 
 
-@wp.kernel
-def wall_forces(
-    # Model:
-    sphere_radius: wp.array(dtype=float),
-    sphere_body: wp.array(dtype=wp.int32),
-    sphere_material: wp.array(dtype=wp.int32),
-    body_mass: wp.array(dtype=float),
-    wall_count: int,
-    wall_kind: wp.array(dtype=wp.int32),
-    wall_params: wp.array(dtype=wp.vec4),
-    wall_material: wp.array(dtype=wp.int32),
-    material_count: int,
-    pair_e_eff: wp.array(dtype=float),
-    pair_g_eff: wp.array(dtype=float),
-    pair_beta: wp.array(dtype=float),
-    pair_mu: wp.array(dtype=float),
-    pair_mu_r: wp.array(dtype=float),
-    pair_eta_r: wp.array(dtype=float),
-    rolling_model: int,
-    clip: int,
-    max_overlap_fraction: float,
-    dt: float,
-    # State in:
-    sphere_pos: wp.array(dtype=wp.vec3),
-    body_pos: wp.array(dtype=wp.vec3),
-    body_vel: wp.array(dtype=wp.vec3),
-    body_omega: wp.array(dtype=wp.vec3),
-    wall_pos: wp.array(dtype=wp.vec3),
-    wall_quat: wp.array(dtype=wp.quat),
-    wall_vel: wp.array(dtype=wp.vec3),
-    wall_omega: wp.array(dtype=wp.vec3),
-    step: wp.array(dtype=wp.int64),
-    # Contacts (history per sphere and wall, updated in place):
-    wall_shear: wp.array(dtype=wp.vec3),
-    wall_roll: wp.array(dtype=wp.vec3),
-    # Out:
-    body_force: wp.array(dtype=wp.vec3),
-    body_torque: wp.array(dtype=wp.vec3),
-    body_roll: wp.array(dtype=float),
-    wall_force: wp.array(dtype=wp.vec3),
-    wall_torque: wp.array(dtype=wp.vec3),
-    error: wp.array(dtype=wp.int32),
-    error_step: wp.array(dtype=wp.int64),
-):
-    i = wp.tid()
-    x = sphere_pos[i]
-    r = sphere_radius[i]
-    b = sphere_body[i]
-    for w in range(wall_count):
-        h = i * wall_count + w
-        wq = wall_quat[w]
-        wx = wall_pos[w]
-        n_out, dist, c = wall_closest(wall_kind[w], wall_params[w], wp.quat_rotate_inv(wq, x - wx))
-        delta = r - dist
-        if delta <= 0.0:
-            if wp.length_sq(wall_shear[h]) > 0.0:
-                wall_shear[h] = wp.vec3(0.0)
-            if rolling_model == ROLL_EPSD:
-                wall_roll[h] = wp.vec3(0.0)
-            continue
-        if delta > max_overlap_fraction * r:
-            report_error(error, error_step, step, ERR_OVERLAP, b)
-        n = -wp.quat_rotate(wq, n_out)  # from the sphere into the wall
-        x_c = x + n * (r - 0.5 * delta)
-        arm = x_c - body_pos[b]
-        om = body_omega[b]
-        v_wall = wall_vel[w] + wp.cross(wall_omega[w], x_c - wx)
-        v_rel = body_vel[b] + wp.cross(om, arm) - v_wall
-        k = sphere_material[i] * material_count + wall_material[w]
-        f, s, f_n = hertz_mindlin(
-            n,
-            delta,
-            v_rel,
-            wall_shear[h],
-            r,
-            body_mass[b],
-            pair_e_eff[k],
-            pair_g_eff[k],
-            pair_beta[k],
-            pair_mu[k],
-            dt,
-            clip,
-        )
-        wall_shear[h] = s
-        t = wp.cross(arm, f)
-        mu_r = pair_mu_r[k]
-        if rolling_model == ROLL_STANDARD and mu_r > 0.0:
-            wp.atomic_add(body_roll, b, mu_r * f_n * wp.length(arm))
-        elif rolling_model == ROLL_EPSD and mu_r > 0.0:
-            la = wp.length(arm)
-            m, th = epsd_torque(
-                n,
-                delta,
-                f_n,
-                om - wall_omega[w],
-                wall_roll[h],
-                r,
-                pair_e_eff[k],
-                mu_r,
-                pair_eta_r[k],
-                1.4 * body_mass[b] * la * la,
-                dt,
-            )
-            wall_roll[h] = th
-            t = t + m
-        wp.atomic_add(body_force, b, f)
-        wp.atomic_add(body_torque, b, t)
-        wp.atomic_add(wall_force, w, -f)
-        wp.atomic_add(wall_torque, w, wp.cross(x_c - wx, -f))
+def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
+    """The sphere-wall force kernel with the effects' composed normal term (see
+    :func:`warpdem.engine.contact.make_pair_kernel`); wall contacts use R* = R_sphere."""
+
+    def wall_forces(
+        # Model:
+        sphere_radius: wp.array(dtype=float),
+        sphere_body: wp.array(dtype=wp.int32),
+        sphere_material: wp.array(dtype=wp.int32),
+        body_mass: wp.array(dtype=float),
+        wall_count: int,
+        wall_kind: wp.array(dtype=wp.int32),
+        wall_params: wp.array(dtype=wp.vec4),
+        wall_material: wp.array(dtype=wp.int32),
+        material_count: int,
+        pair_e_eff: wp.array(dtype=float),
+        pair_g_eff: wp.array(dtype=float),
+        pair_beta: wp.array(dtype=float),
+        pair_mu: wp.array(dtype=float),
+        pair_mu_r: wp.array(dtype=float),
+        pair_eta_r: wp.array(dtype=float),
+        rolling_model: int,
+        clip: int,
+        max_overlap_fraction: float,
+        dt: float,
+        reach: float,
+        effect_params: wp.array(dtype=wp.vec4),
+        # State in:
+        sphere_pos: wp.array(dtype=wp.vec3),
+        body_pos: wp.array(dtype=wp.vec3),
+        body_vel: wp.array(dtype=wp.vec3),
+        body_omega: wp.array(dtype=wp.vec3),
+        wall_pos: wp.array(dtype=wp.vec3),
+        wall_quat: wp.array(dtype=wp.quat),
+        wall_vel: wp.array(dtype=wp.vec3),
+        wall_omega: wp.array(dtype=wp.vec3),
+        step: wp.array(dtype=wp.int64),
+        # Contacts (history per sphere and wall, updated in place):
+        wall_shear: wp.array(dtype=wp.vec3),
+        wall_roll: wp.array(dtype=wp.vec3),
+        # Out:
+        body_force: wp.array(dtype=wp.vec3),
+        body_torque: wp.array(dtype=wp.vec3),
+        body_roll: wp.array(dtype=float),
+        wall_force: wp.array(dtype=wp.vec3),
+        wall_torque: wp.array(dtype=wp.vec3),
+        error: wp.array(dtype=wp.int32),
+        error_step: wp.array(dtype=wp.int64),
+    ):
+        i = wp.tid()
+        x = sphere_pos[i]
+        r = sphere_radius[i]
+        b = sphere_body[i]
+        for w in range(wall_count):
+            h = i * wall_count + w
+            wq = wall_quat[w]
+            wx = wall_pos[w]
+            n_out, dist, c = wall_closest(wall_kind[w], wall_params[w], wp.quat_rotate_inv(wq, x - wx))
+            delta = r - dist
+            if delta <= 0.0:
+                if wp.length_sq(wall_shear[h]) > 0.0:
+                    wall_shear[h] = wp.vec3(0.0)
+                if rolling_model == ROLL_EPSD:
+                    wall_roll[h] = wp.vec3(0.0)
+                if delta <= -reach:
+                    continue
+            if delta > max_overlap_fraction * r:
+                report_error(error, error_step, step, ERR_OVERLAP, b)
+            n = -wp.quat_rotate(wq, n_out)  # from the sphere into the wall
+            x_c = x + n * (r - 0.5 * delta)
+            arm = x_c - body_pos[b]
+            om = body_omega[b]
+            v_wall = wall_vel[w] + wp.cross(wall_omega[w], x_c - wx)
+            v_rel = body_vel[b] + wp.cross(om, arm) - v_wall
+            k = sphere_material[i] * material_count + wall_material[w]
+            f = -extra_normal(delta, r, pair_e_eff[k], wp.dot(v_rel, n), effect_params) * n
+            t = wp.cross(arm, f)
+            f_n = float(0.0)
+            mu_r = float(0.0)
+            if delta > 0.0:
+                f_hm, s, f_n_el = hertz_mindlin(
+                    n,
+                    delta,
+                    v_rel,
+                    wall_shear[h],
+                    r,
+                    body_mass[b],
+                    pair_e_eff[k],
+                    pair_g_eff[k],
+                    pair_beta[k],
+                    pair_mu[k],
+                    dt,
+                    clip,
+                )
+                wall_shear[h] = s
+                f = f + f_hm
+                t = wp.cross(arm, f)
+                f_n = f_n_el
+                mu_r = pair_mu_r[k]
+            if rolling_model == ROLL_STANDARD and mu_r > 0.0:
+                wp.atomic_add(body_roll, b, mu_r * f_n * wp.length(arm))
+            elif rolling_model == ROLL_EPSD and mu_r > 0.0:
+                la = wp.length(arm)
+                m, th = epsd_torque(
+                    n,
+                    delta,
+                    f_n,
+                    om - wall_omega[w],
+                    wall_roll[h],
+                    r,
+                    pair_e_eff[k],
+                    mu_r,
+                    pair_eta_r[k],
+                    1.4 * body_mass[b] * la * la,
+                    dt,
+                )
+                wall_roll[h] = th
+                t = t + m
+            wp.atomic_add(body_force, b, f)
+            wp.atomic_add(body_torque, b, t)
+            wp.atomic_add(wall_force, w, -f)
+            wp.atomic_add(wall_torque, w, wp.cross(x_c - wx, -f))
+
+    return wp.kernel(module="unique")(wall_forces) if unique else wp.kernel(wall_forces)
+
+
+wall_forces = make_wall_kernel()
 
 
 @wp.kernel

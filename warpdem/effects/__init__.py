@@ -1,0 +1,65 @@
+"""Pluggable physical effects: a registry of named terms the engine composes when enabled.
+
+>>> from warpdem import effects
+>>> effects.names()                      # the catalogue and every registered effect
+>>> scene.add_effect("liquid_bridge", bridge_volume=2e-10, surface_tension=0.072)
+>>> effects.load_file("my_effect.py")    # a user's own Effect objects, registered
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+from warpdem.effects.base import KINDS, Effect, Parameter
+from warpdem.effects.catalogue import CATALOGUE
+from warpdem.errors import InputError, SceneError
+
+__all__ = ["Effect", "Parameter", "KINDS", "register", "get", "names", "catalogue", "load_file"]
+
+_REGISTRY: dict[str, Effect] = {e.name: e for e in CATALOGUE}
+
+
+def register(effect: Effect, replace: bool = False) -> Effect:
+    if not isinstance(effect, Effect):
+        raise SceneError("effects.register", effect, "must be a warpdem.effects.Effect")
+    if effect.name in _REGISTRY and not replace and _REGISTRY[effect.name] is not effect:
+        raise SceneError("Effect.name", effect.name, "is already registered (pass replace=True)")
+    _REGISTRY[effect.name] = effect
+    return effect
+
+
+def get(name: str | Effect) -> Effect:
+    if isinstance(name, Effect):
+        return name
+    if name not in _REGISTRY:
+        raise SceneError("effect", name, f"must be one of {sorted(_REGISTRY)} or registered first")
+    return _REGISTRY[name]
+
+
+def names() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def catalogue() -> list[Effect]:
+    return [_REGISTRY[n] for n in names()]
+
+
+def load_file(path: str | Path) -> list[Effect]:
+    """Import a Python file and register every :class:`Effect` defined at its top level."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such effect file")
+    mod_name = f"warpdem_user_effect_{abs(hash(str(path.resolve())))}"
+    spec = importlib.util.spec_from_file_location(mod_name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[mod_name] = module
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:
+        raise InputError(f"{path}: the effect file failed to import: {type(exc).__name__}: {exc}") from None
+    found = [v for v in vars(module).values() if isinstance(v, Effect)]
+    if not found:
+        raise InputError(f"{path}: defines no warpdem.effects.Effect at its top level")
+    return [register(e, replace=True) for e in found]
