@@ -416,6 +416,9 @@ class Scene:
         self.walls: list[Wall] = []
         self.effects: list[tuple] = []
         """Enabled contact and body effects: (Effect, validated parameters)."""
+        self.material_groups: dict[str, int] = {}
+        """Material name -> group; materials of different groups never interact (batched worlds,
+        :mod:`warpdem.engine.batch`). Empty: one group."""
         self._bodies: list[tuple] = []
 
     # -- materials -------------------------------------------------------------------------
@@ -559,10 +562,13 @@ class Scene:
         if not self._bodies:
             raise SceneError("Scene.bodies", 0, "a scene needs at least one body")
         used = sorted({self.materials[int(m)].name for m in self.body_material})
+        group = self.material_groups
         for a in used:
             if self.materials[self.material_index(a)].rigid:
                 raise SceneError(f"Material[{a}].shear_modulus", math.inf, "particles must not be rigid")
             for b in used:
-                self.interaction(a, b).validate(f"{a}/{b}")
+                if group.get(a) == group.get(b):
+                    self.interaction(a, b).validate(f"{a}/{b}")
             for w in self.walls:
-                self.interaction(a, w.material).validate(f"{a}/{w.material}")
+                if group.get(a) == group.get(w.material):
+                    self.interaction(a, w.material).validate(f"{a}/{w.material}")

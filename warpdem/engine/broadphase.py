@@ -27,6 +27,7 @@ def count_pairs(
     sphere_pos: wp.array(dtype=wp.vec3),
     sphere_radius: wp.array(dtype=float),
     sphere_body: wp.array(dtype=wp.int32),
+    sphere_world: wp.array(dtype=wp.int32),
     r_max: float,
     skin: float,
     counts: wp.array(dtype=wp.int32),
@@ -36,7 +37,7 @@ def count_pairs(
     ri = sphere_radius[i]
     bi = sphere_body[i]
     c = int(0)
-    query = wp.hash_grid_query(grid, xi, ri + r_max + skin)
+    query = wp.hash_grid_query(grid, xi, ri + r_max + skin, sphere_world[i])
     for j in query:
         if j > i and sphere_body[j] != bi:
             if wp.length(sphere_pos[j] - xi) < ri + sphere_radius[j] + skin:
@@ -50,6 +51,7 @@ def fill_pairs(
     sphere_pos: wp.array(dtype=wp.vec3),
     sphere_radius: wp.array(dtype=float),
     sphere_body: wp.array(dtype=wp.int32),
+    sphere_world: wp.array(dtype=wp.int32),
     r_max: float,
     skin: float,
     counts: wp.array(dtype=wp.int32),
@@ -87,7 +89,7 @@ def fill_pairs(
     os = old_start[i]
     oc = old_count[i]
     k = int(0)
-    query = wp.hash_grid_query(grid, xi, ri + r_max + skin)
+    query = wp.hash_grid_query(grid, xi, ri + r_max + skin, sphere_world[i])
     for j in query:
         if j > i and sphere_body[j] != bi:
             if wp.length(sphere_pos[j] - xi) < ri + sphere_radius[j] + skin:
@@ -143,7 +145,7 @@ class BroadPhase:
             dims[np.argmax(dims)] = max(1, math.ceil(dims.max() / 2))
         self.dims = tuple(int(d) for d in dims)
         self.grid = wp.HashGrid(*self.dims, device=device)
-        self.grid.reserve(n)
+        self.grid.reserve(n, with_groups=True)
         self.counts = wp.zeros(n, dtype=wp.int32, device=device)
         self.offsets = wp.zeros(n, dtype=wp.int32, device=device)
         self.lists = [PairList(self.capacity, n, device), PairList(self.capacity, n, device)]
@@ -158,15 +160,24 @@ class BroadPhase:
     def pairs(self) -> PairList:
         return self.lists[self.current]
 
-    def rebuild(self, sphere_pos, sphere_radius, sphere_body) -> None:
+    def rebuild(self, sphere_pos, sphere_radius, sphere_body, sphere_world) -> None:
         """Rebuild the list around the current positions, carrying the history of surviving pairs."""
         n = sphere_pos.shape[0]
-        self.grid.build(sphere_pos, self.cell)
+        self.grid.build(sphere_pos, self.cell, groups=sphere_world)
         wp.launch(
             count_pairs,
             dim=n,
             device=self.device,
-            inputs=[self.grid.id, sphere_pos, sphere_radius, sphere_body, self.r_max, self.skin, self.counts],
+            inputs=[
+                self.grid.id,
+                sphere_pos,
+                sphere_radius,
+                sphere_body,
+                sphere_world,
+                self.r_max,
+                self.skin,
+                self.counts,
+            ],
         )
         wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
         old, new = self.lists[self.current], self.lists[1 - self.current]
@@ -179,6 +190,7 @@ class BroadPhase:
                 sphere_pos,
                 sphere_radius,
                 sphere_body,
+                sphere_world,
                 self.r_max,
                 self.skin,
                 self.counts,

@@ -193,10 +193,23 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
     tq = np.zeros((nb, 4))
     tcom = np.zeros((nb, 3))
     starts = np.zeros(nb + 1, dtype=np.int32)
-    locals_, radii, sbody, smat = [], [], [], []
+    locals_, radii, sbody, smat, sworld = [], [], [], [], []
     # bodies are stored in Morton (Z-curve) order of their initial positions, so that neighbours in
     # space are neighbours in memory; body_user maps the engine's index to the scene's
-    order = morton_order(scene.body_position)
+    # (per world: batched worlds, warpdem.engine.batch, each keep the order they have alone)
+    body_world = np.array(
+        [scene.material_groups.get(scene.materials[int(m)].name, 0) for m in mat_idx], dtype=np.int64
+    )
+    order = (
+        np.concatenate(
+            [
+                np.nonzero(body_world == w)[0][morton_order(scene.body_position[body_world == w])]
+                for w in np.unique(body_world)
+            ]
+        )
+        if nb
+        else np.arange(0)
+    )
     r_orient = Rotation.from_quat(scene.body_orientation[order])
     positions = scene.body_position[order]
     tpl_idx, mat_idx = tpl_idx[order], mat_idx[order]
@@ -215,6 +228,7 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
         radii.append(tpl.radii)
         sbody.append(np.full(tpl.n_spheres, b))
         smat.append(np.full(tpl.n_spheres, mat_idx[b]))
+        sworld.append(np.full(tpl.n_spheres, body_world[order[b]]))
     sphere_local = np.concatenate(locals_)
     sphere_radius = np.concatenate(radii)
     ns = len(sphere_radius)
@@ -299,6 +313,7 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
         sphere_radius=arr(sphere_radius, wp.float32),
         sphere_body=arr(np.concatenate(sbody), wp.int32),
         sphere_material=arr(np.concatenate(smat), wp.int32),
+        sphere_world=arr(np.concatenate(sworld), wp.int32),
         sphere_local=arr(sphere_local, wp.vec3),
         body_mass=arr(body_mass, wp.float32),
         body_inertia=arr(body_inertia, wp.vec3),

@@ -221,6 +221,9 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
                 pair_roll[p] = wp.vec3(0.0)
             if delta <= -reach or dist <= 0.0:
                 return
+        k = sphere_material[i] * material_count + sphere_material[j]
+        if pair_e_eff[k] <= 0.0:  # materials without an interaction (separate batched worlds)
+            return
         n = d / dist
         bi = sphere_body[i]
         bj = sphere_body[j]
@@ -236,7 +239,6 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
         mj = body_mass[bj]
         m_eff = mi * mj / (mi + mj)
         r_eff = ri * rj / (ri + rj)
-        k = sphere_material[i] * material_count + sphere_material[j]
         f = -extra_normal(delta, r_eff, pair_e_eff[k], wp.dot(v_rel, n), effect_params) * n
         if delta > 0.0:
             f_hm, s, f_n = hertz_mindlin(

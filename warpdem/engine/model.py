@@ -53,6 +53,9 @@ class Model:
     """Body (clump) index of each sphere, shape [S]."""
     sphere_material: wp.array = None
     """Material index of each sphere, shape [S]."""
+    sphere_world: wp.array = None
+    """World of each sphere (0 unless worlds are batched), shape [S]; the broad phase pairs spheres
+    of the same world only."""
     sphere_local: wp.array = None
     """Sphere centre in its body's principal frame [m], shape [S]."""
     body_mass: wp.array = None

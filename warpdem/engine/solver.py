@@ -133,7 +133,7 @@ class Solver:
 
     def _rebuild(self):
         m, s, bp = self.model, self.state, self.broadphase
-        bp.rebuild(s.sphere_pos, m.sphere_radius, m.sphere_body)
+        bp.rebuild(s.sphere_pos, m.sphere_radius, m.sphere_body, m.sphere_world)
         wp.copy(self.sphere_ref, s.sphere_pos)
         self.rebuild_flag.zero_()
         over = int(bp.overflow.numpy()[0])
@@ -392,6 +392,10 @@ class Solver:
                 device=d,
                 inputs=[
                     m.sphere_radius,
+                    m.sphere_material,
+                    m.wall_material,
+                    m.material_count,
+                    m.pair_e_eff,
                     m.wall_count,
                     m.wall_kind,
                     m.wall_params,

@@ -190,6 +190,9 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
         b = sphere_body[i]
         for w in range(wall_count):
             h = i * wall_count + w
+            k = sphere_material[i] * material_count + wall_material[w]
+            if pair_e_eff[k] <= 0.0:  # no interaction with this wall (another batched world)
+                continue
             wq = wall_quat[w]
             wx = wall_pos[w]
             n_out, dist, c = wall_closest(wall_kind[w], wall_params[w], wp.quat_rotate_inv(wq, x - wx))
@@ -209,7 +212,6 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
             om = body_omega[b]
             v_wall = wall_vel[w] + wp.cross(wall_omega[w], x_c - wx)
             v_rel = body_vel[b] + wp.cross(om, arm) - v_wall
-            k = sphere_material[i] * material_count + wall_material[w]
             f = -extra_normal(delta, r, pair_e_eff[k], wp.dot(v_rel, n), effect_params) * n
             t = wp.cross(arm, f)
             f_n = float(0.0)
@@ -267,6 +269,10 @@ wall_forces = make_wall_kernel()
 @wp.kernel
 def count_wall_contacts(
     sphere_radius: wp.array(dtype=float),
+    sphere_material: wp.array(dtype=wp.int32),
+    wall_material: wp.array(dtype=wp.int32),
+    material_count: int,
+    pair_e_eff: wp.array(dtype=float),
     wall_count: int,
     wall_kind: wp.array(dtype=wp.int32),
     wall_params: wp.array(dtype=wp.vec4),
@@ -277,6 +283,8 @@ def count_wall_contacts(
 ):
     i = wp.tid()
     for w in range(wall_count):
+        if pair_e_eff[sphere_material[i] * material_count + wall_material[w]] <= 0.0:
+            continue
         p = wp.quat_rotate_inv(wall_quat[w], sphere_pos[i] - wall_pos[w])
         n, dist, c = wall_closest(wall_kind[w], wall_params[w], p)
         if dist < sphere_radius[i]:
