@@ -25,6 +25,7 @@ __all__ = [
     "Plane",
     "CylinderShell",
     "Box",
+    "MeshWall",
     "SolverSettings",
     "Scene",
     "ROLLING_MODELS",
@@ -349,6 +350,66 @@ class Box(Wall):
 
     def size(self):
         return 2 * float(max(self.half_extents))
+
+
+@dataclass
+class MeshWall(Wall):
+    """A triangle-mesh wall (the auger flight, a hopper, an outlet): ``vertices`` (V, 3) [m] in the
+    wall's local frame and ``triangles`` (T, 3) vertex indices. Checked with trimesh when added:
+    degenerate triangles are refused (naming the index); ``closed=True`` also requires a watertight
+    mesh with consistent winding. Spheres touch its faces, edges and vertices (one contact per
+    flat surface, see :mod:`warpdem.engine.walls`)."""
+
+    vertices: object = None
+    triangles: object = None
+    closed: bool = False
+
+    kind = "mesh"
+
+    def validate(self, pre):
+        import trimesh
+
+        self._check_frame(pre)
+        v = np.asarray(self.vertices, dtype=np.float64)
+        t = np.asarray(self.triangles)
+        if v.ndim != 2 or v.shape[1] != 3 or len(v) < 3 or not np.all(np.isfinite(v)):
+            raise SceneError(
+                f"{pre}.vertices",
+                getattr(self.vertices, "shape", self.vertices),
+                "must be (V >= 3, 3) finite numbers [m]",
+            )
+        if t.ndim != 2 or t.shape[1] != 3 or len(t) < 1 or not np.issubdtype(t.dtype, np.integer):
+            raise SceneError(
+                f"{pre}.triangles",
+                getattr(self.triangles, "shape", self.triangles),
+                "must be (T >= 1, 3) integer vertex indices",
+            )
+        if t.min() < 0 or t.max() >= len(v):
+            raise SceneError(f"{pre}.triangles", int(t.max()), f"indices must lie in [0, {len(v) - 1}]")
+        area = 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
+        scale = float(np.ptp(v, axis=0).max()) or 1.0
+        bad = np.nonzero(area <= 1e-12 * scale * scale)[0]
+        if bad.size:
+            raise SceneError(
+                f"{pre}.triangles[{int(bad[0])}]",
+                t[bad[0]].tolist(),
+                f"is degenerate (zero area); {bad.size} such triangle(s)",
+            )
+        if self.closed:
+            mesh = trimesh.Trimesh(v, t, process=False)
+            if not mesh.is_watertight:
+                raise SceneError(
+                    f"{pre}.triangles", f"{len(t)} triangles", "must form a watertight mesh (closed=True)"
+                )
+            if not mesh.is_winding_consistent:
+                raise SceneError(f"{pre}.triangles", f"{len(t)} triangles", "must have a consistent winding")
+        self.vertices, self.triangles = v, t.astype(np.int32)
+
+    def params(self):
+        return (0.0, 0.0, 0.0, 0.0)
+
+    def size(self):
+        return float(np.ptp(np.asarray(self.vertices), axis=0).max())
 
 
 @dataclass

@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from warpdem.clumps import mass_properties
 from warpdem.engine.compose import effect_kernels
 from warpdem.engine.model import Model, State
-from warpdem.engine.walls import WALL_KINDS
+from warpdem.engine.walls import MESH_SLOTS, WALL_KINDS
 from warpdem.errors import SceneError
 from warpdem.materials import (
     damping_ratio,
@@ -165,9 +165,33 @@ WALL_DTYPES = {
 
 
 def upload_walls(model: Model, scene: Scene) -> None:
-    """(Re)create the model's wall arrays from ``scene.walls``."""
+    """(Re)create the model's wall arrays from ``scene.walls`` (triangle meshes as ``wp.Mesh``)."""
     for k, v in wall_arrays(scene).items():
         setattr(model, k, wp.array(v, dtype=WALL_DTYPES[k], device=model.device))
+    meshes, ids, starts, total = [], [], [], 0
+    for w in scene.walls:
+        starts.append(total)
+        if w.kind == "mesh":
+            mesh = wp.Mesh(
+                wp.array(np.asarray(w.vertices, np.float32), dtype=wp.vec3, device=model.device),
+                wp.array(np.asarray(w.triangles, np.int32).ravel(), dtype=wp.int32, device=model.device),
+            )
+            meshes.append(mesh)
+            ids.append(mesh.id)
+            total += MESH_SLOTS
+        else:
+            ids.append(0)
+            total += 1
+    model.wall_meshes = meshes
+    model.wall_mesh = wp.array(np.array(ids or [0], dtype=np.uint64), dtype=wp.uint64, device=model.device)
+    model.wall_slot_start = wp.array(
+        np.array(starts or [0], dtype=np.int32), dtype=wp.int32, device=model.device
+    )
+    if model.wall_slots and total != model.wall_slots:
+        raise SceneError(
+            "wall kind", [w.kind for w in scene.walls], "walls cannot change between mesh and analytic"
+        )
+    model.wall_slots = max(total, 1)
     model.wall_count = len(scene.walls)
     model.wall_names = [w.name or f"{w.kind}{k}" for k, w in enumerate(scene.walls)]
 

@@ -123,6 +123,14 @@ class Model:
     """(pair, wall, integrate) kernels, composed with the enabled effects."""
     effect_names: list = field(default_factory=list)
     """Names of the enabled contact and body effects, in parameter order."""
+    wall_mesh: wp.array = None
+    """wp.Mesh id of each triangle-mesh wall (0 for analytic walls), shape [W]."""
+    wall_slot_start: wp.array = None
+    """First history slot of each wall (1 slot per analytic wall, MESH_SLOTS per mesh), shape [W]."""
+    wall_slots: int = 0
+    """History slots per sphere over all walls."""
+    wall_meshes: list = field(default_factory=list)
+    """The wp.Mesh objects (kept alive with the model)."""
     material_names: list = field(default_factory=list)
     """Material names by index."""
     wall_names: list = field(default_factory=list)

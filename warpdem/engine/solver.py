@@ -69,11 +69,13 @@ class Solver:
         self.model, self.state = model, state
         m, d = model, model.device
         self.sphere_ref = wp.zeros(m.sphere_count, dtype=wp.vec3, device=d)
-        wall_n = max(m.sphere_count * m.wall_count, 1)
+        wall_n = max(m.sphere_count * m.wall_slots, 1)
         self.wall_shear = wp.zeros(wall_n, dtype=wp.vec3, device=d)
-        """Tangential spring of each sphere-wall contact [m], shape [S*W]."""
+        """Tangential spring of each sphere-wall contact slot [m], shape [S * wall_slots]."""
         self.wall_roll = wp.zeros(wall_n, dtype=wp.vec3, device=d)
-        """EPSD rolling spring of each sphere-wall contact [rad], shape [S*W]."""
+        """EPSD rolling spring of each sphere-wall contact slot [rad], shape [S * wall_slots]."""
+        self.wall_slot_normal = wp.zeros(wall_n, dtype=wp.vec3, device=d)
+        """Local normal of the contact a mesh slot holds (0 = free), shape [S * wall_slots]."""
         self.rebuild_flag = wp.ones(1, dtype=wp.int32, device=d)
         self.error = wp.zeros(2, dtype=wp.int32, device=d)
         self.error_step = wp.zeros(1, dtype=wp.int64, device=d)
@@ -237,6 +239,9 @@ class Solver:
                     m.wall_kind,
                     m.wall_params,
                     m.wall_material,
+                    m.wall_mesh,
+                    m.wall_slot_start,
+                    m.wall_slots,
                     m.material_count,
                     m.pair_e_eff,
                     m.pair_g_eff,
@@ -261,6 +266,7 @@ class Solver:
                     s.step,
                     self.wall_shear,
                     self.wall_roll,
+                    self.wall_slot_normal,
                     s.body_force,
                     s.body_torque,
                     s.body_roll,
@@ -399,6 +405,7 @@ class Solver:
                     m.wall_count,
                     m.wall_kind,
                     m.wall_params,
+                    m.wall_mesh,
                     s.sphere_pos,
                     s.wall_pos,
                     s.wall_quat,

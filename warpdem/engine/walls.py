@@ -27,7 +27,7 @@ WALL_PLANE = wp.constant(0)
 WALL_CYLINDER = wp.constant(1)
 WALL_BOX = wp.constant(2)
 
-WALL_KINDS = {"plane": 0, "cylinder": 1, "box": 2}
+WALL_KINDS = {"plane": 0, "cylinder": 1, "box": 2, "mesh": 3}
 
 
 @wp.func
@@ -135,9 +135,172 @@ def wall_closest(kind: int, prm: wp.vec4, p: wp.vec3):
     return box_closest(p, wp.vec3(prm[0], prm[1], prm[2]))
 
 
+WALL_MESH = wp.constant(3)
+MESH_SLOTS = wp.constant(4)
+"""Contacts (and history slots) one sphere may have with one triangle-mesh wall."""
+
+
+@wp.func
+def pick4(j: int, a: wp.vec3, b: wp.vec3, c: wp.vec3, d: wp.vec3):
+    if j == 0:
+        return a
+    if j == 1:
+        return b
+    if j == 2:
+        return c
+    return d
+
+
+@wp.func
+def closest_on_triangle(p: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3):
+    """Closest point of triangle abc to p and its region: 0 face interior, 1 an edge or a vertex
+    (Ericson, Real-Time Collision Detection, 5.1.5)."""
+    ab = b - a
+    ac = c - a
+    ap = p - a
+    d1 = wp.dot(ab, ap)
+    d2 = wp.dot(ac, ap)
+    if d1 <= 0.0 and d2 <= 0.0:
+        return a, 1
+    bp = p - b
+    d3 = wp.dot(ab, bp)
+    d4 = wp.dot(ac, bp)
+    if d3 >= 0.0 and d4 <= d3:
+        return b, 1
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        return a + ab * (d1 / (d1 - d3)), 1
+    cp = p - c
+    d5 = wp.dot(ab, cp)
+    d6 = wp.dot(ac, cp)
+    if d6 >= 0.0 and d5 <= d6:
+        return c, 1
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        return a + ac * (d2 / (d2 - d6)), 1
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6))), 1
+    denom = 1.0 / (va + vb + vc)
+    return a + ab * (vb * denom) + ac * (vc * denom), 0
+
+
 def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
     """The sphere-wall force kernel with the effects' composed normal term (see
-    :func:`warpdem.engine.contact.make_pair_kernel`); wall contacts use R* = R_sphere."""
+    :func:`warpdem.engine.contact.make_pair_kernel`); wall contacts use R* = R_sphere.
+
+    Triangle-mesh walls (``wp.Mesh`` in the wall frame): every triangle within reach gives a
+    candidate; face-interior candidates are kept first, then edge and vertex candidates that do not
+    lie in the plane of a kept face or on a kept point, so a sphere on a flat surface made of several
+    triangles gets exactly one contact, and one in a concave corner one per face. Up to MESH_SLOTS
+    contacts per sphere and mesh, each with its own history slot, matched from step to step by the
+    contact normal."""
+
+    @wp.func
+    def one_contact(
+        i: int,
+        b: int,
+        w: int,
+        h: int,
+        k: int,
+        x: wp.vec3,
+        r: float,
+        n: wp.vec3,
+        dist: float,
+        reach: float,
+        sphere_world_unused: int,
+        body_mass: wp.array(dtype=float),
+        pair_e_eff: wp.array(dtype=float),
+        pair_g_eff: wp.array(dtype=float),
+        pair_beta: wp.array(dtype=float),
+        pair_mu: wp.array(dtype=float),
+        pair_mu_r: wp.array(dtype=float),
+        pair_eta_r: wp.array(dtype=float),
+        rolling_model: int,
+        clip: int,
+        max_overlap_fraction: float,
+        dt: float,
+        effect_params: wp.array(dtype=wp.vec4),
+        body_pos: wp.array(dtype=wp.vec3),
+        body_vel: wp.array(dtype=wp.vec3),
+        body_omega: wp.array(dtype=wp.vec3),
+        wx: wp.vec3,
+        wall_vel: wp.array(dtype=wp.vec3),
+        wall_omega: wp.array(dtype=wp.vec3),
+        step: wp.array(dtype=wp.int64),
+        wall_shear: wp.array(dtype=wp.vec3),
+        wall_roll: wp.array(dtype=wp.vec3),
+        body_force: wp.array(dtype=wp.vec3),
+        body_torque: wp.array(dtype=wp.vec3),
+        body_roll: wp.array(dtype=float),
+        wall_force: wp.array(dtype=wp.vec3),
+        wall_torque: wp.array(dtype=wp.vec3),
+        error: wp.array(dtype=wp.int32),
+        error_step: wp.array(dtype=wp.int64),
+    ):
+        """Force of one sphere-wall contact (n: unit normal from the sphere into the wall, world)."""
+        delta = r - dist
+        if delta <= 0.0:
+            if wp.length_sq(wall_shear[h]) > 0.0:
+                wall_shear[h] = wp.vec3(0.0)
+            if rolling_model == ROLL_EPSD:
+                wall_roll[h] = wp.vec3(0.0)
+            if delta <= -reach:
+                return
+        if delta > max_overlap_fraction * r:
+            report_error(error, error_step, step, ERR_OVERLAP, b)
+        x_c = x + n * (r - 0.5 * delta)
+        arm = x_c - body_pos[b]
+        om = body_omega[b]
+        v_wall = wall_vel[w] + wp.cross(wall_omega[w], x_c - wx)
+        v_rel = body_vel[b] + wp.cross(om, arm) - v_wall
+        f = -extra_normal(delta, r, pair_e_eff[k], wp.dot(v_rel, n), effect_params) * n
+        t = wp.cross(arm, f)
+        f_n = float(0.0)
+        mu_r = float(0.0)
+        if delta > 0.0:
+            f_hm, s, f_n_el = hertz_mindlin(
+                n,
+                delta,
+                v_rel,
+                wall_shear[h],
+                r,
+                body_mass[b],
+                pair_e_eff[k],
+                pair_g_eff[k],
+                pair_beta[k],
+                pair_mu[k],
+                dt,
+                clip,
+            )
+            wall_shear[h] = s
+            f = f + f_hm
+            t = wp.cross(arm, f)
+            f_n = f_n_el
+            mu_r = pair_mu_r[k]
+        if rolling_model == ROLL_STANDARD and mu_r > 0.0:
+            wp.atomic_add(body_roll, b, mu_r * f_n * wp.length(arm))
+        elif rolling_model == ROLL_EPSD and mu_r > 0.0:
+            la = wp.length(arm)
+            m, th = epsd_torque(
+                n,
+                delta,
+                f_n,
+                om - wall_omega[w],
+                wall_roll[h],
+                r,
+                pair_e_eff[k],
+                mu_r,
+                pair_eta_r[k],
+                1.4 * body_mass[b] * la * la,
+                dt,
+            )
+            wall_roll[h] = th
+            t = t + m
+        wp.atomic_add(body_force, b, f)
+        wp.atomic_add(body_torque, b, t)
+        wp.atomic_add(wall_force, w, -f)
+        wp.atomic_add(wall_torque, w, wp.cross(x_c - wx, -f))
 
     def wall_forces(
         # Model:
@@ -149,6 +312,9 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
         wall_kind: wp.array(dtype=wp.int32),
         wall_params: wp.array(dtype=wp.vec4),
         wall_material: wp.array(dtype=wp.int32),
+        wall_mesh: wp.array(dtype=wp.uint64),
+        wall_slot_start: wp.array(dtype=wp.int32),
+        slots_total: int,
         material_count: int,
         pair_e_eff: wp.array(dtype=float),
         pair_g_eff: wp.array(dtype=float),
@@ -172,9 +338,10 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
         wall_vel: wp.array(dtype=wp.vec3),
         wall_omega: wp.array(dtype=wp.vec3),
         step: wp.array(dtype=wp.int64),
-        # Contacts (history per sphere and wall, updated in place):
+        # Contacts (history per sphere and wall slot, updated in place):
         wall_shear: wp.array(dtype=wp.vec3),
         wall_roll: wp.array(dtype=wp.vec3),
+        wall_slot_normal: wp.array(dtype=wp.vec3),
         # Out:
         body_force: wp.array(dtype=wp.vec3),
         body_torque: wp.array(dtype=wp.vec3),
@@ -189,76 +356,180 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
         r = sphere_radius[i]
         b = sphere_body[i]
         for w in range(wall_count):
-            h = i * wall_count + w
+            h0 = i * slots_total + wall_slot_start[w]
             k = sphere_material[i] * material_count + wall_material[w]
             if pair_e_eff[k] <= 0.0:  # no interaction with this wall (another batched world)
                 continue
             wq = wall_quat[w]
             wx = wall_pos[w]
-            n_out, dist, c = wall_closest(wall_kind[w], wall_params[w], wp.quat_rotate_inv(wq, x - wx))
-            delta = r - dist
-            if delta <= 0.0:
-                if wp.length_sq(wall_shear[h]) > 0.0:
-                    wall_shear[h] = wp.vec3(0.0)
-                if rolling_model == ROLL_EPSD:
-                    wall_roll[h] = wp.vec3(0.0)
-                if delta <= -reach:
-                    continue
-            if delta > max_overlap_fraction * r:
-                report_error(error, error_step, step, ERR_OVERLAP, b)
-            n = -wp.quat_rotate(wq, n_out)  # from the sphere into the wall
-            x_c = x + n * (r - 0.5 * delta)
-            arm = x_c - body_pos[b]
-            om = body_omega[b]
-            v_wall = wall_vel[w] + wp.cross(wall_omega[w], x_c - wx)
-            v_rel = body_vel[b] + wp.cross(om, arm) - v_wall
-            f = -extra_normal(delta, r, pair_e_eff[k], wp.dot(v_rel, n), effect_params) * n
-            t = wp.cross(arm, f)
-            f_n = float(0.0)
-            mu_r = float(0.0)
-            if delta > 0.0:
-                f_hm, s, f_n_el = hertz_mindlin(
-                    n,
-                    delta,
-                    v_rel,
-                    wall_shear[h],
+            pl = wp.quat_rotate_inv(wq, x - wx)
+            if wall_kind[w] != WALL_MESH:
+                n_out, dist, c = wall_closest(wall_kind[w], wall_params[w], pl)
+                one_contact(
+                    i,
+                    b,
+                    w,
+                    h0,
+                    k,
+                    x,
                     r,
-                    body_mass[b],
-                    pair_e_eff[k],
-                    pair_g_eff[k],
-                    pair_beta[k],
-                    pair_mu[k],
-                    dt,
+                    -wp.quat_rotate(wq, n_out),
+                    dist,
+                    reach,
+                    0,
+                    body_mass,
+                    pair_e_eff,
+                    pair_g_eff,
+                    pair_beta,
+                    pair_mu,
+                    pair_mu_r,
+                    pair_eta_r,
+                    rolling_model,
                     clip,
-                )
-                wall_shear[h] = s
-                f = f + f_hm
-                t = wp.cross(arm, f)
-                f_n = f_n_el
-                mu_r = pair_mu_r[k]
-            if rolling_model == ROLL_STANDARD and mu_r > 0.0:
-                wp.atomic_add(body_roll, b, mu_r * f_n * wp.length(arm))
-            elif rolling_model == ROLL_EPSD and mu_r > 0.0:
-                la = wp.length(arm)
-                m, th = epsd_torque(
-                    n,
-                    delta,
-                    f_n,
-                    om - wall_omega[w],
-                    wall_roll[h],
-                    r,
-                    pair_e_eff[k],
-                    mu_r,
-                    pair_eta_r[k],
-                    1.4 * body_mass[b] * la * la,
+                    max_overlap_fraction,
                     dt,
+                    effect_params,
+                    body_pos,
+                    body_vel,
+                    body_omega,
+                    wx,
+                    wall_vel,
+                    wall_omega,
+                    step,
+                    wall_shear,
+                    wall_roll,
+                    body_force,
+                    body_torque,
+                    body_roll,
+                    wall_force,
+                    wall_torque,
+                    error,
+                    error_step,
                 )
-                wall_roll[h] = th
-                t = t + m
-            wp.atomic_add(body_force, b, f)
-            wp.atomic_add(body_torque, b, t)
-            wp.atomic_add(wall_force, w, -f)
-            wp.atomic_add(wall_torque, w, wp.cross(x_c - wx, -f))
+                continue
+            # triangle mesh: collect the distinct contacts (local frame), faces first
+            mid = wall_mesh[w]
+            reach_r = r + reach
+            ext = wp.vec3(reach_r)
+            p0 = wp.vec3(0.0)
+            p1 = wp.vec3(0.0)
+            p2 = wp.vec3(0.0)
+            p3 = wp.vec3(0.0)
+            n0 = wp.vec3(0.0)
+            n1 = wp.vec3(0.0)
+            n2 = wp.vec3(0.0)
+            n3 = wp.vec3(0.0)
+            count = int(0)
+            for rnd in range(2):
+                query = wp.mesh_query_aabb(mid, pl - ext, pl + ext)
+                for f in query:
+                    a = wp.mesh_get_point(mid, f * 3 + 0)
+                    bb = wp.mesh_get_point(mid, f * 3 + 1)
+                    cc = wp.mesh_get_point(mid, f * 3 + 2)
+                    cp, region = closest_on_triangle(pl, a, bb, cc)
+                    if region != rnd:
+                        continue
+                    d = pl - cp
+                    dist = wp.length(d)
+                    if dist >= reach_r or dist <= 0.0 or count >= MESH_SLOTS:
+                        continue
+                    nn = d / dist
+                    keep = bool(True)
+                    for j in range(count):
+                        pj = pick4(j, p0, p1, p2, p3)
+                        nj = pick4(j, n0, n1, n2, n3)
+                        if wp.length(cp - pj) < 1e-6 * r:
+                            keep = False  # the same point reached through a neighbouring triangle
+                        if (
+                            rnd == 1
+                            and wp.abs(wp.dot(cp - pj, nj)) < 1e-6 * r + 1e-9
+                            and wp.dot(nn, nj) > 0.0
+                        ):
+                            keep = False  # an edge of a face already in contact (same flat surface)
+                        if (
+                            rnd == 0
+                            and wp.dot(nn, nj) > 0.9999
+                            and wp.abs(wp.dot(cp - pj, nj)) < 1e-6 * r + 1e-9
+                        ):
+                            keep = False  # coplanar faces
+                    if keep:
+                        if count == 0:
+                            p0 = cp
+                            n0 = nn
+                        elif count == 1:
+                            p1 = cp
+                            n1 = nn
+                        elif count == 2:
+                            p2 = cp
+                            n2 = nn
+                        else:
+                            p3 = cp
+                            n3 = nn
+                        count += 1
+            used = int(0)
+            for j in range(count):
+                nl = pick4(j, n0, n1, n2, n3)
+                pj = pick4(j, p0, p1, p2, p3)
+                n_world = -wp.quat_rotate(wq, nl)
+                # history slot: the one that held this contact last step (same normal), else a free one
+                slot = int(-1)
+                for q in range(MESH_SLOTS):
+                    if slot < 0 and (used & (1 << q)) == 0 and wp.dot(wall_slot_normal[h0 + q], nl) > 0.9:
+                        slot = q
+                for q in range(MESH_SLOTS):
+                    if slot < 0 and (used & (1 << q)) == 0 and wp.length_sq(wall_slot_normal[h0 + q]) == 0.0:
+                        slot = q
+                for q in range(MESH_SLOTS):
+                    if slot < 0 and (used & (1 << q)) == 0:
+                        slot = q
+                used = used | (1 << slot)
+                wall_slot_normal[h0 + slot] = nl
+                one_contact(
+                    i,
+                    b,
+                    w,
+                    h0 + slot,
+                    k,
+                    x,
+                    r,
+                    n_world,
+                    wp.length(pl - pj),
+                    reach,
+                    0,
+                    body_mass,
+                    pair_e_eff,
+                    pair_g_eff,
+                    pair_beta,
+                    pair_mu,
+                    pair_mu_r,
+                    pair_eta_r,
+                    rolling_model,
+                    clip,
+                    max_overlap_fraction,
+                    dt,
+                    effect_params,
+                    body_pos,
+                    body_vel,
+                    body_omega,
+                    wx,
+                    wall_vel,
+                    wall_omega,
+                    step,
+                    wall_shear,
+                    wall_roll,
+                    body_force,
+                    body_torque,
+                    body_roll,
+                    wall_force,
+                    wall_torque,
+                    error,
+                    error_step,
+                )
+            for q in range(MESH_SLOTS):
+                if (used & (1 << q)) == 0 and wp.length_sq(wall_slot_normal[h0 + q]) > 0.0:
+                    wall_slot_normal[h0 + q] = wp.vec3(0.0)
+                    wall_shear[h0 + q] = wp.vec3(0.0)
+                    wall_roll[h0 + q] = wp.vec3(0.0)
 
     return wp.kernel(module="unique")(wall_forces) if unique else wp.kernel(wall_forces)
 
@@ -276,6 +547,7 @@ def count_wall_contacts(
     wall_count: int,
     wall_kind: wp.array(dtype=wp.int32),
     wall_params: wp.array(dtype=wp.vec4),
+    wall_mesh: wp.array(dtype=wp.uint64),
     sphere_pos: wp.array(dtype=wp.vec3),
     wall_pos: wp.array(dtype=wp.vec3),
     wall_quat: wp.array(dtype=wp.quat),
@@ -286,6 +558,11 @@ def count_wall_contacts(
         if pair_e_eff[sphere_material[i] * material_count + wall_material[w]] <= 0.0:
             continue
         p = wp.quat_rotate_inv(wall_quat[w], sphere_pos[i] - wall_pos[w])
+        if wall_kind[w] == WALL_MESH:
+            q = wp.mesh_query_point_no_sign(wall_mesh[w], p, sphere_radius[i])
+            if q.result:
+                wp.atomic_add(out, 0, 1)
+            continue
         n, dist, c = wall_closest(wall_kind[w], wall_params[w], p)
         if dist < sphere_radius[i]:
             wp.atomic_add(out, 0, 1)
