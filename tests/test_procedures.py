@@ -1,0 +1,319 @@
+"""Test procedures (warpdem.procedures): fidelity presets, parameters, settling, the cylinder-lifting
+and plate-drawing runs at smoke fidelity (and, marked slow, at quick fidelity against the paper)."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from warpdem.doe import PB12_PAPER_TABLE5
+from warpdem.errors import SceneError
+from warpdem.measure import load_frame, measure_angle_from_spheres
+from warpdem.procedures import (
+    PAPER_FACTORS,
+    PRESETS,
+    SettleWarning,
+    centre_parameters,
+    coded_parameters,
+    get_fidelity,
+    resolve_parameters,
+    run_cylinder_lift,
+    run_plate_draw,
+    run_replicates,
+    stalk_scene,
+)
+from warpdem.procedures.settle import pack_column, settle
+
+RESULT_KEYS = {
+    "procedure",
+    "angle_deg",
+    "sd_deg",
+    "heightmap_angle_deg",
+    "heightmap_sd_deg",
+    "stages",
+    "clump_count",
+    "counts",
+    "fidelity",
+    "seed",
+    "parameters",
+    "overrides",
+    "rig",
+    "environment",
+    "warnings",
+    "wall_seconds",
+    "files",
+}
+
+
+# -- fidelity and parameters ------------------------------------------------------------------- #
+
+
+def test_fidelity_describe_lists_shear_modulus_change():
+    """A preset that softens the stalk says so (and by how much), and records it with the run."""
+    for name in ("smoke", "quick"):
+        fid = PRESETS[name]
+        lines = fid.describe()
+        changed = [ln for ln in lines if "changed: stalk shear modulus" in ln]
+        assert changed and f"{fid.shear_modulus:.3g} Pa" in changed[0] and "6.9e+08" in changed[0]
+        assert any("kept: rig geometry" in ln for ln in lines)
+        d = fid.to_dict()
+        assert d["describe"] == lines and d["shear_modulus"] == fid.shear_modulus
+        assert d["time_step_s"] == pytest.approx(fid.time_step())
+    paper = PRESETS["paper"].describe()
+    assert any("kept: stalk shear modulus 6.9e+08" in ln for ln in paper)
+    assert any("kept: 5 replicates" in ln for ln in paper)
+
+
+def test_time_step_follows_the_shear_modulus():
+    """dt = 0.2 T_R scales as 1/sqrt(G): the paper's 0.69 GPa needs 8.3x more steps than 1e7 Pa."""
+    ratio = PRESETS["quick"].time_step() / PRESETS["paper"].time_step()
+    assert ratio == pytest.approx(math.sqrt(0.69e9 / 1e7), rel=1e-9)
+    assert PRESETS["paper"].time_step() == pytest.approx(4.38e-6, rel=0.01)
+
+
+def test_unknown_fidelity_is_refused():
+    """A fidelity name that is not a preset raises a SceneError naming the field."""
+    with pytest.raises(SceneError) as exc:
+        get_fidelity("fast")
+    assert exc.value.field == "fidelity"
+    with pytest.raises(SceneError, match="replicates"):
+        PRESETS["quick"].with_(replicates=0)
+
+
+def test_parameters_default_to_table2_centre_and_accept_codes():
+    """No overrides give Table 2's centre; the paper's codes x0..x6 are aliases of the names."""
+    assert resolve_parameters(None) == centre_parameters()
+    assert centre_parameters()["density"] == 1170.0
+    p = resolve_parameters({"x2": 0.6, "rolling_friction_stalk_steel": 0.1})
+    assert p["static_friction_stalk_stalk"] == 0.6 and p["rolling_friction_stalk_steel"] == 0.1
+    assert list(PAPER_FACTORS) == [
+        "density",
+        "rolling_friction_stalk_stalk",
+        "static_friction_stalk_stalk",
+        "restitution_stalk_stalk",
+        "rolling_friction_stalk_steel",
+        "static_friction_stalk_steel",
+        "restitution_stalk_steel",
+    ]
+
+
+def test_coded_rows_decode_like_the_paper():
+    """Plackett-Burman run 5 of Table 5 is x0 = 1.06 g/cm^3, x1 = 0.10, x2 = 0.60, x3 = 0.30, ..."""
+    p = coded_parameters(PB12_PAPER_TABLE5[4])
+    assert p == {
+        "density": 1060.0,
+        "rolling_friction_stalk_stalk": 0.10,
+        "static_friction_stalk_stalk": 0.60,
+        "restitution_stalk_stalk": 0.30,
+        "rolling_friction_stalk_steel": 0.10,
+        "static_friction_stalk_steel": 0.60,
+        "restitution_stalk_steel": 0.70,
+    }
+
+
+@pytest.mark.parametrize(
+    "params, field, text",
+    [
+        ({"friction": 0.4}, "params.friction", "is not a parameter"),
+        ({"density": 1.17}, "params.density", "kg/m^3"),
+        ({"restitution_stalk_stalk": 0.0}, "params.restitution_stalk_stalk", "(0, 1]"),
+        ({"static_friction_stalk_steel": -0.1}, "params.static_friction_stalk_steel", "[0, 2]"),
+        ({"rolling_friction_stalk_stalk": "high"}, "params.rolling_friction_stalk_stalk", "a number"),
+        ({"x1": float("nan")}, "params.x1", "a number"),
+        ({"x3": True}, "params.x3", "a number"),
+        ({"x2": 0.4, "static_friction_stalk_stalk": 0.5}, "params.static_friction_stalk_stalk", "twice"),
+    ],
+)
+def test_bad_parameters_raise_scene_error_naming_the_field(params, field, text):
+    """An unknown name or an impossible value is refused with the field, the value and the range."""
+    with pytest.raises(SceneError) as exc:
+        resolve_parameters(params)
+    assert exc.value.field == field
+    assert text in str(exc.value)
+
+
+def test_bad_parameters_are_refused_before_any_simulation(tmp_path):
+    """A run with a bad override fails at once and writes nothing."""
+    with pytest.raises(SceneError, match="params.bogus"):
+        run_cylinder_lift({"bogus": 1.0}, fidelity="smoke", out_dir=tmp_path / "run")
+    with pytest.raises(SceneError, match="params.density"):
+        run_plate_draw({"density": -5}, fidelity="smoke", out_dir=tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+# -- settling ------------------------------------------------------------------------------------ #
+
+
+def _small_pile(count: int = 30, seed: int = 1):
+    from warpdem.engine import Simulation
+    from warpdem.scene import CylinderShell, Plane
+
+    scene, tpl = stalk_scene(shear_modulus=1e6, seed=seed)
+    templates = [scene.templates[k] for k in tpl]
+    kinds, pos, quat, top = pack_column(templates, count, 0.06, 5e-4, seed=seed)
+    scene.add_bodies(np.asarray(tpl)[kinds], pos, "stalk", orientations=quat)
+    scene.add_wall(Plane(material="steel"))
+    scene.add_wall(CylinderShell(material="steel", radius=0.06, height=top + 0.05))
+    return Simulation(scene), top
+
+
+def test_settle_converges_on_a_small_pile():
+    """Stalks dropped into a tube come to rest: KE per clump falls below the threshold before the cap."""
+    sim, top = _small_pile()
+    res = settle(sim, cap=2.0, min_time=math.sqrt(2 * top / 9.81))
+    assert res.converged and res.duration < 2.0
+    assert res.duration >= math.sqrt(2 * top / 9.81) - 0.01  # not "at rest" before they even fell
+    assert res.ke_per_clump < res.threshold
+    assert sim.body_positions()[:, 2].min() > 0
+
+
+def test_settle_warns_when_the_cap_is_reached():
+    """A bed still falling at the cap gives a SettleWarning and converged = False, not an error."""
+    sim, _ = _small_pile()
+    with pytest.warns(SettleWarning, match="not at rest after the cap"):
+        res = settle(sim, cap=0.05)
+    assert not res.converged and res.duration == pytest.approx(0.05, abs=2 * sim.dt)
+    assert res.ke_per_clump > res.threshold
+    with pytest.raises(SceneError, match="settle.cap"):
+        settle(sim, cap=0.0)
+
+
+# -- cylinder lift -------------------------------------------------------------------------------- #
+
+
+@pytest.fixture(scope="module")
+def smoke_lift(tmp_path_factory):
+    out = tmp_path_factory.mktemp("lift") / "run"
+    lines = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run_cylinder_lift(fidelity="smoke", seed=0, out_dir=out, progress=lines.append)
+    return res, out, lines
+
+
+def test_smoke_lift_makes_a_pile_with_a_slope(smoke_lift):
+    """Lifting the cylinder leaves a cone whose silhouette angle lies between 5 and 60 deg."""
+    res, _, _ = smoke_lift
+    assert 5.0 < res.angle_deg < 60.0
+    assert len(res.view_angles_deg) == 3 and all(5 < a < 70 for a in res.view_angles_deg)
+    assert res.pile_height > 0.02
+
+
+def test_smoke_lift_conserves_the_pieces(smoke_lift):
+    """Every piece is accounted for: none lost through the platform, none left in the cylinder."""
+    res, out, _ = smoke_lift
+    c = res.record["counts"]
+    assert c["clumps"] == PRESETS["smoke"].clump_count == res.clump_count
+    assert c["clumps_in_pile"] + c["clumps_carried_by_cylinder"] == c["clumps"]
+    assert c["clumps_below_platform"] == 0 and c["clumps_carried_by_cylinder"] == 0
+    frame = load_frame(out)
+    assert frame.sphere_pos.shape[0] == res.record["environment"]["spheres"]
+    assert frame.sphere_pos[:, 2].min() > 0.0
+
+
+def test_smoke_lift_methods_agree(smoke_lift):
+    """The silhouette and the independent height map see the same slope (within 8 deg for 200 pieces)."""
+    res, _, _ = smoke_lift
+    assert res.heightmap_angle_deg is not None and res.heightmap_angle_deg > 5
+    assert abs(res.angle_deg - res.heightmap_angle_deg) < 8.0
+
+
+def test_smoke_lift_run_folder(smoke_lift):
+    """The run folder holds frames of every stage, a picture and result.json with every field."""
+    res, out, lines = smoke_lift
+    rec = json.loads((out / "result.json").read_text())
+    assert RESULT_KEYS <= set(rec)
+    assert [s["name"] for s in rec["stages"]] == ["fill", "swap", "lift", "final"]
+    assert rec["angle_deg"] == pytest.approx(res.angle_deg)
+    assert rec["fidelity"]["name"] == "smoke" and rec["fidelity"]["describe"] == PRESETS["smoke"].describe()
+    assert rec["parameters"] == centre_parameters() and rec["seed"] == 0
+    assert rec["environment"]["device"] == "cpu" and rec["environment"]["warpdem_version"]
+    lift = rec["stages"][2]["info"]
+    assert 0 < lift["distance_m"] <= 0.25 and lift["clear_of_pieces"]
+    assert rec["stages"][1]["info"]["clumps_above_rim_before_lift"] >= 0
+    assert (out / "angle.png").stat().st_size > 1000 and res.picture == out / "angle.png"
+    frame = load_frame(out)
+    assert frame.frame_count >= 5
+    # the last frame is the measured pile: the CLI's measurement of it gives the recorded angle
+    sel = rec["measure_selection"]
+    again = measure_angle_from_spheres(
+        frame.sphere_pos,
+        frame.sphere_radius,
+        z_max=sel["z_max"],
+        r_max=sel["r_max"],
+        center=tuple(sel["center"]),
+    )
+    assert again.angle_deg == pytest.approx(res.angle_deg, abs=1e-6)
+    assert lines[: len(PRESETS["smoke"].describe())] == PRESETS["smoke"].describe()
+    assert any(line.startswith("angle of repose") for line in lines)
+
+
+# -- plate draw ----------------------------------------------------------------------------------- #
+
+
+def test_smoke_plate_draw_leaves_a_slope(tmp_path):
+    """Drawing the front plate lets part of the fill out and leaves a slope with a positive angle."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run_plate_draw(fidelity="smoke", seed=0, out_dir=tmp_path)
+    assert 5.0 < res.angle_deg < 60.0
+    assert res.heightmap_angle_deg is not None and res.heightmap_angle_deg > 0
+    c = res.record["counts"]
+    assert c["clumps_in_box"] + c["clumps_out_of_box"] == c["clumps"] == PRESETS["smoke"].plate_clump_count
+    assert c["clumps_below_platform"] == 0 and c["clumps_out_of_box"] > 0
+    rec = json.loads((tmp_path / "result.json").read_text())
+    assert RESULT_KEYS <= set(rec)
+    assert [s["name"] for s in rec["stages"]] == ["fill", "trim", "draw", "final"]
+    assert (tmp_path / "angle.png").exists() and (tmp_path / "frames.npz").exists()
+
+
+def test_replicates_are_aggregated(tmp_path):
+    """Replicates run with consecutive seeds; the summary is their mean and sample sd."""
+
+    class Fake:
+        def __init__(self, angle):
+            self.angle_deg = angle
+
+        def to_dict(self):
+            return {"angle_deg": self.angle_deg}
+
+    seen = []
+
+    def proc(fidelity, seed, out_dir):
+        seen.append((fidelity.name, seed, out_dir.name))
+        return Fake(20.0 + seed)
+
+    s = run_replicates(proc, fidelity="paper", seed=10, out_dir=tmp_path)
+    assert seen == [("paper", 10 + k, f"rep{k}") for k in range(5)]
+    assert s.angle_deg == pytest.approx(32.0) and s.sd_deg == pytest.approx(
+        np.std([30, 31, 32, 33, 34], ddof=1)
+    )
+    assert json.loads((tmp_path / "summary.json").read_text())["seeds"] == [10, 11, 12, 13, 14]
+
+
+# -- quick fidelity against the paper (slow) ----------------------------------------------------- #
+
+
+@pytest.mark.slow
+def test_quick_lift_at_the_centre_is_near_the_paper(tmp_path):
+    """At Table 2's centre the quick pile stands at 25-50 deg, around the paper's 32-42 deg at the
+    nearby Box-Behnken centre (x1 0.07, x2 0.40, x5 0.40), and both methods agree within 6 deg."""
+    res = run_cylinder_lift(fidelity="quick", seed=0, out_dir=tmp_path)
+    assert 25.0 < res.angle_deg < 50.0
+    assert abs(res.angle_deg - res.heightmap_angle_deg) < 6.0
+    assert res.record["counts"]["clumps_below_platform"] == 0
+
+
+@pytest.mark.slow
+def test_quick_lift_ranks_plackett_burman_runs_5_and_9_like_the_paper(tmp_path):
+    """PB run 5 (high friction, 49.44 deg in EDEM) stands much steeper than run 9 (all low, 26.63 deg)."""
+    steep = run_cylinder_lift(
+        coded_parameters(PB12_PAPER_TABLE5[4]), fidelity="quick", out_dir=tmp_path / "5"
+    )
+    flat = run_cylinder_lift(coded_parameters(PB12_PAPER_TABLE5[8]), fidelity="quick", out_dir=tmp_path / "9")
+    assert steep.angle_deg > flat.angle_deg + 8.0
+    assert 15.0 < flat.angle_deg < 40.0 and 35.0 < steep.angle_deg < 65.0

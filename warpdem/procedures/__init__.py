@@ -1,0 +1,53 @@
+"""Test procedures of the cotton-stalk paper, run end to end and measured: the cylinder-lifting and
+the plate-drawing angle-of-repose tests, with their fidelity presets and the paper's materials.
+
+- :func:`run_cylinder_lift`, :func:`run_plate_draw`: one run (one replicate) each, writing a run
+  folder (``frames.npz``, ``angle.png``, ``result.json``);
+- :func:`run_replicates`: the fidelity's replicates of either, with different seeds;
+- :data:`PRESETS`, :class:`Fidelity`, :func:`get_fidelity`: ``smoke``, ``quick`` (default), ``paper``;
+- :func:`warpdem.procedures.settle.settle`: run until the kinetic energy per clump is below a
+  threshold, with a time cap (not re-exported here: the name would hide the module);
+- :func:`stalk_scene`, :func:`resolve_parameters`, :data:`PAPER_FACTORS`: materials and parameters.
+"""
+
+from warpdem.procedures.cylinder_lift import CylinderRig, LiftResult, run_cylinder_lift
+from warpdem.procedures.fidelity import (
+    PRESETS,
+    Fidelity,
+    ReplicateSummary,
+    get_fidelity,
+    run_replicates,
+)
+from warpdem.procedures.plate_draw import PlateDrawResult, PlateRig, run_plate_draw
+from warpdem.procedures.settle import SettleResult, SettleWarning, rest_energy_scale
+from warpdem.procedures.stalks import (
+    PAPER_FACTORS,
+    centre_parameters,
+    coded_parameters,
+    resolve_parameters,
+    stalk_scene,
+    stalk_templates,
+)
+
+__all__ = [
+    "run_cylinder_lift",
+    "CylinderRig",
+    "LiftResult",
+    "run_plate_draw",
+    "PlateRig",
+    "PlateDrawResult",
+    "run_replicates",
+    "ReplicateSummary",
+    "PRESETS",
+    "Fidelity",
+    "get_fidelity",
+    "SettleResult",
+    "SettleWarning",
+    "rest_energy_scale",
+    "PAPER_FACTORS",
+    "centre_parameters",
+    "coded_parameters",
+    "resolve_parameters",
+    "stalk_scene",
+    "stalk_templates",
+]

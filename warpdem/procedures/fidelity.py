@@ -1,0 +1,261 @@
+"""Fidelity presets of the test procedures: ``smoke`` (seconds: tests), ``quick`` (the default:
+minutes per test on a laptop) and ``paper`` (the paper's piece count, modulus and replicates).
+
+A preset may lower the stalk's shear modulus (standard DEM practice: the Rayleigh time step grows as
+1/sqrt(G), so a 69x softer stalk runs 8.3x fewer steps), the number of pieces and the number of
+replicates. It never changes the geometry of the rigs, the piece templates, the lift speed or the
+contact model. :meth:`Fidelity.describe` lists what differs from the paper; every run prints it
+(through its ``progress`` callback) and records it in its ``result.json``.
+
+Numbers (time step 0.2 T_R of a 10 mm sphere at 1170 kg/m^3, nu = 0.35; wall times of one run
+measured on this 2-core laptop, CPU, while other jobs shared it):
+
+=======  ========  ======================  =======  ====  ======================================
+preset   stalk G   pieces (cyl. / plate)   dt       reps  one run (cylinder / plate)
+=======  ========  ======================  =======  ====  ======================================
+smoke    1e6 Pa    200 / 500               115 us   1     10 s / 16 s
+quick    1e7 Pa    500 / 500               36.4 us  1     65-140 s / 60 s
+paper    0.69 GPa  500 / 500               4.38 us  5     10 min per replicate (cylinder)
+=======  ========  ======================  =======  ====  ======================================
+
+At ``paper`` the settled fill (270 mm of pieces in the fill tube) still crept at about 1.6 mm/s
+at the 3 s fill cap (kinetic energy per clump 1.5 x the threshold: a SettleWarning, recorded).
+``smoke`` keeps the plate's 500 pieces: with fewer, the 40 mm bed of rods lying flat stands almost
+vertical when the plate goes, and there is no slope to measure.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from warpdem.errors import SceneError
+from warpdem.materials import rayleigh_time_step
+from warpdem.procedures.settle import require_positive, write_json
+from warpdem.procedures.stalks import STALK_DIAMETER, STALK_POISSON, STALK_SHEAR_MODULUS
+
+__all__ = [
+    "Fidelity",
+    "PRESETS",
+    "PAPER_CLUMPS",
+    "PAPER_REPLICATES",
+    "ReplicateSummary",
+    "get_fidelity",
+    "run_replicates",
+]
+
+PAPER_CLUMPS = 500
+"""Pieces per test in the paper (section 2.2)."""
+PAPER_REPLICATES = 5
+"""Repeats per test in the paper."""
+_DENSITY_CENTRE = 1170.0
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    """How much of the paper's test a run reproduces, and the run's stopping rules."""
+
+    name: str
+    """Preset name (``smoke``, ``quick``, ``paper``) or a user's own."""
+    shear_modulus: float
+    """Shear modulus of the stalk [Pa] (paper: 0.69e9); sets the time step."""
+    clump_count: int
+    """Pieces in a cylinder-lifting test (paper: 500)."""
+    plate_clump_count: int
+    """Pieces in a plate-drawing test (paper: not given; ``rigs.md`` 6.1 proposes 500)."""
+    replicates: int
+    """Repeats with different seeds (paper: 5)."""
+    settle_ke_ratio: float = 1e-5
+    """Rest criterion: kinetic energy per clump below this fraction of ``m g d`` (m the mean clump
+    mass, d the sphere diameter) at ``settle_checks`` checks in a row. 1e-5 is a mean speed of about
+    sqrt(2e-5 g d) = 1.4 mm/s: above the jitter of a resting pile under the standard rolling
+    friction (about 1e-7 m g d at G = 1e6 Pa), far below any flow."""
+    settle_checks: int = 5
+    """Consecutive checks the rest criterion must hold (5 x ``check_interval`` = 0.05 s)."""
+    fill_cap: float = 3.0
+    """Longest settling of the fill before the steel moves [s] (a SettleWarning when reached)."""
+    swap_cap: float = 1.0
+    """Longest settling after the fill tube (or the raised box walls) is cut to the rig's height
+    [s]; pieces above the rim roll off meanwhile."""
+    final_cap: float = 3.0
+    """Longest settling of the pile after the steel stopped [s]."""
+    check_interval: float = 0.01
+    """Simulated time between two rest checks (kinetic-energy reads) [s]."""
+    frame_interval: float = 0.5
+    """Simulated time between two frames while the steel moves [s]."""
+    pixel_size: float = 5e-4
+    """Pixel size of the rendered silhouettes [m/px]."""
+    rayleigh_fraction: float = 0.2
+    """Time step as a fraction of the Rayleigh time (EDEM's default 20 %)."""
+
+    def __post_init__(self):
+        pre = "Fidelity"
+        require_positive(
+            self,
+            ("shear_modulus", "settle_ke_ratio", "fill_cap", "swap_cap", "final_cap")
+            + ("check_interval", "frame_interval", "pixel_size"),
+            "must be a finite number > 0",
+        )
+        for k in ("clump_count", "plate_clump_count", "replicates", "settle_checks"):
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise SceneError(f"{pre}.{k}", v, "must be an integer >= 1")
+        if not 0 < self.rayleigh_fraction <= 1:
+            raise SceneError(f"{pre}.rayleigh_fraction", self.rayleigh_fraction, "must lie in (0, 1]")
+
+    def time_step(self, density: float = _DENSITY_CENTRE) -> float:
+        """The time step of this preset [s] for stalk spheres of ``density`` [kg/m^3]."""
+        t_r = rayleigh_time_step(0.5 * STALK_DIAMETER, density, self.shear_modulus, STALK_POISSON)
+        return self.rayleigh_fraction * t_r
+
+    def describe(self) -> list[str]:
+        """What this preset changes against the paper, one line each, then what it keeps."""
+        lines = [f"fidelity {self.name!r}:"]
+        dt = self.time_step()
+        dt_paper = replace(self, shear_modulus=STALK_SHEAR_MODULUS).time_step()
+        if self.shear_modulus != STALK_SHEAR_MODULUS:
+            ratio = STALK_SHEAR_MODULUS / self.shear_modulus
+            softer = f"{ratio:.3g}x softer" if ratio > 1 else f"{1 / ratio:.3g}x stiffer"
+            lines.append(
+                f"  changed: stalk shear modulus {self.shear_modulus:.3g} Pa instead of the paper's "
+                f"{STALK_SHEAR_MODULUS:.3g} Pa ({softer}); time step {dt * 1e6:.3g} us instead of "
+                f"{dt_paper * 1e6:.3g} us ({self.rayleigh_fraction:.0%} of the Rayleigh time)"
+            )
+        else:
+            lines.append(
+                f"  kept: stalk shear modulus {STALK_SHEAR_MODULUS:.3g} Pa (time step {dt * 1e6:.3g} us)"
+            )
+        if self.clump_count != PAPER_CLUMPS:
+            lines.append(f"  changed: {self.clump_count} pieces per cylinder-lifting test instead of 500")
+        else:
+            lines.append("  kept: 500 pieces per cylinder-lifting test")
+        # the paper gives no count for the plate-drawing box: rigs.md 6.1 proposes the same 500
+        if self.plate_clump_count != PAPER_CLUMPS:
+            lines.append(
+                f"  changed: {self.plate_clump_count} pieces per plate-drawing test instead of 500 "
+                "(rigs.md 6.1; the paper gives none)"
+            )
+        else:
+            lines.append("  kept: 500 pieces per plate-drawing test (rigs.md 6.1; the paper gives none)")
+        if self.replicates != PAPER_REPLICATES:
+            lines.append(
+                f"  changed: {self.replicates} replicate(s) instead of the paper's {PAPER_REPLICATES}"
+            )
+        else:
+            lines.append(f"  kept: {PAPER_REPLICATES} replicates")
+        lines.append(
+            "  kept: rig geometry (cylinder ID 120 x 240 mm, 3 mm wall; plate box 250 x 150 x 250 mm), "
+            "piece templates (10 mm spheres, 30-50 mm, 20 % each), lift/draw speed 50 mm/s, "
+            "Hertz-Mindlin (no slip) with standard rolling friction, steel G 79.4 GPa"
+        )
+        lines.append(
+            f"  stopping rules: at rest when KE per clump < {self.settle_ke_ratio:g} m g d at "
+            f"{self.settle_checks} checks in a row, every {self.check_interval:g} s; "
+            f"caps fill {self.fill_cap:g} s, swap {self.swap_cap:g} s, final {self.final_cap:g} s"
+        )
+        return lines
+
+    def to_dict(self) -> dict:
+        """JSON-ready fields, the derived time step and :meth:`describe`'s lines."""
+        out = asdict(self)
+        out["time_step_s"] = self.time_step()
+        out["describe"] = self.describe()
+        return out
+
+    def with_(self, **changes) -> Fidelity:
+        """A copy with some fields changed (give it a new ``name`` if it is no longer the preset)."""
+        return replace(self, **changes)
+
+
+PRESETS: dict[str, Fidelity] = {
+    "smoke": Fidelity(
+        "smoke",
+        shear_modulus=1e6,
+        clump_count=200,
+        plate_clump_count=500,
+        replicates=1,
+        fill_cap=1.5,
+        swap_cap=0.5,
+        final_cap=1.0,
+    ),
+    "quick": Fidelity("quick", shear_modulus=1e7, clump_count=500, plate_clump_count=500, replicates=1),
+    "paper": Fidelity(
+        "paper",
+        shear_modulus=STALK_SHEAR_MODULUS,
+        clump_count=PAPER_CLUMPS,
+        plate_clump_count=PAPER_CLUMPS,
+        replicates=PAPER_REPLICATES,
+    ),
+}
+"""The three presets by name."""
+
+
+def get_fidelity(fidelity: str | Fidelity) -> Fidelity:
+    """A preset by name, or a :class:`Fidelity` as is; SceneError for an unknown name."""
+    if isinstance(fidelity, Fidelity):
+        return fidelity
+    if isinstance(fidelity, str) and fidelity in PRESETS:
+        return PRESETS[fidelity]
+    raise SceneError("fidelity", fidelity, f"must be one of {list(PRESETS)} or a Fidelity")
+
+
+@dataclass
+class ReplicateSummary:
+    """The replicates of one test: their angles, mean and sample spread."""
+
+    angle_deg: float
+    """Mean silhouette angle over the replicates [deg]."""
+    sd_deg: float
+    """Sample standard deviation over the replicates [deg] (0 for one replicate)."""
+    angles_deg: list[float]
+    """Silhouette angle of each replicate [deg]."""
+    seeds: list[int]
+    """Seed of each replicate."""
+    results: list = field(default_factory=list, repr=False)
+    """The procedure's result object of each replicate."""
+
+    def to_dict(self) -> dict:
+        return {
+            "angle_deg": self.angle_deg,
+            "sd_deg": self.sd_deg,
+            "sd_of": "replicates" if len(self.angles_deg) > 1 else "none",
+            "angles_deg": self.angles_deg,
+            "seeds": self.seeds,
+            "replicates": [r.to_dict() for r in self.results],
+        }
+
+
+def run_replicates(
+    procedure: Callable,
+    *,
+    fidelity: str | Fidelity = "quick",
+    seed: int = 0,
+    out_dir: str | Path | None = None,
+    replicates: int | None = None,
+    **kwargs,
+) -> ReplicateSummary:
+    """Run ``procedure`` (e.g. :func:`~warpdem.procedures.run_cylinder_lift`) once per replicate of
+    the fidelity (or ``replicates`` times), seeds ``seed, seed + 1, ...``, each in ``out_dir/repK``;
+    writes ``out_dir/summary.json``. A sequential loop: the study layer runs replicates in parallel."""
+    fid = get_fidelity(fidelity)
+    n = fid.replicates if replicates is None else int(replicates)
+    if n < 1:
+        raise SceneError("replicates", replicates, "must be >= 1")
+    results = []
+    for k in range(n):
+        rep_dir = None if out_dir is None else Path(out_dir) / f"rep{k}"
+        results.append(procedure(fidelity=fid, seed=seed + k, out_dir=rep_dir, **kwargs))
+    angles = [float(r.angle_deg) for r in results]
+    summary = ReplicateSummary(
+        angle_deg=float(np.mean(angles)),
+        sd_deg=float(np.std(angles, ddof=1)) if n > 1 else 0.0,
+        angles_deg=angles,
+        seeds=[seed + k for k in range(n)],
+        results=results,
+    )
+    if out_dir is not None:
+        write_json(Path(out_dir) / "summary.json", summary.to_dict())
+    return summary
