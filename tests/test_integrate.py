@@ -83,7 +83,7 @@ def test_clump_bouncing_flat_rebounds_below_e():
     assert np.linalg.norm(sim.body_angular_velocities()[0]) < 1e-2
 
 
-@pytest.mark.parametrize("model", ["standard", "epsd"])
+@pytest.mark.parametrize("model", ["standard", "epsd", "cdt"])
 def test_rolling_friction_decelerates_a_rolling_sphere_at_5_7_mu_r_g(model):
     """Fully mobilised rolling resistance mu_r F_n R on a rolling sphere gives dv/dt = -(5/7) mu_r g,
     and the sphere comes to rest without spinning backwards."""

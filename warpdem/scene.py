@@ -31,8 +31,9 @@ __all__ = [
     "ROLLING_MODELS",
 ]
 
-ROLLING_MODELS = ("standard", "epsd", "none")
-"""Rolling-friction laws: EDEM "standard" (constant directional torque), EDEM "type C" (EPSD), none."""
+ROLLING_MODELS = ("standard", "epsd", "cdt", "none")
+"""Rolling-friction laws: EDEM "standard" (constant directional torque, the default), EDEM "type C"
+(EPSD), LIGGGHTS "cdt" (relative omega, R*, for cross-checks with LIGGGHTS), none."""
 
 
 def _finite(name: str, value, allowed: str = "a finite number") -> float:
@@ -419,7 +420,7 @@ class SolverSettings:
     dt [s]: None = ``rayleigh_fraction`` * T_R (EDEM's default 20 %); a dt above T_R is rejected
     unless ``allow_unsafe_dt``. end_time [s]. skin [m]: Verlet skin of the contact list (None = 0.2 x
     the smallest sphere diameter); the list is rebuilt when a sphere moved more than skin/2.
-    rolling_model: "standard" | "epsd" | "none". clip_attractive: clip the damped normal force at 0
+    rolling_model: "standard" | "epsd" | "cdt" | "none". clip_attractive: clip the damped normal force at 0
     (raises the effective restitution; off by default, as in EDEM). max_overlap_fraction: overlap /
     radius above which the run stops. contact_capacity: sphere-pair slots (None = 8 per sphere).
     diagnostics_interval: steps between host reads of kinetic energy and contact count.

@@ -27,7 +27,7 @@ from warpdem.materials import (
     hertz_contact_time,
     rayleigh_time_step,
 )
-from warpdem.scene import ROLLING_MODELS, Scene
+from warpdem.scene import Scene
 
 __all__ = ["build", "upload_walls", "TimeStepWarning"]
 
@@ -327,7 +327,7 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
         material_count=len(scene.materials),
         dt=dt,
         gravity=scene.gravity,
-        rolling_model=ROLLING_MODELS.index(st.rolling_model) + 1 if st.rolling_model != "none" else 0,
+        rolling_model={"none": 0, "standard": 1, "epsd": 2, "cdt": 3}[st.rolling_model],
         clip_attractive=int(st.clip_attractive),
         max_overlap_fraction=float(st.max_overlap_fraction),
         skin=float(skin),

@@ -32,6 +32,10 @@ Rolling resistance (``physics.md`` §Rolling friction):
   the contact point, 1/I_r = sum 1/(1.4 m R_arm^2) (Ai's choice for spheres, applied to the clump's
   mass and lever arm).
 
+* "cdt" (LIGGGHTS ``rolling_friction cdt``, offered for cross-checks with LIGGGHTS, not as a silent
+  substitute): tau_i = -mu_r F_n,el R* w_r/|w_r| with w_r the relative angular velocity
+  omega_i - omega_j without its normal (torsion) part, tau_j = -tau_i (wall: omega_j = the wall's).
+
 Rolling torques are not added to wall torques (EDEM's default since v2018: they would make the
 geometry torque mesh-size dependent).
 """
@@ -43,6 +47,7 @@ import warp as wp
 ROLL_NONE = wp.constant(0)
 ROLL_STANDARD = wp.constant(1)
 ROLL_EPSD = wp.constant(2)
+ROLL_CDT = wp.constant(3)
 
 ERR_NAN = wp.constant(1)
 ERR_OVERLAP = wp.constant(2)
@@ -149,6 +154,16 @@ def epsd_torque(
     else:
         m = m - eta_r * 2.0 * wp.sqrt(inertia_r * k_r) * w_t
     return m, th
+
+
+@wp.func
+def cdt_torque(n: wp.vec3, f_n: float, w_rel: wp.vec3, r_eff: float, mu_r: float):
+    """LIGGGHTS' constant directional torque on body i [N m] (see the module docstring)."""
+    w_r = w_rel - wp.dot(w_rel, n) * n
+    wl = wp.length(w_r)
+    if wl <= 0.0:
+        return wp.vec3(0.0)
+    return -mu_r * f_n * r_eff * w_r / wl
 
 
 @wp.func
@@ -264,6 +279,10 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
                 fr = mu_r * f_n
                 wp.atomic_add(body_roll, bi, fr * wp.length(arm_i))
                 wp.atomic_add(body_roll, bj, fr * wp.length(arm_j))
+            elif rolling_model == ROLL_CDT and mu_r > 0.0:
+                m = cdt_torque(n, f_n, wi - wj, r_eff, mu_r)
+                ti = ti + m
+                tj = tj - m
             elif rolling_model == ROLL_EPSD and mu_r > 0.0:
                 la = wp.length(arm_i)
                 lb = wp.length(arm_j)

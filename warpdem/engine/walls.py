@@ -15,8 +15,10 @@ import warp as wp
 
 from warpdem.engine.contact import (
     ERR_OVERLAP,
+    ROLL_CDT,
     ROLL_EPSD,
     ROLL_STANDARD,
+    cdt_torque,
     epsd_torque,
     hertz_mindlin,
     no_extra_normal,
@@ -280,6 +282,8 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
             mu_r = pair_mu_r[k]
         if rolling_model == ROLL_STANDARD and mu_r > 0.0:
             wp.atomic_add(body_roll, b, mu_r * f_n * wp.length(arm))
+        elif rolling_model == ROLL_CDT and mu_r > 0.0:
+            t = t + cdt_torque(n, f_n, om - wall_omega[w], r, mu_r)
         elif rolling_model == ROLL_EPSD and mu_r > 0.0:
             la = wp.length(arm)
             m, th = epsd_torque(
