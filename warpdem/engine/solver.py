@@ -107,31 +107,10 @@ class Solver:
 
     # -- pieces of a step ---------------------------------------------------------------------
     def _move_walls(self):
-        m, s = self.model, self.state
-        if m.wall_count:
-            wp.launch(
-                wall_kinematics,
-                dim=m.wall_count,
-                device=m.device,
-                inputs=[
-                    wp.float64(m.dt),
-                    m.wall_base_pos,
-                    m.wall_base_quat,
-                    m.wall_axis,
-                    m.wall_tr_start,
-                    m.wall_tr_count,
-                    m.wall_an_start,
-                    m.wall_an_count,
-                    m.seg_t,
-                    m.seg_v,
-                    m.seg_r,
-                    s.step,
-                    s.wall_pos,
-                    s.wall_quat,
-                    s.wall_vel,
-                    s.wall_omega,
-                ],
-            )
+        """Place the walls at the current time (the step's recorded kinematics launch)."""
+        rec = self._launches[self.broadphase.current]
+        if "kinematics" in rec:
+            rec["kinematics"].launch()
 
     def _rebuild(self):
         m, s, bp = self.model, self.state, self.broadphase

@@ -210,7 +210,6 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
         n: wp.vec3,
         dist: float,
         reach: float,
-        sphere_world_unused: int,
         body_mass: wp.array(dtype=float),
         pair_e_eff: wp.array(dtype=float),
         pair_g_eff: wp.array(dtype=float),
@@ -367,51 +366,7 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
             wq = wall_quat[w]
             wx = wall_pos[w]
             pl = wp.quat_rotate_inv(wq, x - wx)
-            if wall_kind[w] != WALL_MESH:
-                n_out, dist, c = wall_closest(wall_kind[w], wall_params[w], pl)
-                one_contact(
-                    i,
-                    b,
-                    w,
-                    h0,
-                    k,
-                    x,
-                    r,
-                    -wp.quat_rotate(wq, n_out),
-                    dist,
-                    reach,
-                    0,
-                    body_mass,
-                    pair_e_eff,
-                    pair_g_eff,
-                    pair_beta,
-                    pair_mu,
-                    pair_mu_r,
-                    pair_eta_r,
-                    rolling_model,
-                    clip,
-                    max_overlap_fraction,
-                    dt,
-                    effect_params,
-                    body_pos,
-                    body_vel,
-                    body_omega,
-                    wx,
-                    wall_vel,
-                    wall_omega,
-                    step,
-                    wall_shear,
-                    wall_roll,
-                    body_force,
-                    body_torque,
-                    body_roll,
-                    wall_force,
-                    wall_torque,
-                    error,
-                    error_step,
-                )
-                continue
-            # triangle mesh: collect the distinct contacts (local frame), faces first
+            is_mesh = wall_kind[w] == WALL_MESH
             mid = wall_mesh[w]
             reach_r = r + reach
             ext = wp.vec3(reach_r)
@@ -424,7 +379,17 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
             n2 = wp.vec3(0.0)
             n3 = wp.vec3(0.0)
             count = int(0)
+            d_analytic = float(0.0)
+            if not is_mesh:
+                # an analytic wall: one contact with its closest point (signed distance)
+                n_out, d_analytic, c = wall_closest(wall_kind[w], wall_params[w], pl)
+                p0 = c
+                n0 = n_out
+                count = 1
             for rnd in range(2):
+                if not is_mesh:
+                    break
+                # triangle mesh: collect the distinct contacts (local frame), faces first
                 query = wp.mesh_query_aabb(mid, pl - ext, pl + ext)
                 for f in query:
                     a = wp.mesh_get_point(mid, f * 3 + 0)
@@ -475,8 +440,13 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                 nl = pick4(j, n0, n1, n2, n3)
                 pj = pick4(j, p0, p1, p2, p3)
                 n_world = -wp.quat_rotate(wq, nl)
+                dist = d_analytic
                 # history slot: the one that held this contact last step (same normal), else a free one
                 slot = int(-1)
+                if not is_mesh:
+                    slot = 0
+                else:
+                    dist = wp.length(pl - pj)
                 for q in range(MESH_SLOTS):
                     if slot < 0 and (used & (1 << q)) == 0 and wp.dot(wall_slot_normal[h0 + q], nl) > 0.9:
                         slot = q
@@ -487,7 +457,8 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                     if slot < 0 and (used & (1 << q)) == 0:
                         slot = q
                 used = used | (1 << slot)
-                wall_slot_normal[h0 + slot] = nl
+                if is_mesh:
+                    wall_slot_normal[h0 + slot] = nl
                 one_contact(
                     i,
                     b,
@@ -497,9 +468,8 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                     x,
                     r,
                     n_world,
-                    wp.length(pl - pj),
+                    dist,
                     reach,
-                    0,
                     body_mass,
                     pair_e_eff,
                     pair_g_eff,
@@ -530,7 +500,7 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                     error_step,
                 )
             for q in range(MESH_SLOTS):
-                if (used & (1 << q)) == 0 and wp.length_sq(wall_slot_normal[h0 + q]) > 0.0:
+                if is_mesh and (used & (1 << q)) == 0 and wp.length_sq(wall_slot_normal[h0 + q]) > 0.0:
                     wall_slot_normal[h0 + q] = wp.vec3(0.0)
                     wall_shear[h0 + q] = wp.vec3(0.0)
                     wall_roll[h0 + q] = wp.vec3(0.0)
