@@ -102,3 +102,20 @@ def test_rolling_friction_decelerates_a_rolling_sphere_at_5_7_mu_r_g(model):
     sim.step(int(0.5 / sim.dt))
     assert abs(sim.body_velocities()[0, 0]) < 1e-3
     assert abs(sim.body_angular_velocities()[0, 1]) < 0.2
+
+
+def test_parked_bodies_wait_for_their_release_time():
+    """A body with release_time stays put, touches nothing, and then falls like a fresh one."""
+    scene = soft_scene(plane=False)
+    scene.add_body(sphere(), (0, 0, 1.0), "p")
+    scene.add_body(sphere(), (0, 0, 1.0), "p", release_time=0.05)  # overlaps the first: parked, no contact
+    sim = Simulation(scene)
+    n_release = int(np.ceil(0.05 / sim.dt - 1e-9))
+    sim.step(n_release)
+    assert np.array_equal(sim.body_positions()[1], [0, 0, 1.0])
+    assert sim.body_velocities()[1, 2] == 0.0
+    sim.step(1000)
+    z0, z1 = sim.body_positions()[:, 2]
+    n0, n1 = n_release + 1000, 1000
+    assert z1 == pytest.approx(1.0 - 9.81 * sim.dt**2 * n1 * (n1 + 1) / 2, abs=2e-6)
+    assert z0 == pytest.approx(1.0 - 9.81 * sim.dt**2 * n0 * (n0 + 1) / 2, abs=2e-6)

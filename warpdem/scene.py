@@ -538,8 +538,14 @@ class Scene:
         orientation=(0.0, 0.0, 0.0, 1.0),
         velocity=(0.0, 0.0, 0.0),
         angular_velocity=(0.0, 0.0, 0.0),
+        release_time: float = 0.0,
     ) -> int:
-        """Add one clump; returns its body index."""
+        """Add one clump; returns its body index. A ``release_time`` > 0 [s] keeps the body parked
+        (no motion, no contacts) until then: a factory feeding pieces at a rate. Placing it where
+        the earlier pieces have gone (no overlap at its release) is the factory's job."""
+        rt = _finite("body.release_time", release_time)
+        if rt < 0:
+            raise SceneError("body.release_time", release_time, "must be >= 0 s")
         if isinstance(template, ClumpTemplate):
             template = self.add_template(template)
         if not 0 <= int(template) < len(self.templates):
@@ -553,6 +559,7 @@ class Scene:
                 _vec3(f"body[{k}].velocity", velocity),
                 _vec3(f"body[{k}].angular_velocity", angular_velocity),
                 self.material_index(material),
+                rt,
             )
         )
         return k
@@ -590,6 +597,7 @@ class Scene:
     body_velocity = property(lambda self: self._body_column(3, np.float64).reshape(-1, 3))
     body_angular_velocity = property(lambda self: self._body_column(4, np.float64).reshape(-1, 3))
     body_material = property(lambda self: self._body_column(5, np.int64))
+    body_release_time = property(lambda self: self._body_column(6, np.float64))
 
     # -- walls -----------------------------------------------------------------------------
     def add_wall(self, wall: Wall) -> int:

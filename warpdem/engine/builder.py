@@ -343,6 +343,7 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
         body_inertia=arr(body_inertia, wp.vec3),
         body_inv_inertia=arr(1.0 / body_inertia, wp.vec3),
         body_sphere_start=arr(starts, wp.int32),
+        body_release=arr(np.ceil(scene.body_release_time[order] / dt - 1e-9).astype(np.int64), wp.int64),
         body_template=_scene_order(tpl_idx, order),
         body_user=order.astype(np.int64),
         body_radius=arr(body_radius, wp.float32),

@@ -184,6 +184,7 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
         sphere_body: wp.array(dtype=wp.int32),
         sphere_material: wp.array(dtype=wp.int32),
         body_mass: wp.array(dtype=float),
+        body_release: wp.array(dtype=wp.int64),
         material_count: int,
         pair_e_eff: wp.array(dtype=float),
         pair_g_eff: wp.array(dtype=float),
@@ -242,6 +243,8 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
         n = d / dist
         bi = sphere_body[i]
         bj = sphere_body[j]
+        if body_release[bi] > step[0] or body_release[bj] > step[0]:  # a parked body (not yet fed)
+            return
         if delta > max_overlap_fraction * wp.min(ri, rj):
             report_error(error, error_step, step, ERR_OVERLAP, bi)
         x_c = xi + n * (ri - 0.5 * delta)

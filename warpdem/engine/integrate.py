@@ -58,6 +58,7 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
         body_mass: wp.array(dtype=float),
         body_inertia: wp.array(dtype=wp.vec3),
         body_inv_inertia: wp.array(dtype=wp.vec3),
+        body_release: wp.array(dtype=wp.int64),
         body_sphere_start: wp.array(dtype=wp.int32),
         sphere_local: wp.array(dtype=wp.vec3),
         body_radius: wp.array(dtype=float),
@@ -84,6 +85,8 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
         error_step: wp.array(dtype=wp.int64),
     ):
         b = wp.tid()
+        if body_release[b] > step[0]:  # parked until its release step
+            return
         m = body_mass[b]
         v0 = body_vel[b]
         v = v0 + ((body_force[b] + extra_body(v0, m, body_radius[b], effect_params)) / m + gravity) * dt
@@ -156,6 +159,8 @@ def advance_clock(step: wp.array(dtype=wp.int64)):
 
 @wp.kernel
 def kinetic_energy(
+    body_release: wp.array(dtype=wp.int64),
+    step: wp.array(dtype=wp.int64),
     body_mass: wp.array(dtype=float),
     body_inertia: wp.array(dtype=wp.vec3),
     body_quat: wp.array(dtype=wp.quat),
@@ -163,8 +168,10 @@ def kinetic_energy(
     body_omega: wp.array(dtype=wp.vec3),
     out: wp.array(dtype=wp.float64),
 ):
-    """out += [translational, rotational] kinetic energy [J] (float64 sums)."""
+    """out += [translational, rotational] kinetic energy [J] of the released bodies (float64 sums)."""
     b = wp.tid()
+    if body_release[b] > step[0]:
+        return
     v = body_vel[b]
     wb = wp.quat_rotate_inv(body_quat[b], body_omega[b])
     wp.atomic_add(out, 0, wp.float64(0.5 * body_mass[b] * wp.dot(v, v)))

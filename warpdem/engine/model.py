@@ -64,6 +64,8 @@ class Model:
     """Principal moments of inertia about the centre of mass [kg m^2], shape [B]."""
     body_inv_inertia: wp.array = None
     """Inverse principal moments [1/(kg m^2)], shape [B]."""
+    body_release: wp.array = None
+    """Step from which each body moves and touches (0 = from the start), int64, shape [B]."""
     body_sphere_start: wp.array = None
     """First sphere of each body, shape [B+1]."""
     body_template: np.ndarray = None

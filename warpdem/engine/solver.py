@@ -173,6 +173,7 @@ class Solver:
                 m.sphere_body,
                 m.sphere_material,
                 m.body_mass,
+                m.body_release,
                 m.material_count,
                 m.pair_e_eff,
                 m.pair_g_eff,
@@ -214,6 +215,7 @@ class Solver:
                     m.sphere_body,
                     m.sphere_material,
                     m.body_mass,
+                    m.body_release,
                     m.wall_count,
                     m.wall_kind,
                     m.wall_params,
@@ -288,6 +290,7 @@ class Solver:
                 m.body_mass,
                 m.body_inertia,
                 m.body_inv_inertia,
+                m.body_release,
                 m.body_sphere_start,
                 m.sphere_local,
                 m.body_radius,
@@ -353,7 +356,16 @@ class Solver:
             kinetic_energy,
             dim=m.body_count,
             device=d,
-            inputs=[m.body_mass, m.body_inertia, s.body_quat, s.body_vel, s.body_omega, self._diag],
+            inputs=[
+                m.body_release,
+                s.step,
+                m.body_mass,
+                m.body_inertia,
+                s.body_quat,
+                s.body_vel,
+                s.body_omega,
+                self._diag,
+            ],
         )
         bp = self.broadphase
         if self._pair_dim:

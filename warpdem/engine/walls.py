@@ -311,6 +311,7 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
         sphere_body: wp.array(dtype=wp.int32),
         sphere_material: wp.array(dtype=wp.int32),
         body_mass: wp.array(dtype=float),
+        body_release: wp.array(dtype=wp.int64),
         wall_count: int,
         wall_kind: wp.array(dtype=wp.int32),
         wall_params: wp.array(dtype=wp.vec4),
@@ -358,6 +359,8 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
         x = sphere_pos[i]
         r = sphere_radius[i]
         b = sphere_body[i]
+        if body_release[b] > step[0]:  # parked (not yet fed)
+            return
         for w in range(wall_count):
             h0 = i * slots_total + wall_slot_start[w]
             k = sphere_material[i] * material_count + wall_material[w]
