@@ -13,4 +13,5 @@ COMMAND_MODULES = [
     "warpdem.commands.measure",
     "warpdem.commands.measure_uniformity",
     "warpdem.commands.simulate",
+    "warpdem.commands.calib",
 ]

@@ -1,0 +1,419 @@
+"""Compare, diagnose, calibrate, synth (warpdem.calib): the statistical core on an analytic stand-in
+simulator (fast, deterministic), the real simulator's adapter at smoke fidelity, and bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import textwrap
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from warpdem.calib import calibrate, compare, diagnose, load_measurements, load_spec, synth
+from warpdem.calib.diagnose import collinearity, nested_linear, score_statistics
+from warpdem.cli import main
+from warpdem.errors import InputError
+
+MOISTURES = [26.47, 32.01, 39.61, 46.79, 52.13]
+REPO = Path(__file__).resolve().parents[1]
+
+
+# --- the analytic stand-in simulator (tests only; the CLI always runs what the spec names) ------
+
+
+def standin(request, fidelity, seed, out_dir, device):
+    """Algebraic stand-in for the three tests: angle / uniformity as smooth functions of the paper's
+    factors and of the effects' parameters, each effect with its own signature across the tests,
+    plus a seed-dependent scatter of 0.3."""
+    test = request["test"]
+    H = request["conditions"].get("moisture", 0.0) / 100
+    p = request["parameters"]
+    mus = p.get("static_friction_stalk_stalk", 0.45)
+    mur = p.get("rolling_friction_stalk_stalk", 0.075)
+    muw = p.get("static_friction_stalk_steel", 0.45)
+    e = p.get("restitution_stalk_stalk", 0.5)
+    eff = {x["name"]: x["params"] for x in request["effects"]}
+    lb = eff.get("liquid_bridge", {}).get("bridge_volume", 0.0) / 1e-9
+    jkr = eff.get("jkr_cohesion", {}).get("surface_energy", 0.0) / 0.1
+    sj = eff.get("linear_cohesion", {}).get("cohesion_energy_density", 0.0) / 5e4
+    cd = eff.get("air_drag", {}).get("drag_coefficient", 0.0)
+    rho = 1 + eff.get("moisture_density", {}).get("swelling", 0.0) * H
+    e += eff.get("moisture_restitution", {}).get("slope", 0.0) * H
+    muw += eff.get("moisture_wall_friction", {}).get("slope", 0.0) * H
+    mur += eff.get("moisture_rolling_friction", {}).get("slope", 0.0) * H
+    epsd = eff.get("epsd_rolling", {}).get("enabled", 0.0)
+    point = int(request["conditions"].get("point", 0))
+    rng = np.random.default_rng([seed, int(1e4 * H), zlib.crc32(test.encode()), point])
+
+    def sat(c):
+        return c / (1 + 0.1 * c)
+
+    if test == "cylinder_lift":
+        v = 15 + 30 * math.tanh(mus) + 40 * mur + 12 * muw + 8 * sat(lb) + 10 * sat(jkr) + 9 * sat(sj)
+        return {"angle_deg": v + 2 * epsd - 2 * (rho - 1) + rng.normal(0, 0.3)}
+    if test == "plate_draw":
+        v = 5 + 10 * mus + 2 * mur + 4 * muw + 14 * sat(lb) + 6 * sat(jkr) + 3 * sat(sj)
+        return {"angle_deg": v + 0.5 * epsd - (rho - 1) + rng.normal(0, 0.3)}
+    if test == "throwing":
+        # drag costs more at the far measuring points (the pieces fly longer), less for wet, heavy ones
+        drag = cd * (2 + 3 * max(point, 1)) * (1 - 0.5 * H)
+        return {"uniformity_pct": 70 + 10 * e - drag + 3 * mus + 4 * (rho - 1) + rng.normal(0, 0.3)}
+    raise ValueError(test)
+
+
+standin.calib_request = True
+
+BASE = """
+[model]
+fidelity = "smoke"
+seeds = 2
+base_seed = {base_seed}
+executor = "serial"
+cache = "runs"
+{files}
+
+[tests.cylinder_lift]
+procedure = "test_calib:standin"
+responses = {{ angle_deg = "angle_deg" }}
+[tests.plate_draw]
+procedure = "test_calib:standin"
+responses = {{ angle_deg = "angle_deg" }}
+[tests.throwing]
+procedure = "test_calib:standin"
+responses = {{ uniformity_pct = "uniformity_pct" }}
+
+[parameters]
+static_friction_stalk_stalk = "mus"
+rolling_friction_stalk_stalk = "mur"
+
+[free]
+mus = {{ value = 0.45, bounds = [0.1, 1.5], step = 0.02 }}
+mur = {{ value = 0.075, bounds = [0.0, 0.5], step = 0.01 }}
+"""
+
+
+def _specs(tmp: Path, hidden: str, tests, files: str = "", noise: float = 0.5):
+    extra = "\n[synth.conditions.throwing]\npoint = [1, 2, 3]\n" if "throwing" in tests else ""
+    """(truth spec path, baseline spec path) in ``tmp``; ``hidden``: [[effects]] TOML of the truth."""
+    synth_table = (
+        f"""
+[synth]
+tests = {json.dumps(list(tests))}
+moisture = {MOISTURES}
+replicates = 3
+noise_sd = {{ angle_deg = {noise}, uniformity_pct = {noise} }}
+seed = 3
+"""
+        + extra
+    )
+    truth = tmp / "truth.toml"
+    truth.write_text(BASE.format(base_seed=100, files=files) + hidden + synth_table)
+    base = tmp / "baseline.toml"
+    base.write_text(BASE.format(base_seed=0, files=files))
+    return truth, base
+
+
+def _story(tmp: Path, hidden: str, tests, files: str = "", add: bool = True):
+    truth, base = _specs(tmp, hidden, tests, files)
+    synth(load_spec(truth), tmp / "meas.csv")
+    summary = load_measurements(tmp / "meas.csv").summary()
+    fit = calibrate(load_spec(base), summary)
+    before = compare(fit.spec, summary)
+    diag = diagnose(fit.spec, summary)
+    out = {"fit": fit, "before": before, "diag": diag, "summary": summary}
+    if add and diag.verdict == "effect_found":
+        from warpdem.calib.diagnose import candidates_for
+
+        c = candidates_for(fit.spec, summary, [diag.group[0]])[0]
+        fit2 = calibrate(fit.spec.with_effect(c.effect_spec(), [c.free(0.0)]), summary)
+        out["after"] = compare(fit2.spec, summary)
+        out["fit2"] = fit2
+    return out
+
+
+LB_HIDDEN = """
+[[effects]]
+name = "liquid_bridge"
+bridge_volume = "2e-9 * moisture / 100"
+"""
+
+
+# --- the statistical core ----------------------------------------------------------------------
+
+
+def test_score_statistic_predicts_the_refit_and_flags_the_aor_only_confound():
+    """The anchors' toy (§3.6): with AoR only, cohesion ∝ MC and rolling friction ∝ MC have the same
+    projected score (|cos| = 1); adding the drawdown test separates them, and the projected LM is
+    the chi^2 drop of the linear nested refit."""
+    mc = np.repeat(np.linspace(5, 35, 7), 3)
+    rng = np.random.default_rng(1)
+    coh_true = 0.9 * (mc / 35) ** 1.5
+
+    def aor(mus, mur, coh):
+        return 15 + 30 * np.tanh(2 * mus) + 40 * mur + 10 * coh
+
+    def draw(mus, mur, coh):
+        return 5 + 10 * mus + 2 * mur + 12 * coh
+
+    sigma = 0.7
+    y_aor = aor(0.4, 0.15, coh_true) + rng.normal(0, sigma, mc.size)
+    y_dd = draw(0.4, 0.15, coh_true) + rng.normal(0, sigma, mc.size)
+    for tests in (["aor"], ["aor", "dd"]):
+        fns = {"aor": aor, "dd": draw}
+        ys = {"aor": y_aor, "dd": y_dd}
+        y = np.concatenate([ys[t] for t in tests])
+
+        def model(mus, mur, a=0.0, b=0.0, fns=fns, tests=tests):
+            return np.concatenate([fns[t](mus, mur + b * mc / 35, a * mc / 35) for t in tests])
+
+        from scipy.optimize import least_squares
+
+        th = least_squares(lambda t, y=y: (y - model(*t)) / sigma, [0.4, 0.1]).x
+        eta = model(*th)
+        h = 1e-6
+        J0 = (
+            np.stack([(model(th[0] + h, th[1]) - eta) / h, (model(th[0], th[1] + h) - eta) / h], axis=1)
+            / sigma
+        )
+        Jk = np.stack([(model(*th, a=h) - eta) / h, (model(*th, b=h) - eta) / h], axis=1) / sigma
+        r = (y - eta) / sigma
+        sc = score_statistics(r, J0, Jk)
+        cos = collinearity(sc["J_tilde"])[0, 1]
+        for k in range(2):
+            nl = nested_linear(r, J0, Jk[:, k], np.full(len(y), sigma))
+            assert sc["lm"][k] == pytest.approx(nl["chi2_base"] - nl["chi2"], rel=1e-6)
+        if tests == ["aor"]:
+            assert cos > 0.999
+            assert sc["lm"][0] == pytest.approx(sc["lm"][1], rel=1e-3)
+        else:
+            assert cos < 0.95
+            assert sc["lm"][0] > 1.5 * sc["lm"][1]
+
+
+# --- the workflow on the stand-in ---------------------------------------------------------------
+
+
+def test_hidden_liquid_bridge_is_found_and_adding_it_brings_the_error_into_the_noise(tmp_path):
+    """Liquid-bridge cohesion rising with moisture, two tests x five moistures x 3 replicates: the
+    baseline fails, liquid_bridge ranks first, and with it the RMSE falls >= 3x and chi2/dof < 2."""
+    s = _story(tmp_path, LB_HIDDEN, ["cylinder_lift", "plate_draw"])
+    assert s["before"].failing >= 5
+    d = s["diag"]
+    assert d.verdict == "effect_found", d.to_dict()
+    assert d.candidates[0]["effect"] == "liquid_bridge"
+    assert d.candidates[0]["plausible"] and d.candidates[0]["delta_bic"] < -10
+    assert s["before"].rmse / s["after"].rmse >= 3
+    assert s["fit2"].chi2_dof < 2
+    phi = s["fit2"].values["phi_liquid_bridge"]
+    assert phi == pytest.approx(2e-9, rel=0.2)
+
+
+def test_hidden_air_drag_in_the_throw_is_found(tmp_path):
+    """Air drag that only the throw feels (cylinder + throwing data): air_drag ranks first."""
+    hidden = '\n[[effects]]\nname = "air_drag"\ndrag_coefficient = 1.0\n'
+    s = _story(tmp_path, hidden, ["cylinder_lift", "throwing"])
+    d = s["diag"]
+    assert d.candidates[0]["effect"] == "air_drag", [c["effect"] for c in d.candidates]
+    assert d.verdict == "effect_found"
+    assert d.candidates[0]["plausible"] and d.candidates[0]["fitted"] == pytest.approx(1.0, rel=0.2)
+    assert s["before"].rmse / s["after"].rmse >= 3
+    assert s["fit2"].chi2_dof < 2
+
+
+def test_null_case_flags_nothing(tmp_path):
+    """Truth = baseline: the diagnosis says nothing is missing."""
+    s = _story(tmp_path, "", ["cylinder_lift", "plate_draw"], add=False)
+    assert s["diag"].verdict == "nothing_missing", s["diag"].to_dict()["candidates"][:2]
+    assert s["before"].chi2_dof < 3
+
+
+def test_one_test_type_says_indistinguishable_and_names_the_separating_test(tmp_path):
+    """Cylinder-lifting data only: the moisture-proportional candidates are collinear; the tool says
+    so and names a test (of the spec, unmeasured) that would separate the two best."""
+    s = _story(tmp_path, LB_HIDDEN, ["cylinder_lift"], add=False)
+    d = s["diag"]
+    assert d.verdict == "indistinguishable", d.verdict
+    assert "liquid_bridge" in d.group and len(d.group) >= 2
+    assert d.separating and d.separating[0]["test"] == "plate_draw"
+    assert d.separating[0]["cos"] < 0.95
+
+
+USER_EFFECT = '''
+"""A user's effect: stalk-stalk rolling friction rising with moisture, mu_r(H) = mu_r0 + slope H."""
+import dataclasses
+from warpdem.effects import Effect, Parameter
+
+
+def _apply(scene, params, conditions):
+    h = float(conditions.get("moisture", 0.0)) / 100
+    key = ("stalk", "stalk")
+    inter = scene.interactions[key]
+    scene.interactions[key] = dataclasses.replace(
+        inter, rolling_friction=inter.rolling_friction + params["slope"] * h
+    )
+
+
+MOISTURE_ROLLING = Effect(
+    name="moisture_rolling_friction",
+    kind="property",
+    parameters=(Parameter("slope", "1/(unit moisture)", 0.0, (0.0, 0.5), (-1.0, 1.0), "d mu_r / dH"),),
+    description="rolling friction rising with moisture",
+    apply=_apply,
+)
+'''
+
+
+def test_a_users_effect_file_as_hidden_truth_is_found(tmp_path):
+    """A user-written effect (a file here, not in the catalogue), registered as a candidate through
+    the spec's effect_files, is found when it is the hidden truth."""
+    (tmp_path / "my_effect.py").write_text(USER_EFFECT)
+    files = 'effect_files = ["my_effect.py"]'
+    hidden = '\n[[effects]]\nname = "moisture_rolling_friction"\nslope = 0.3\n'
+    s = _story(tmp_path, hidden, ["cylinder_lift", "plate_draw"], files=files, add=False)
+    d = s["diag"]
+    assert d.candidates[0]["effect"] == "moisture_rolling_friction", [c["effect"] for c in d.candidates]
+    assert d.verdict == "effect_found"
+    assert d.candidates[0]["fitted"] == pytest.approx(0.3, rel=0.25)
+
+
+def test_cli_json_outputs(tmp_path, capsys):
+    """compare, diagnose and calibrate --json give the documented keys; calibrate --add writes a
+    spec with the error waterfall; synth writes a loadable file."""
+    truth, base = _specs(tmp_path, LB_HIDDEN, ["cylinder_lift", "plate_draw"])
+    meas = tmp_path / "meas.csv"
+    assert main(["synth", str(truth), "--out", str(meas), "--quiet"]) == 0
+    capsys.readouterr()
+    assert "2e-9" not in meas.read_text() and "liquid" not in meas.read_text()
+    cal = tmp_path / "cal.toml"
+    assert main(["calibrate", str(base), str(meas), "--out", str(cal), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"values", "chi2_dof", "rmse", "waterfall", "out"} <= set(out)
+    assert main(["compare", str(cal), str(meas), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"conditions", "rmse", "chi2_dof", "bias", "failing"} <= set(out)
+    assert out["failing"] > 0 and {"E", "u_val", "fails"} <= set(out["conditions"][0])
+    assert main(["diagnose", str(cal), str(meas), "--json", "--plots", str(tmp_path / "p")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["verdict"] in ("effect_found", "nothing_missing", "indistinguishable")
+    assert {"effect", "score", "delta_bic", "fitted", "plausible"} <= set(out["candidates"][0])
+    assert out["candidates"][0]["effect"] == "liquid_bridge"
+    cal2 = tmp_path / "cal2.toml"
+    assert (
+        main(["calibrate", str(cal), str(meas), "--add", "liquid_bridge", "--out", str(cal2), "--json"]) == 0
+    )
+    out = json.loads(capsys.readouterr().out)
+    steps = out["waterfall"]
+    assert [s["step"] for s in steps] == ["baseline", "+ liquid_bridge"]
+    assert steps[0]["rmse"] / steps[1]["rmse"] >= 3
+    assert load_spec(cal2).effects[0].name == "liquid_bridge"
+
+
+# --- bad input ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "body, expected",
+    [
+        ("test,moisture,value,replicate\ncylinder_lift,30,25,1\n", "'response' is missing"),
+        (
+            "test,moisture,response,value\ncylinder_lift,30,angle_deg,25\n",
+            "neither a 'replicate' nor an 'sd'",
+        ),
+        ("test,moisture,response,value,replicate\ndrum,30,angle_deg,25,1\n", "line 3, column 'test': 'drum'"),
+        (
+            "test,moisture,response,value,replicate\ncylinder_lift,30,height,25,1\n",
+            "column 'response': 'height'",
+        ),
+        ("test,moisture,response,value,sd\ncylinder_lift,30,angle_deg,25,-1\n", "column 'sd': '-1'"),
+        (
+            "test,moisture,response,value,replicate\ncylinder_lift,3O,angle_deg,25,1\n",
+            "column 'moisture': '3O'",
+        ),
+        ("test,moisture,response,value,replicate\ncylinder_lift,30,angle_deg,1\n", "line 3: 4 fields"),
+    ],
+)
+def test_bad_measurement_files_name_line_column_and_value(tmp_path, body, expected):
+    """A malformed measurement CSV is refused with the file, line, column and value named."""
+    f = tmp_path / "m.csv"
+    f.write_text("# units: moisture = %\n" + body)
+    with pytest.raises(InputError, match="m.csv") as exc:
+        load_measurements(f)
+    assert expected in str(exc.value)
+
+
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("[model\nseeds = 2", "not valid TOML"),
+        ("[model]\nseeds = 0", "[model].seeds = 0"),
+        ("[model]\ncolour = 1", "unknown key"),
+        ('[parameters]\ndensity = "__import__(1)"', "only the functions"),
+        ('[parameters]\ndensity = "1 +"', "not a valid expression"),
+        ('[[effects]]\nname = "magic"', "unknown effect"),
+        ('[[effects]]\nname = "air_drag"\ncd = 1', "unknown parameter"),
+        ("[free]\nmu = { value = 2, bounds = [0, 1] }", "inside bounds"),
+    ],
+)
+def test_bad_specifications_are_refused(tmp_path, text, expected):
+    """A bad model specification names the file, the key and the value."""
+    f = tmp_path / "s.toml"
+    f.write_text(text)
+    with pytest.raises(InputError, match="s.toml") as exc:
+        load_spec(f)
+    assert expected in str(exc.value)
+
+
+def test_cotton_stalk_measurements_load():
+    """The paper's Tables 4, 12, 13, 14 in the §2 format: 25 + 3 + 3 + 3 rows, and Table 4's means."""
+    m = load_measurements(REPO / "studies" / "cotton_stalk" / "measurements.csv")
+    s = m.summary()
+    assert len(m.frame) == 34
+    t4 = s[(s["test"] == "cylinder_lift") & (s["n"] == 5) & s["moisture"].isin([52.13, 26.47])]
+    assert sorted(round(v, 2) for v in t4["mean"]) == [23.58, 38.92]
+    assert set(s["test"]) == {"cylinder_lift", "plate_draw", "throwing"}
+
+
+# --- the real simulator ------------------------------------------------------------------------
+
+
+def test_real_adapter_runs_the_procedure_with_an_effect_and_caches(tmp_path, capsys):
+    """`warpdem compare` on the real cylinder-lifting procedure at smoke fidelity, with a liquid
+    bridge enabled through the spec: it runs, its result records the effect, and a second call
+    comes entirely from the run cache."""
+    (tmp_path / "spec.toml").write_text(
+        textwrap.dedent(
+            """
+            [model]
+            fidelity = "smoke"
+            seeds = 1
+            cache = "runs"
+            sim_sd = { angle_deg = 1.5 }
+            [tests.cylinder_lift]
+            [parameters]
+            static_friction_stalk_stalk = 0.4
+            [[effects]]
+            name = "liquid_bridge"
+            bridge_volume = "4e-9 * moisture / 100"
+            """
+        )
+    )
+    (tmp_path / "m.csv").write_text(
+        "test,moisture,response,value,sd,n\ncylinder_lift,40,angle_deg,29.3,1.2,5\ncylinder_lift,50,angle_deg,37,1.2,5\n"
+    )
+    args = ["compare", str(tmp_path / "spec.toml"), str(tmp_path / "m.csv"), "--json"]
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["runs"] == 2 and out["runs_cached"] == 0
+    for row in out["conditions"]:
+        assert 5 < row["simulated"] < 80
+    assert main(args) == 0
+    assert json.loads(capsys.readouterr().out)["runs_cached"] == 2
+    from warpdem.run import RunCache
+
+    with RunCache(tmp_path / "runs") as cache:
+        recs = cache.records("done")
+    vols = sorted(r.result["calib_effects"][0]["params"]["bridge_volume"] for r in recs)
+    assert vols == pytest.approx([1.6e-9, 2e-9])

@@ -1,0 +1,162 @@
+"""Compare a model with measurements (``calibration.md`` §3.1; ASME V&V 20, ``calibration-anchors.md``
+§3.2): per condition the measured mean ± u_meas, the simulated mean ± u_sim over the spec's seeds,
+the comparison error E = S - D, the validation uncertainty u_val = sqrt(u_sim^2 + u_meas^2) and
+"fails here" when |E| > 2 u_val; per test the bias; overall RMSE and chi^2/dof.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from warpdem.calib.spec import Evaluator, ModelSpec, Point
+
+__all__ = ["Comparison", "compare", "comparison_from_arrays"]
+
+
+@dataclass
+class Comparison:
+    table: object
+    """pandas DataFrame, one row per condition: test, conditions, response, measured, u_meas,
+    simulated, u_sim, n_sim, E, u_val, E_over_uval, fails."""
+    conditions: list[str]
+    rmse: float
+    chi2: float
+    dof: int
+    bias: dict = field(default_factory=dict)
+    """Per test and response: mean E, its uncertainty, RMSE, failures."""
+    runs: int = 0
+    runs_cached: int = 0
+    n_free: int = 0
+
+    @property
+    def chi2_dof(self) -> float:
+        return self.chi2 / self.dof if self.dof > 0 else math.nan
+
+    @property
+    def failing(self) -> int:
+        return int(self.table["fails"].sum())
+
+    def to_dict(self) -> dict:
+        rows = self.table.replace({np.nan: None}).to_dict(orient="records")
+        return {
+            "conditions": rows,
+            "condition_columns": self.conditions,
+            "rmse": self.rmse,
+            "chi2": self.chi2,
+            "dof": self.dof,
+            "chi2_dof": self.chi2_dof,
+            "failing": self.failing,
+            "bias": self.bias,
+            "runs": self.runs,
+            "runs_cached": self.runs_cached,
+        }
+
+    def format_text(self) -> str:
+        t = self.table
+        conds = self.conditions
+        head = f"{'test':<14}" + "".join(f"{c[:10]:>11}" for c in conds)
+        head += f"  {'response':<14}{'measured':>16}{'simulated':>16}{'E':>8}{'u_val':>7}  fails"
+        lines = [head, "-" * len(head)]
+        for _, r in t.iterrows():
+            cells = "".join(f"{'':>11}" if _nan(r[c]) else f"{r[c]:>11.4g}" for c in conds)
+            meas = f"{r['measured']:.2f} ± {r['u_meas']:.2f}"
+            sim = f"{r['simulated']:.2f} ± {r['u_sim']:.2f}" if not _nan(r["simulated"]) else "failed"
+            lines.append(
+                f"{r['test']:<14}{cells}  {r['response']:<14}{meas:>16}{sim:>16}"
+                f"{r['E']:>8.2f}{r['u_val']:>7.2f}"
+                f"  {'FAILS' if r['fails'] else ''}"
+            )
+        lines.append("")
+        for key, b in self.bias.items():
+            lines.append(
+                f"bias {key}: mean E {b['mean_E']:+.2f} ± {b['u_mean_E']:.2f}, RMSE {b['rmse']:.2f}, "
+                f"{b['failing']}/{b['n']} conditions fail"
+            )
+        lines.append(
+            f"overall: RMSE {self.rmse:.3f}, chi2/dof {self.chi2:.2f}/{self.dof} = {self.chi2_dof:.2f}, "
+            f"{self.failing}/{len(t)} conditions fail (|E| > 2 u_val)"
+        )
+        where = t[t["fails"]]
+        if len(where):
+            lines.append(
+                "the model fails at: "
+                + "; ".join(
+                    f"{r['test']} " + ", ".join(f"{c} {r[c]:g}" for c in conds if not _nan(r[c]))
+                    for _, r in where.iterrows()
+                )
+            )
+        else:
+            lines.append("the model agrees with every measurement within 2 u_val")
+        no_run = t[t["simulated"].isna()]
+        if len(no_run):
+            lines.append(
+                f"{len(no_run)} condition(s) without a finished run (their runs failed; see the run cache): "
+                + "; ".join(
+                    f"{r['test']} " + ", ".join(f"{c} {r[c]:g}" for c in conds if not _nan(r[c]))
+                    for _, r in no_run.iterrows()
+                )
+            )
+        lines.append(f"runs: {self.runs} ({self.runs_cached} from the cache)")
+        return "\n".join(lines)
+
+
+def _nan(v) -> bool:
+    return v is None or (isinstance(v, float) and math.isnan(v))
+
+
+def comparison_from_arrays(summary, sim, u_sim, n_sim, conditions, n_free=0) -> Comparison:
+    """The :class:`Comparison` of measured ``summary`` rows with simulated means ``sim`` [C]."""
+    t = summary.copy().reset_index(drop=True)
+    t = t.rename(columns={"mean": "measured", "u": "u_meas", "sd": "sd_meas", "n": "n_meas"})
+    t["simulated"] = sim
+    t["u_sim"] = u_sim
+    t["n_sim"] = n_sim
+    t["E"] = t["simulated"] - t["measured"]
+    t["u_val"] = np.sqrt(t["u_sim"] ** 2 + t["u_meas"] ** 2)
+    t["E_over_uval"] = t["E"] / t["u_val"].where(t["u_val"] > 0, np.nan)
+    t["fails"] = t["E"].abs() > 2 * t["u_val"]  # False where no run finished (simulated is NaN)
+    ok = t["simulated"].notna()
+    e = t.loc[ok, "E"].to_numpy()
+    w = t.loc[ok, "u_val"].to_numpy()
+    w = np.where(w > 0, w, 1.0)
+    chi2 = float(np.sum((e / w) ** 2))
+    bias = {}
+    for (test, resp), g in t[ok].groupby(["test", "response"], sort=True):
+        ge = g["E"].to_numpy()
+        gu = g["u_val"].to_numpy()
+        bias[f"{test}/{resp}"] = {
+            "n": int(len(g)),
+            "mean_E": float(ge.mean()),
+            "u_mean_E": float(math.sqrt(np.sum(gu**2)) / len(g)),
+            "rmse": float(np.sqrt(np.mean(ge**2))),
+            "failing": int(g["fails"].sum()),
+        }
+    return Comparison(
+        table=t,
+        conditions=list(conditions),
+        rmse=float(np.sqrt(np.mean(e**2))) if len(e) else math.nan,
+        chi2=chi2,
+        dof=int(ok.sum()) - n_free,
+        bias=bias,
+        n_free=n_free,
+    )
+
+
+def compare(
+    spec: ModelSpec, summary, *, evaluator: Evaluator | None = None, cache=None, progress=False
+) -> Comparison:
+    """Simulate ``spec`` at every condition of the measurement ``summary`` (cached) and compare.
+    chi^2/dof counts the spec's free coefficients as fitted."""
+    ev = evaluator or Evaluator(spec, summary, cache=cache, progress=progress)
+    ev.spec = spec
+    r0, c0 = ev.runs, ev.cached
+    mean, sd, n = ev.evaluate([Point(spec.values())])
+    u_sim = ev.sim_uncertainty(sd[0], n[0])
+    out = comparison_from_arrays(
+        ev.summary, mean[0], u_sim, n[0], ev.condition_columns, n_free=len(spec.free)
+    )
+    out.runs, out.runs_cached = ev.runs - r0, ev.cached - c0
+    return out

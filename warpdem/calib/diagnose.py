@@ -1,0 +1,537 @@
+"""Diagnosis: which physical effect is missing (``calibration.md`` §3.2, ``calibration-anchors.md``
+§3.5–3.6).
+
+At the current calibration theta (the spec's free coefficients):
+
+1. whitened residuals r = (y - eta) / u_val and sensitivities J0 = d eta / d theta / u_val, J_k =
+   d eta / d phi_k / u_val of every candidate effect k (one scalar phi_k each, 0 = off), by finite
+   differences over simulations with common random numbers (one batch for all of them);
+2. projection of what the calibrated coefficients can absorb: J~_k = (I - J0 J0^+) J_k, r~ likewise;
+3. the score (Lagrange-multiplier) statistic LM_k = (J~_k' r~)^2 / (J~_k' J~_k) ~ chi^2(1) under
+   "nothing missing", its p value and the Bonferroni-adjusted q over the candidates;
+4. nested refits of the candidates (theta and phi_k together; linearised, then checked by a
+   simulation of the refitted point when ``verify``): chi^2, Delta chi^2, Delta AIC = Delta chi^2 + 2,
+   Delta BIC = Delta chi^2 + ln n, leave-one-condition-out cross-validated RMSE, phi_k with its
+   95 % interval and whether the effect's parameter then lies in its plausible range;
+5. collinearity: |cos(J~_a, J~_b)| > ``collinear`` means the tests cannot tell a from b; the test
+   that would separate them is the one (of the spec's tests) whose simulated sensitivities make the
+   projected columns least collinear.
+
+Verdict: ``effect_found`` (one admissible candidate explains the residual), ``indistinguishable``
+(the best is collinear with another admissible one), ``nothing_missing`` (no candidate is
+significant and the residuals are inside the uncertainty band), ``unexplained`` (the residuals are
+outside the band but no candidate of the catalogue explains them).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from warpdem.calib.spec import EffectSpec, Evaluator, Expression, Free, ModelSpec, Point
+
+__all__ = [
+    "CANDIDATE_FORMS",
+    "Candidate",
+    "candidates_for",
+    "project_out",
+    "score_statistics",
+    "nested_linear",
+    "loo_rmse",
+    "collinearity",
+    "decide",
+    "Diagnosis",
+    "diagnose",
+]
+
+CANDIDATE_FORMS = {
+    "jkr_cohesion": ("surface_energy", "phi * moisture / 100"),
+    "linear_cohesion": ("cohesion_energy_density", "phi * moisture / 100"),
+    "liquid_bridge": ("bridge_volume", "phi * moisture / 100"),
+    "air_drag": ("drag_coefficient", "phi"),
+    "moisture_density": ("swelling", "phi"),
+    "moisture_restitution": ("slope", "phi"),
+    "moisture_wall_friction": ("slope", "phi"),
+    "epsd_rolling": ("enabled", "phi"),
+}
+"""How diagnosis parametrises each catalogue effect by one scalar phi (0 = off): the parameter it
+sets and its form in phi and the conditions. Cohesion grows with moisture (H = moisture / 100)."""
+
+SWITCHES = {"epsd_rolling"}
+"""Candidates that are on or off (phi in {0, 1}): no fitted value, the refit tries phi = 1."""
+
+
+@dataclass
+class Candidate:
+    """One candidate effect with its scalar phi."""
+
+    effect: str
+    parameter: str
+    form: str
+    step: float
+    """Finite-difference step of phi."""
+    bounds: tuple[float, float]
+    """Physically allowed phi (from the parameter's limits)."""
+    plausible: tuple[float, float]
+    """Plausible range of the *parameter* (the effect's own)."""
+    scale: float
+    """max over the conditions of |parameter| at phi = 1."""
+    switch: bool = False
+    fixed: dict = field(default_factory=dict)
+    scale_min: float | None = None
+    """min over the conditions of the parameter at phi = 1 (None: same as ``scale``)."""
+
+    @property
+    def phi(self) -> str:
+        return f"phi_{self.effect}"
+
+    def effect_spec(self) -> EffectSpec:
+        params = {self.parameter: Expression(self.form.replace("phi", self.phi), f"candidate {self.effect}")}
+        params |= {k: Expression(v, f"candidate {self.effect}.{k}") for k, v in self.fixed.items()}
+        return EffectSpec(self.effect, params)
+
+    def free(self, value: float = 0.0) -> Free:
+        return Free(self.phi, value, self.bounds, self.step)
+
+    def parameter_range(self, phi: float) -> tuple[float, float]:
+        """Range of the effect's parameter over the conditions at ``phi`` (forms linear in phi)."""
+        lo = self.scale if self.scale_min is None else self.scale_min
+        a, b = phi * lo, phi * self.scale
+        return (min(a, b), max(a, b))
+
+
+def candidates_for(spec: ModelSpec, summary, names=None, step_fraction: float = 0.5) -> list[Candidate]:
+    """The candidates to test: every registered effect not already enabled in ``spec`` (or
+    ``names``), parametrised by :data:`CANDIDATE_FORMS`, by the spec's ``[candidates.NAME]`` tables
+    (``parameter``, ``form``, ``step``, ``fixed``, ``enabled = false``) or, for a user's effect, by
+    its first parameter as a constant. The finite-difference step takes the parameter to
+    ``step_fraction`` of the way to the far end of its plausible range (big steps: DEM is noisy)."""
+    from warpdem import effects as registry
+
+    enabled = {e.name for e in spec.effects}
+    pool = names if names is not None else [n for n in registry.names() if n not in enabled]
+    conds = [c for c in summary.columns if c not in ("test", "response", "n", "mean", "sd", "u")]
+    envs = [
+        {c: float(v) for c, v in zip(conds, row) if not math.isnan(float(v))}
+        for row in summary[conds].to_numpy()
+    ]
+    out = []
+    for name in pool:
+        eff = registry.get(name)
+        user = dict(spec.candidates.get(name, {}))
+        if user.get("enabled", True) is False:
+            continue
+        param, form = CANDIDATE_FORMS.get(name, (eff.parameters[0].name, "phi"))
+        param = user.get("parameter", param)
+        form = user.get("form", form)
+        p = next((q for q in eff.parameters if q.name == param), None)
+        if p is None:
+            continue
+        expr = Expression(form.replace("phi", "phi_"), f"[candidates.{name}].form")
+        at_one = [abs(expr(env | {"phi_": 1.0})) for env in envs] or [1.0]
+        scale, scale_min = (max(at_one) or 1.0), min(at_one)
+        lo, hi = p.limits
+        bounds = (
+            lo / scale if math.isfinite(lo) else -math.inf,
+            hi / scale if math.isfinite(hi) else math.inf,
+        )
+        far = max(p.plausible, key=lambda v: abs(v - p.default))
+        step = float(user.get("step", step_fraction * (far - p.default) / scale or 1.0 / scale))
+        switch = name in SWITCHES
+        if switch:
+            step = 1.0
+        out.append(
+            Candidate(
+                name,
+                param,
+                form,
+                step,
+                bounds,
+                tuple(p.plausible),
+                scale,
+                switch,
+                dict(user.get("fixed", {})),
+                scale_min,
+            )
+        )
+    return out
+
+
+# --- the statistical core (pure linear algebra) -------------------------------------------------
+
+
+def lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least squares with the columns of X scaled to unit norm first (a cohesion parameter in m^3
+    and a friction coefficient differ by 10^9 in scale; unscaled, lstsq drops the small one)."""
+    norms = np.linalg.norm(X, axis=0)
+    norms = np.where(norms > 0, norms, 1.0)
+    beta = np.linalg.lstsq(X / norms, y, rcond=None)[0]
+    return beta / (norms[:, None] if beta.ndim == 2 else norms)
+
+
+def project_out(J0: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """(I - J0 J0^+) X: what of X the columns of J0 cannot absorb."""
+    if J0 is None or J0.size == 0:
+        return X.copy()
+    return X - J0 @ lstsq(J0, X)
+
+
+def score_statistics(r: np.ndarray, J0: np.ndarray, Jk: np.ndarray) -> dict:
+    """Orthogonalised score statistics of the columns of ``Jk`` [C, K] for whitened residuals r
+    [C] with the calibrated sensitivities J0 [C, p]: LM_k, p_k (chi^2(1)), the projected columns
+    and the projected residual."""
+    rt = project_out(J0, r[:, None])[:, 0]
+    Jt = project_out(J0, Jk)
+    norm2 = np.sum(Jt**2, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lm = np.where(norm2 > 1e-300, (Jt.T @ rt) ** 2 / norm2, 0.0)
+    return {"lm": lm, "p": stats.chi2.sf(lm, 1), "J_tilde": Jt, "r_tilde": rt, "norm2": norm2}
+
+
+def loo_rmse(r: np.ndarray, X: np.ndarray, sigma: np.ndarray) -> float:
+    """Leave-one-condition-out RMSE [response units] of the linear refit r ~ X beta (exact for a
+    linear model: e_i / (1 - h_ii)), in the units of the data (sigma un-whitens)."""
+    if X is None or X.size == 0:
+        return float(np.sqrt(np.mean((r * sigma) ** 2)))
+    beta = lstsq(X, r)
+    e = r - X @ beta
+    Xn = X / np.where(np.linalg.norm(X, axis=0) > 0, np.linalg.norm(X, axis=0), 1.0)
+    h = np.einsum("ij,ji->i", Xn, np.linalg.pinv(Xn))
+    loo = e / np.maximum(1 - h, 1e-6)
+    return float(np.sqrt(np.mean((loo * sigma) ** 2)))
+
+
+def nested_linear(
+    r: np.ndarray, J0: np.ndarray, jk: np.ndarray, sigma: np.ndarray, switch: bool = False
+) -> dict:
+    """Linearised nested refit of baseline + one candidate: (d theta, phi) minimising
+    |r - J0 d theta - jk phi|^2, and the baseline refit alone. Returns chi2_base, chi2, phi, phi_sd,
+    d_theta, cv_rmse_base, cv_rmse. ``switch``: phi is fixed at 1."""
+    n = len(r)
+    J0 = J0 if J0 is not None else np.zeros((n, 0))
+    b0 = lstsq(J0, r) if J0.shape[1] else np.zeros(0)
+    chi2_base = float(np.sum((r - J0 @ b0) ** 2))
+    X = np.column_stack([J0, jk])
+    if switch:
+        rr = r - jk
+        bt = lstsq(J0, rr) if J0.shape[1] else np.zeros(0)
+        beta = np.append(bt, 1.0)
+        phi_sd = math.nan
+    else:
+        beta = lstsq(X, r)
+        norms = np.where(np.linalg.norm(X, axis=0) > 0, np.linalg.norm(X, axis=0), 1.0)
+        cov = np.linalg.pinv((X / norms).T @ (X / norms)) / np.outer(norms, norms)
+        phi_sd = float(math.sqrt(max(cov[-1, -1], 0.0)))
+    chi2 = float(np.sum((r - X @ beta) ** 2))
+    return {
+        "chi2_base": chi2_base,
+        "chi2": chi2,
+        "phi": float(beta[-1]),
+        "phi_sd": phi_sd,
+        "d_theta": beta[:-1],
+        "cv_rmse_base": loo_rmse(r, J0, sigma),
+        "cv_rmse": loo_rmse(r, X, sigma) if not switch else loo_rmse(r - jk, J0, sigma),
+    }
+
+
+def collinearity(J_tilde: np.ndarray) -> np.ndarray:
+    """|cos| between the projected sensitivity columns, shape [K, K]."""
+    norms = np.linalg.norm(J_tilde, axis=0)
+    norms = np.where(norms > 0, norms, 1.0)
+    U = J_tilde / norms
+    return np.abs(U.T @ U)
+
+
+def decide(
+    rows: list[dict], chi2_base: float, dof: int, *, alpha: float = 0.01, collinear: float = 0.95, cos=None
+):
+    """The verdict from ranked candidate rows (best first): returns (verdict, group of names)."""
+    p_fit = float(stats.chi2.sf(chi2_base, dof)) if dof > 0 else math.nan
+    significant = [r for r in rows if r["admissible"] and r["q"] < alpha and r["delta_bic"] < 0]
+    if not significant:
+        verdict = "nothing_missing" if (dof <= 0 or p_fit > alpha) else "unexplained"
+        return verdict, []
+    best = significant[0]
+    group = [best["effect"]]
+    for r in significant[1:]:
+        if cos is not None and cos[best["_index"], r["_index"]] > collinear:
+            group.append(r["effect"])
+    return ("indistinguishable" if len(group) > 1 else "effect_found"), group
+
+
+# --- the workflow over simulations --------------------------------------------------------------
+
+
+@dataclass
+class Diagnosis:
+    verdict: str
+    candidates: list[dict]
+    """Ranked best first: effect, parameter, form, score (LM), p, q, delta_chi2, delta_aic,
+    delta_bic, cv_rmse, fitted (phi), fitted_sd, fitted_ci, parameter_range, plausible,
+    admissible, ..."""
+    group: list[str]
+    """The best candidate and those indistinguishable from it."""
+    separating: list[dict]
+    """For an indistinguishable pair: per test, the |cos| its sensitivities would leave."""
+    baseline: dict
+    cosines: dict
+    runs: int = 0
+    runs_cached: int = 0
+    residual_patterns: dict = field(default_factory=dict)
+    """Per candidate, the linearised change of the simulated means it would bring [response units]."""
+    notes: list[str] = field(default_factory=list)
+
+    def best(self) -> dict | None:
+        return self.candidates[0] if self.candidates else None
+
+    def to_dict(self) -> dict:
+        return {
+            "verdict": self.verdict,
+            "group": self.group,
+            "candidates": [{k: v for k, v in c.items() if not k.startswith("_")} for c in self.candidates],
+            "separating_tests": self.separating,
+            "baseline": self.baseline,
+            "cosines": self.cosines,
+            "runs": self.runs,
+            "runs_cached": self.runs_cached,
+            "notes": self.notes,
+        }
+
+
+def diagnose(
+    spec: ModelSpec,
+    summary,
+    *,
+    evaluator: Evaluator | None = None,
+    candidates: list[Candidate] | None = None,
+    names=None,
+    alpha: float = 0.01,
+    collinear: float = 0.95,
+    verify: int = 3,
+    refit_iterations: int = 4,
+    separate: bool = True,
+    cache=None,
+    progress: bool = False,
+    log=None,
+) -> Diagnosis:
+    """Diagnose the spec (at its current free values) against the measurement summary.
+
+    Cost in simulated points (each = every condition x the spec's seeds, cached): 1 + p + K for the
+    sensitivities (one batch); for each of the ``verify`` best candidates a refit over simulations of
+    at most ``refit_iterations`` Levenberg-Marquardt iterations (1 + (p + 1) points each), and, for
+    an indistinguishable pair, 3 + p per other test (one batch)."""
+    ev = evaluator or Evaluator(spec, summary, cache=cache, progress=progress)
+    ev.spec = spec
+    runs0, cached0 = ev.runs, ev.cached
+    cands = candidates if candidates is not None else candidates_for(spec, ev.summary, names)
+    names_free = list(spec.free)
+    theta = spec.values()
+    y = ev.summary["mean"].to_numpy(float)
+    u_meas = ev.summary["u"].to_numpy(float)
+
+    def steps():
+        from warpdem.calib.calibrate import _steps
+
+        return _steps(spec, names_free, theta)
+
+    h = steps()
+    pts = [Point(dict(theta))]
+    pts += [Point(dict(theta) | {k: theta[k] + h[k]}) for k in names_free]
+    pts += [Point(dict(theta) | {c.phi: c.step}, (c.effect_spec(),), (c.free(),)) for c in cands]
+    mean, sd, n = ev.evaluate(pts)
+    eta0 = mean[0]
+    u_sim = ev.sim_uncertainty(sd[0], n[0])
+    sigma = np.sqrt(u_meas**2 + u_sim**2)
+    sigma = np.where(sigma > 0, sigma, 1.0)
+    p = len(names_free)
+    J0 = (
+        np.stack([(mean[1 + i] - eta0) / h[k] / sigma for i, k in enumerate(names_free)], axis=1)
+        if p
+        else None
+    )
+    Jk = np.stack([(mean[1 + p + i] - eta0) / c.step / sigma for i, c in enumerate(cands)], axis=1)
+    r = (y - eta0) / sigma
+    chi2_now = float(np.sum(r**2))
+    nC = len(y)
+    dof = nC - p
+    sc = score_statistics(r, J0, Jk)
+    cos = collinearity(sc["J_tilde"])
+    K = len(cands)
+    rows = []
+    for i, c in enumerate(cands):
+        nl = nested_linear(r, J0, Jk[:, i], sigma, c.switch)
+        phi = nl["phi"]
+        d_chi2 = nl["chi2"] - nl["chi2_base"]
+        lo, hi = c.parameter_range(phi)
+        in_bounds = c.bounds[0] - 1e-12 <= phi <= c.bounds[1] + 1e-12
+        plausible = bool(c.plausible[0] - 1e-12 <= lo and hi <= c.plausible[1] + 1e-12) and in_bounds
+        ci = (phi - 1.96 * nl["phi_sd"], phi + 1.96 * nl["phi_sd"]) if not c.switch else (1.0, 1.0)
+        rows.append(
+            {
+                "effect": c.effect,
+                "parameter": c.parameter,
+                "form": c.form,
+                "score": float(sc["lm"][i]),
+                "p": float(sc["p"][i]),
+                "q": float(min(1.0, sc["p"][i] * K)),
+                "chi2_base": nl["chi2_base"],
+                "chi2": nl["chi2"],
+                "delta_chi2": d_chi2,
+                "delta_aic": d_chi2 + 2 * (0 if c.switch else 1),
+                "delta_bic": d_chi2 + (0 if c.switch else 1) * math.log(nC),
+                "cv_rmse_base": nl["cv_rmse_base"],
+                "cv_rmse": nl["cv_rmse"],
+                "fitted": phi,
+                "fitted_sd": nl["phi_sd"],
+                "fitted_ci": list(ci),
+                "parameter_range": [lo, hi],
+                "plausible_range": list(c.plausible),
+                "plausible": plausible,
+                "admissible": bool(in_bounds),
+                "refit": "linearised",
+                "d_theta": dict(zip(names_free, map(float, nl["d_theta"]))),
+                "switch": c.switch,
+                "_index": i,
+            }
+        )
+    rows.sort(key=lambda row: (not row["admissible"], -row["score"]))
+    patterns = {c.effect: (Jk[:, i] * sigma * rows_phi(rows, c.effect)).tolist() for i, c in enumerate(cands)}
+
+    # refit the top candidates over simulations (nonlinear effects, noise): the real nested models
+    if verify and rows:
+        from warpdem.calib.calibrate import calibrate
+
+        for row in [row for row in rows if row["admissible"]][:verify]:
+            c = cands[row["_index"]]
+            phi = 1.0 if c.switch else float(min(max(row["fitted"], c.bounds[0]), c.bounds[1]))
+            # two starts, one batch: the linearised joint step, and phi alone (theta kept; the
+            # linearisation of theta is poor where the baseline had to stretch a coefficient)
+            vals = {k: _clip(spec, k, theta[k] + row["d_theta"][k]) for k in names_free}
+            jk = Jk[:, row["_index"]]
+            phi_alone = (
+                1.0 if c.switch else float(np.clip(float(jk @ r) / max(float(jk @ jk), 1e-300), *c.bounds))
+            )
+            starts = [(vals, phi), (dict(theta), phi_alone)]
+            eff = (c.effect_spec(),)
+            m_starts, _, _ = ev.evaluate([Point(v | {c.phi: f}, eff, (c.free(),)) for v, f in starts])
+            best = int(np.argmin([np.nansum(((y - m) / sigma) ** 2) for m in m_starts]))
+            vals, phi = starts[best]
+            s2 = spec.with_effect(c.effect_spec(), [c.free(phi)]).with_values(vals)
+            free = names_free if c.switch else names_free + [c.phi]
+            fit = calibrate(s2, ev.summary, evaluator=ev, free=free, max_iter=refit_iterations)
+            ev.spec = spec
+            d = fit.chi2 - chi2_now
+            k = 0 if c.switch else 1
+            row.update(
+                chi2=fit.chi2,
+                delta_chi2=d,
+                delta_aic=d + 2 * k,
+                delta_bic=d + k * math.log(nC),
+                rmse_refit=fit.rmse,
+                refit=f"simulated ({len(fit.iterations) - 1} iteration(s))",
+                refit_values=fit.values,
+            )
+            if not c.switch:
+                phi = fit.values[c.phi]
+                sd_phi = fit.sd.get(c.phi, math.nan)
+                lo, hi = c.parameter_range(phi)
+                row.update(
+                    fitted=phi,
+                    fitted_sd=sd_phi,
+                    fitted_ci=[phi - 1.96 * sd_phi, phi + 1.96 * sd_phi],
+                    parameter_range=[lo, hi],
+                    plausible=bool(c.plausible[0] - 1e-12 <= lo and hi <= c.plausible[1] + 1e-12),
+                )
+        rows.sort(key=lambda row: (not row["admissible"], -row["score"]))
+
+    chi2_ref = rows[0]["chi2_base"] if rows else chi2_now  # the baseline refitted (linearised)
+    verdict, group = decide(rows, chi2_ref, dof, alpha=alpha, collinear=collinear, cos=cos)
+    separating = []
+    if verdict == "indistinguishable" and separate:
+        separating = separating_tests(ev, spec, cands, group, theta, h, sigma, J0, Jk, log=log)
+    cos_named = {
+        cands[i].effect: {cands[j].effect: float(cos[i, j]) for j in range(K) if j != i} for i in range(K)
+    }
+    n_fail = int(np.sum(np.abs(y - eta0) > 2 * sigma))
+    baseline = {
+        "chi2": chi2_now,
+        "dof": dof,
+        "chi2_dof": chi2_now / dof if dof > 0 else math.nan,
+        "p_fit": float(stats.chi2.sf(chi2_now, dof)) if dof > 0 else math.nan,
+        "rmse": float(np.sqrt(np.mean((y - eta0) ** 2))),
+        "conditions": nC,
+        "conditions_failing": n_fail,
+        "free": names_free,
+    }
+    return Diagnosis(
+        verdict=verdict,
+        candidates=rows,
+        group=group,
+        separating=separating,
+        baseline=baseline,
+        cosines=cos_named,
+        runs=ev.runs - runs0,
+        runs_cached=ev.cached - cached0,
+        residual_patterns=patterns,
+    )
+
+
+def rows_phi(rows, effect) -> float:
+    for r in rows:
+        if r["effect"] == effect:
+            return r["fitted"]
+    return 0.0
+
+
+def _clip(spec: ModelSpec, k: str, v: float) -> float:
+    lo, hi = spec.free[k].bounds
+    return float(min(max(v, lo), hi))
+
+
+def separating_tests(ev: Evaluator, spec, cands, group, theta, h, sigma, J0, Jk, log=None) -> list[dict]:
+    """For the two best indistinguishable candidates: per test of the spec, the |cos| between their
+    projected sensitivities when that test is added at the measured conditions (one batch of
+    simulations). Lowest first: the first names the test that separates them best."""
+    import pandas as pd
+
+    a, b = (next(c for c in cands if c.effect == g) for g in group[:2])
+    ia, ib = cands.index(a), cands.index(b)
+    base = ev.summary
+    conds = [c for c in base.columns if c not in ("test", "response", "n", "mean", "sd", "u")]
+    out = []
+    for test, tspec in spec.tests.items():
+        if test in set(base["test"]):
+            continue  # measured already: it did not separate them
+        rows = base[conds].drop_duplicates().copy()
+        rows = rows.assign(
+            test=test, response=next(iter(tspec.responses)), n=1, mean=np.nan, sd=np.nan, u=np.nan
+        )
+        pts = [Point(dict(theta))]
+        pts += [Point(dict(theta) | {k: theta[k] + h[k]}) for k in spec.free]
+        pts += [Point(dict(theta) | {c.phi: c.step}, (c.effect_spec(),), (c.free(),)) for c in (a, b)]
+        try:
+            m, _, _ = ev.evaluate(pts, rows=pd.DataFrame(rows))
+        except Exception as exc:  # a test that cannot be simulated here names why
+            out.append({"test": test, "cos": None, "error": str(exc)})
+            continue
+        s_new = np.full(len(rows), float(np.median(sigma)))
+        p = len(spec.free)
+        J0n = (
+            np.stack([(m[1 + i] - m[0]) / h[k] / s_new for i, k in enumerate(spec.free)], axis=1)
+            if p
+            else None
+        )
+        ja = (m[1 + p] - m[0]) / a.step / s_new
+        jb = (m[2 + p] - m[0]) / b.step / s_new
+        J0a = np.vstack([J0, J0n]) if p else None
+        X = np.column_stack([np.concatenate([Jk[:, ia], ja]), np.concatenate([Jk[:, ib], jb])])
+        Jt = project_out(J0a, X)
+        c = float(collinearity(Jt)[0, 1])
+        out.append({"test": test, "cos": c})
+        if log:
+            log(f"diagnose: adding {test} leaves |cos({a.effect}, {b.effect})| = {c:.3f}")
+    out.sort(key=lambda d: (d["cos"] is None, d["cos"] if d["cos"] is not None else 2.0))
+    return [d | {"separates": a.effect + " / " + b.effect} for d in out]

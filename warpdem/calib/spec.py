@@ -1,0 +1,764 @@
+"""The model specification: a TOML file that maps every measured condition (test, moisture, ...) to
+a simulation: the procedure of the test, the baseline parameters (numbers or expressions in the
+conditions and in free coefficients), and the enabled effects with their parameters.
+
+.. code-block:: toml
+
+    [model]
+    fidelity = "smoke"          # preset of warpdem.procedures
+    seeds = 2                   # simulations per condition (their scatter is u_sim)
+    effect_files = ["my_effect.py"]   # a user's own effects, registered on load
+
+    [tests.cylinder_lift]
+    procedure = "warpdem.procedures.cylinder_lift:run_for_runner"
+    responses = { angle_deg = "angle_deg" }   # measured response -> result field
+
+    [parameters]                # the procedures' parameters (warpdem.procedures.PAPER_FACTORS)
+    static_friction_stalk_stalk = "mu0 + mu1 * (moisture - 40) / 10"
+    rolling_friction_stalk_stalk = 0.075
+    rolling_friction_stalk_steel = "interp(moisture, [26.47, 52.13], [0.068, 0.074])"
+
+    [free]                      # the coefficients a calibration fits
+    mu0 = { value = 0.40, bounds = [0.2, 0.8], step = 0.05 }
+
+    [[effects]]                 # enabled effects: parameters as numbers or expressions
+    name = "liquid_bridge"
+    bridge_volume = "vb * moisture / 100"
+
+Expressions may use the condition columns (``moisture``, ...), the free coefficients, numbers,
+``+ - * / **``, ``min max abs sqrt exp log tanh`` and ``interp(x, [xs], [ys])``; nothing else.
+
+Every simulation goes through :mod:`warpdem.run` (cache, resume): the run's procedure is
+:func:`run_condition`, an adapter that builds the test's scene through its procedure and enables
+the effects on it (the procedures do not take a list of effects yet).
+"""
+
+from __future__ import annotations
+
+import ast
+import contextlib
+import copy
+import hashlib
+import importlib
+import math
+import warnings
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomllib
+
+from warpdem.errors import InputError
+
+__all__ = [
+    "ADAPTER_VERSION",
+    "DEFAULT_TESTS",
+    "Expression",
+    "Free",
+    "EffectSpec",
+    "TestSpec",
+    "ModelSpec",
+    "load_spec",
+    "run_condition",
+    "Evaluator",
+    "Point",
+]
+
+ADAPTER_VERSION = 1
+"""Version of :func:`run_condition`, part of every run's parameters: warpdem.calib is downstream of
+the run cache's code hash, so a change of the adapter's meaning must bump this."""
+
+DEFAULT_TESTS = {
+    "cylinder_lift": ("warpdem.procedures.cylinder_lift:run_for_runner", {"angle_deg": "angle_deg"}),
+    "plate_draw": ("warpdem.procedures.plate_draw:run_for_runner", {"angle_deg": "angle_deg"}),
+}
+"""Tests warpdem can simulate out of the box: procedure and response -> result field."""
+
+_FUNCS = {
+    "min": min,
+    "max": max,
+    "abs": abs,
+    "sqrt": math.sqrt,
+    "exp": math.exp,
+    "log": math.log,
+    "tanh": math.tanh,
+    "interp": lambda x, xs, ys: float(np.interp(x, xs, ys)),
+}
+_BINOPS = {
+    ast.Add: lambda a, b: a + b,
+    ast.Sub: lambda a, b: a - b,
+    ast.Mult: lambda a, b: a * b,
+    ast.Div: lambda a, b: a / b,
+    ast.Pow: lambda a, b: a**b,
+}
+
+
+class Expression:
+    """A number, or an arithmetic expression in conditions and free coefficients (see the module
+    docstring); parsed once, evaluated without ``eval``."""
+
+    def __init__(self, source: Any, where: str):
+        self.where = where
+        if isinstance(source, bool) or not isinstance(source, (int, float, str)):
+            raise InputError(
+                f"{where} = {source!r} is not allowed: expected a number or an expression string"
+            )
+        self.source = source
+        if isinstance(source, str):
+            try:
+                self._tree = ast.parse(source, mode="eval").body
+            except SyntaxError as exc:
+                raise InputError(f"{where} = {source!r} is not a valid expression: {exc.msg}") from None
+            self.names = sorted(self._names(self._tree))
+        else:
+            self._tree = None
+            self.names = []
+
+    def _names(self, node) -> set[str]:
+        if isinstance(node, ast.Name):
+            return {node.id}
+        if isinstance(node, ast.Call):
+            if not isinstance(node.func, ast.Name) or node.func.id not in _FUNCS or node.keywords:
+                raise InputError(
+                    f"{self.where} = {self.source!r}: only the functions {sorted(_FUNCS)} may be called"
+                )
+            return set().union(*(self._names(a) for a in node.args)) if node.args else set()
+        if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
+            return self._names(node.left) | self._names(node.right)
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+            return self._names(node.operand)
+        if isinstance(node, ast.List):
+            return set().union(*(self._names(e) for e in node.elts)) if node.elts else set()
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
+            return set()
+        raise InputError(
+            f"{self.where} = {self.source!r}: {ast.unparse(node)!r} is not allowed "
+            "(numbers, names, + - * / **, lists and the listed functions only)"
+        )
+
+    def __call__(self, env: dict[str, float]) -> float:
+        if self._tree is None:
+            return float(self.source)
+        try:
+            return float(self._eval(self._tree, env))
+        except KeyError as exc:
+            raise InputError(
+                f"{self.where} = {self.source!r} uses {exc.args[0]!r}, which is neither a condition of "
+                f"the measurements nor a free coefficient (known: {sorted(env)})"
+            ) from None
+        except (ValueError, ZeroDivisionError, OverflowError, TypeError) as exc:
+            raise InputError(f"{self.where} = {self.source!r} cannot be evaluated at {env}: {exc}") from None
+
+    def _eval(self, node, env):
+        if isinstance(node, ast.Constant):
+            return node.value
+        if isinstance(node, ast.Name):
+            value = env[node.id]
+            if isinstance(value, float) and math.isnan(value):
+                raise ValueError(f"{node.id} is not given for this condition")
+            return value
+        if isinstance(node, ast.BinOp):
+            return _BINOPS[type(node.op)](self._eval(node.left, env), self._eval(node.right, env))
+        if isinstance(node, ast.UnaryOp):
+            v = self._eval(node.operand, env)
+            return -v if isinstance(node.op, ast.USub) else v
+        if isinstance(node, ast.List):
+            return [self._eval(e, env) for e in node.elts]
+        return _FUNCS[node.func.id](*(self._eval(a, env) for a in node.args))
+
+    def to_toml(self):
+        return self.source
+
+
+@dataclass(frozen=True)
+class Free:
+    """A free coefficient: its current value, bounds and finite-difference step."""
+
+    name: str
+    value: float
+    bounds: tuple[float, float] = (-math.inf, math.inf)
+    step: float | None = None
+    """Finite-difference step; None: 5 % of the bounds' width (or of |value|, or 1e-3)."""
+    unit: str = ""
+
+    def fd_step(self) -> float:
+        if self.step:
+            return float(self.step)
+        lo, hi = self.bounds
+        if math.isfinite(lo) and math.isfinite(hi):
+            return 0.05 * (hi - lo)
+        return 0.05 * abs(self.value) or 1e-3
+
+
+@dataclass(frozen=True)
+class EffectSpec:
+    """An enabled effect: its registered name and its parameters (expressions)."""
+
+    name: str
+    params: dict[str, Expression] = field(default_factory=dict)
+
+    def resolve(self, env: dict[str, float]) -> dict[str, float]:
+        return {k: e(env) for k, e in self.params.items()}
+
+
+@dataclass(frozen=True)
+class TestSpec:
+    """How one test is simulated: its procedure and its responses (measured name -> result field),
+    and parameters that hold for this test only."""
+
+    name: str
+    procedure: str
+    responses: dict[str, str]
+    parameters: dict[str, Expression] = field(default_factory=dict)
+
+
+@dataclass
+class ModelSpec:
+    """A parsed model specification (see the module docstring)."""
+
+    path: Path | None
+    tests: dict[str, TestSpec]
+    parameters: dict[str, Expression]
+    free: dict[str, Free]
+    effects: list[EffectSpec]
+    fidelity: str = "smoke"
+    seeds: int = 2
+    base_seed: int = 0
+    device: str = "cpu"
+    executor: str | None = None
+    workers: int | None = None
+    cache: str | None = None
+    effect_files: list[str] = field(default_factory=list)
+    sim_sd: dict[str, float] = field(default_factory=dict)
+    """Prior simulation scatter per response, used when a condition has a single seed."""
+    candidates: dict[str, dict] = field(default_factory=dict)
+    """``[candidates.NAME]`` tables: how diagnosis parametrises a candidate (see diagnose)."""
+    waterfall: list[dict] = field(default_factory=list)
+    """Error after each calibration step (written by ``warpdem calibrate``)."""
+    extra: dict = field(default_factory=dict)
+    """Other top-level tables (``[synth]``, ``[diagnose]``), kept as read."""
+
+    # -- conveniences ----------------------------------------------------------------------------
+    def values(self) -> dict[str, float]:
+        return {k: f.value for k, f in self.free.items()}
+
+    def with_values(self, values: dict[str, float]) -> ModelSpec:
+        out = copy.copy(self)
+        out.free = {k: replace(f, value=float(values.get(k, f.value))) for k, f in self.free.items()}
+        return out
+
+    def with_effect(self, effect: EffectSpec, free: list[Free] = ()) -> ModelSpec:
+        """A copy with ``effect`` enabled (replacing one of the same name) and ``free`` added."""
+        out = copy.copy(self)
+        out.effects = [e for e in self.effects if e.name != effect.name] + [effect]
+        out.free = dict(self.free) | {f.name: f for f in free}
+        return out
+
+    def cache_root(self) -> Path:
+        if self.cache:
+            p = Path(self.cache)
+            return p if p.is_absolute() or self.path is None else self.path.parent / p
+        return (self.path.parent if self.path else Path.cwd()) / "runs"
+
+    def load_effect_files(self) -> list[str]:
+        from warpdem import effects
+
+        names = []
+        for f in self.resolved_effect_files():
+            names += [e.name for e in effects.load_file(f)]
+        return names
+
+    def resolved_effect_files(self) -> list[Path]:
+        base = self.path.parent if self.path else Path.cwd()
+        return [Path(f) if Path(f).is_absolute() else base / f for f in self.effect_files]
+
+    def request(
+        self, test: str, conditions: dict[str, float], values: dict[str, float] | None = None
+    ) -> dict:
+        """The simulation of one condition: ``{test, procedure, conditions, parameters, effects}``."""
+        if test not in self.tests:
+            raise InputError(
+                f"{self._name()}: the measurements have test {test!r}, which the specification does not "
+                f"simulate (it has [tests.{'], [tests.'.join(self.tests)}])"
+            )
+        t = self.tests[test]
+        env = {k: float(v) for k, v in conditions.items()} | self.values() | dict(values or {})
+        params = {k: e(env) for k, e in (self.parameters | t.parameters).items()}
+        effects = [{"name": e.name, "params": e.resolve(env)} for e in self.effects]
+        return {
+            "test": test,
+            "procedure": t.procedure,
+            "conditions": {k: float(v) for k, v in conditions.items() if not _isnan(v)},
+            "parameters": params,
+            "effects": effects,
+        }
+
+    def _name(self) -> str:
+        return str(self.path) if self.path else "model specification"
+
+    # -- writing ---------------------------------------------------------------------------------
+    def to_toml(self) -> str:
+        model = {
+            "fidelity": self.fidelity,
+            "seeds": self.seeds,
+            "base_seed": self.base_seed,
+            "device": self.device,
+        }
+        for k in ("executor", "workers", "cache"):
+            if getattr(self, k) is not None:
+                model[k] = getattr(self, k)
+        if self.effect_files:
+            model["effect_files"] = list(self.effect_files)
+        if self.sim_sd:
+            model["sim_sd"] = dict(self.sim_sd)
+        doc: dict[str, Any] = {"model": model, "tests": {}}
+        for t in self.tests.values():
+            entry = {"procedure": t.procedure, "responses": dict(t.responses)}
+            if t.parameters:
+                entry["parameters"] = {k: e.to_toml() for k, e in t.parameters.items()}
+            doc["tests"][t.name] = entry
+        doc["parameters"] = {k: e.to_toml() for k, e in self.parameters.items()}
+        free = {}
+        for f in self.free.values():
+            item = {"value": f.value}
+            if math.isfinite(f.bounds[0]) or math.isfinite(f.bounds[1]):
+                item["bounds"] = list(f.bounds)
+            if f.step:
+                item["step"] = f.step
+            if f.unit:
+                item["unit"] = f.unit
+            free[f.name] = item
+        doc["free"] = free
+        if self.candidates:
+            doc["candidates"] = self.candidates
+        doc |= self.extra
+        if self.effects:
+            doc["effects"] = [
+                {"name": e.name} | {k: x.to_toml() for k, x in e.params.items()} for e in self.effects
+            ]
+        if self.waterfall:
+            doc["waterfall"] = self.waterfall
+        return dump_toml(doc)
+
+    def write(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.write_text(self.to_toml())
+        return path
+
+
+def _isnan(v) -> bool:
+    return isinstance(v, float) and math.isnan(v)
+
+
+# --- reading ------------------------------------------------------------------------------------
+
+_MODEL_KEYS = {
+    "fidelity",
+    "seeds",
+    "base_seed",
+    "device",
+    "executor",
+    "workers",
+    "cache",
+    "effect_files",
+    "sim_sd",
+}
+
+
+def load_spec(path: str | Path, *, register_effects: bool = True) -> ModelSpec:
+    """Read and validate a model specification; InputError names the file, the key and the value."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such model specification")
+    try:
+        doc = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML: {exc}") from None
+    return spec_from_dict(doc, path, register_effects=register_effects)
+
+
+def spec_from_dict(doc: dict, path: Path | None = None, *, register_effects: bool = True) -> ModelSpec:
+    name = str(path) if path else "model specification"
+
+    def bad(key, value, allowed):
+        return InputError(f"{name}: {key} = {value!r} is not allowed: {allowed}")
+
+    known = {"model", "tests", "parameters", "free", "effects", "candidates", "waterfall"}
+    model = doc.get("model", {})
+    if not isinstance(model, dict):
+        raise bad("[model]", model, "expected a table")
+    unknown = sorted(set(model) - _MODEL_KEYS)
+    if unknown:
+        raise bad(f"[model].{unknown[0]}", model[unknown[0]], f"unknown key; known: {sorted(_MODEL_KEYS)}")
+    seeds = model.get("seeds", 2)
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+        raise bad("[model].seeds", seeds, "expected an integer >= 1")
+    fidelity = model.get("fidelity", "smoke")
+    if not isinstance(fidelity, str):
+        raise bad("[model].fidelity", fidelity, "expected a preset name: smoke, quick or paper")
+
+    tests_doc = doc.get("tests", {name: {} for name in DEFAULT_TESTS})
+    if not isinstance(tests_doc, dict) or not tests_doc:
+        raise bad("[tests]", tests_doc, "expected at least one [tests.NAME] table")
+    tests = {}
+    for tname, t in tests_doc.items():
+        if not isinstance(t, dict):
+            raise bad(f"[tests.{tname}]", t, "expected a table")
+        default_proc, default_resp = DEFAULT_TESTS.get(tname, (None, None))
+        proc = t.get("procedure", default_proc)
+        if not isinstance(proc, str) or ":" not in proc:
+            raise bad(
+                f"[tests.{tname}].procedure",
+                proc,
+                'expected "package.module:function" (needed for a test warpdem does not know)',
+            )
+        resp = t.get("responses", default_resp or {})
+        if not isinstance(resp, dict) or not resp or not all(isinstance(v, str) for v in resp.values()):
+            raise bad(f"[tests.{tname}].responses", resp, 'expected a table like { angle_deg = "angle_deg" }')
+        tparams = t.get("parameters", {})
+        if not isinstance(tparams, dict):
+            raise bad(f"[tests.{tname}].parameters", tparams, "expected a table")
+        extra_keys = sorted(set(t) - {"procedure", "responses", "parameters"})
+        if extra_keys:
+            raise bad(f"[tests.{tname}].{extra_keys[0]}", t[extra_keys[0]], "unknown key")
+        tests[tname] = TestSpec(
+            tname,
+            proc,
+            dict(resp),
+            {k: Expression(v, f"{name}: [tests.{tname}.parameters].{k}") for k, v in tparams.items()},
+        )
+
+    params_doc = doc.get("parameters", {})
+    if not isinstance(params_doc, dict):
+        raise bad("[parameters]", params_doc, "expected a table")
+    parameters = {k: Expression(v, f"{name}: [parameters].{k}") for k, v in params_doc.items()}
+
+    free = {}
+    for k, f in doc.get("free", {}).items():
+        if isinstance(f, (int, float)) and not isinstance(f, bool):
+            f = {"value": f}
+        if not isinstance(f, dict) or "value" not in f:
+            raise bad(f"[free].{k}", f, "expected a number or { value = ..., bounds = [lo, hi], step = ... }")
+        try:
+            value = float(f["value"])
+            lo, hi = (float(b) for b in f.get("bounds", (-math.inf, math.inf)))
+            step = float(f["step"]) if "step" in f else None
+        except (TypeError, ValueError):
+            raise bad(
+                f"[free].{k}", f, "value, bounds and step must be numbers (bounds two of them)"
+            ) from None
+        if not lo <= value <= hi:
+            raise bad(f"[free].{k}.value", value, f"must lie inside bounds [{lo:g}, {hi:g}]")
+        if step is not None and step <= 0:
+            raise bad(f"[free].{k}.step", step, "must be > 0")
+        free[k] = Free(k, value, (lo, hi), step, str(f.get("unit", "")))
+
+    effects = []
+    effects_doc = doc.get("effects", [])
+    if not isinstance(effects_doc, list):
+        raise bad("[[effects]]", effects_doc, "expected an array of tables [[effects]]")
+    for i, e in enumerate(effects_doc):
+        if not isinstance(e, dict) or not isinstance(e.get("name"), str):
+            raise bad(f"[[effects]][{i}].name", e, 'each [[effects]] table needs name = "..."')
+        effects.append(
+            EffectSpec(
+                e["name"],
+                {
+                    k: Expression(v, f"{name}: [[effects]] {e['name']}.{k}")
+                    for k, v in e.items()
+                    if k != "name"
+                },
+            )
+        )
+
+    spec = ModelSpec(
+        path=path,
+        tests=tests,
+        parameters=parameters,
+        free=free,
+        effects=effects,
+        fidelity=fidelity,
+        seeds=seeds,
+        base_seed=int(model.get("base_seed", 0)),
+        device=str(model.get("device", "cpu")),
+        executor=model.get("executor"),
+        workers=model.get("workers"),
+        cache=model.get("cache"),
+        effect_files=list(model.get("effect_files", [])),
+        sim_sd={k: float(v) for k, v in model.get("sim_sd", {}).items()},
+        candidates=dict(doc.get("candidates", {})),
+        waterfall=list(doc.get("waterfall", [])),
+        extra={k: v for k, v in doc.items() if k not in known},
+    )
+    if register_effects:
+        spec.load_effect_files()
+        from warpdem import effects as registry
+
+        for e in spec.effects:
+            if e.name not in registry.names():
+                raise bad("[[effects]].name", e.name, f"unknown effect; registered: {registry.names()}")
+            eff = registry.get(e.name)
+            allowed = {p.name for p in eff.parameters}
+            for k in e.params:
+                if k not in allowed:
+                    raise bad(
+                        f"[[effects]] {e.name}.{k}",
+                        e.params[k].source,
+                        f"unknown parameter; {sorted(allowed)}",
+                    )
+    return spec
+
+
+# --- a small TOML writer (for the specifications this module writes) ----------------------------
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        if math.isnan(v):
+            return "nan"
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {v!r} to TOML")
+
+
+def _key(k: str) -> str:
+    return k if k.replace("_", "").replace("-", "").isalnum() else _toml_value(k)
+
+
+def dump_toml(doc: dict) -> str:
+    """TOML text of ``doc``: top-level scalars, tables of scalars / inline tables, one level of
+    sub-tables, and arrays of tables."""
+    lines: list[str] = []
+
+    def table(prefix: str, body: dict):
+        scalars = {k: v for k, v in body.items() if not (isinstance(v, dict) and _has_tables(v))}
+        subs = {k: v for k, v in body.items() if k not in scalars}
+        lines.append(f"[{prefix}]")
+        lines.extend(f"{_key(k)} = {_toml_value(v)}" for k, v in scalars.items())
+        lines.append("")
+        for k, v in subs.items():
+            table(f"{prefix}.{_key(k)}", v)
+
+    for k, v in doc.items():
+        if isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            for item in v:
+                lines.append(f"[[{_key(k)}]]")
+                lines.extend(f"{_key(a)} = {_toml_value(b)}" for a, b in item.items())
+                lines.append("")
+        elif isinstance(v, dict):
+            table(_key(k), v)
+        else:
+            lines.insert(0, f"{_key(k)} = {_toml_value(v)}")
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def _has_tables(d: dict) -> bool:
+    """Whether a dict is written as a [table] (it holds dicts of dicts) rather than inline."""
+    return any(isinstance(v, dict) for v in d.values()) and any(
+        isinstance(v, dict) and any(isinstance(x, (dict, list)) for x in v.values()) or len(d) > 3
+        for v in d.values()
+    )
+
+
+# --- the runner adapter -------------------------------------------------------------------------
+
+
+def _file_digest(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+@contextlib.contextmanager
+def _effects_enabled(effects: list[dict], conditions: dict):
+    """Enable ``effects`` on the scene every :class:`ProcedureRun` builds while inside the block.
+
+    The thin hook the procedures lack: they build their scene inside ``ProcedureRun.__init__``, and
+    the effects must be on it before the bodies are added (property laws change the materials)."""
+    from warpdem.procedures import settle
+
+    if not effects:
+        yield
+        return
+    original = settle.ProcedureRun.__init__
+
+    def patched(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        for e in effects:
+            self.scene.add_effect(e["name"], conditions=conditions, **e["params"])
+
+    settle.ProcedureRun.__init__ = patched
+    try:
+        yield
+    finally:
+        settle.ProcedureRun.__init__ = original
+
+
+def run_condition(params: dict, fidelity: str, seed: int, out_dir, device: str) -> dict:
+    """The :class:`warpdem.run.RunSpec` procedure of one measured condition.
+
+    ``params``: :meth:`ModelSpec.request`'s dict plus ``effect_files`` ([path, digest] pairs) and
+    ``adapter``. Calls the test's procedure with the parameters and, around it, enables the effects
+    on its scene. A procedure with ``calib_request = True`` gets the whole request instead (a study's
+    own procedure that handles effects itself)."""
+    from warpdem import effects as registry
+    from warpdem.run.executors import resolve_procedure
+
+    for path, _digest in params.get("effect_files", []):
+        registry.load_file(path)
+    proc = resolve_procedure(params["procedure"])
+    if getattr(proc, "calib_request", False):
+        return proc(params, fidelity, seed, out_dir, device)
+    conditions = params.get("conditions", {})
+    with _effects_enabled(params.get("effects", []), conditions):
+        result = proc(dict(params.get("parameters", {})), fidelity, seed, out_dir, device)
+    result = dict(result)
+    result["calib_effects"] = params.get("effects", [])
+    result["calib_conditions"] = conditions
+    return result
+
+
+# --- evaluation of many points at once ----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Point:
+    """One model variant to simulate at every condition: free-coefficient values and effects
+    (the spec's own, replaced by name by ``effects``)."""
+
+    values: dict = field(default_factory=dict)
+    effects: tuple = ()
+    """Extra :class:`EffectSpec` objects (replace the spec's effect of the same name)."""
+    free: tuple = ()
+    """Extra :class:`Free` coefficients the extra effects use."""
+
+
+class Evaluator:
+    """Simulates a :class:`ModelSpec` at the conditions of a :class:`~warpdem.calib.measurements.Measurements`
+    summary: every point x condition x seed is one cached run of :func:`run_condition`; all points
+    of one call are run in one batch (parallel). Seeds are shared between points (common random
+    numbers), so differences between points are sharper than their scatter."""
+
+    def __init__(self, spec: ModelSpec, summary, *, cache=None, progress: bool = False, executor=None):
+        self.spec = spec
+        self.summary = summary.reset_index(drop=True)
+        self.cache = Path(cache) if cache else spec.cache_root()
+        self.progress = progress
+        self.executor = executor or spec.executor
+        self.runs = 0
+        """Runs requested so far (cached or not)."""
+        self.cached = 0
+        self.failed = 0
+        """Runs that failed (their value is left out)."""
+        self.condition_columns = [
+            c for c in self.summary.columns if c not in ("test", "response", "n", "mean", "sd", "u")
+        ]
+
+    def _conditions(self, row) -> dict:
+        return {c: float(row[c]) for c in self.condition_columns if not _isnan(float(row[c]))}
+
+    def run_specs(self, spec: ModelSpec, values: dict, rows=None) -> list[list]:
+        from warpdem.run import RunSpec
+
+        files = [[str(f), _file_digest(f)] for f in spec.resolved_effect_files()]
+        out = []
+        for _, row in (self.summary if rows is None else rows).iterrows():
+            req = spec.request(row["test"], self._conditions(row), values)
+            req["effect_files"] = files
+            req["adapter"] = ADAPTER_VERSION
+            out.append(
+                [
+                    RunSpec(
+                        "warpdem.calib.spec:run_condition",
+                        scene=row["test"],
+                        params=req,
+                        seed=spec.base_seed + k,
+                        fidelity=spec.fidelity,
+                        device=spec.device,
+                    )
+                    for k in range(spec.seeds)
+                ]
+            )
+        return out
+
+    def evaluate(self, points: list[Point], rows=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(mean, sd, n) per point and condition, shapes [P, C]; sd is NaN with one seed."""
+        values = self.values(points, rows)
+        P, C = values.shape[:2]
+        n = np.sum(np.isfinite(values), axis=2)
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.nanmean(values, axis=2)
+            sd = np.where(n > 1, np.nanstd(values, axis=2, ddof=1), np.nan)
+        return mean, sd, n
+
+    def values(self, points: list[Point], rows=None) -> np.ndarray:
+        """The result of every seed, shape [P, C, seeds]; NaN for a failed run."""
+        from warpdem.run import result_value, run_all
+
+        summary = self.summary if rows is None else rows.reset_index(drop=True)
+        grid = []
+        for p in points:
+            spec = self.spec
+            for e in p.effects:
+                spec = spec.with_effect(e, list(p.free))
+            grid.append(self.run_specs(spec, p.values, summary))
+        flat = [s for per_point in grid for per_cond in per_point for s in per_cond]
+        records = run_all(
+            flat, self.cache, executor=self.executor, workers=self.spec.workers, progress=self.progress
+        )
+        by_key = {r.spec.key(): r for r in records}
+        self.runs += len(flat)
+        self.cached += sum(bool(r.cached) for r in records)
+        out = np.full((len(points), len(summary), self.spec.seeds), np.nan)
+        for i, per_point in enumerate(grid):
+            for j, per_cond in enumerate(per_point):
+                test, resp = summary.loc[j, "test"], summary.loc[j, "response"]
+                field_ = self.spec.tests[test].responses.get(resp)
+                if field_ is None:
+                    raise InputError(
+                        f"{self.spec._name()}: test {test!r} has no response {resp!r} "
+                        f"(its responses: {sorted(self.spec.tests[test].responses)})"
+                    )
+                for k, s in enumerate(per_cond):
+                    rec = by_key[s.key()]
+                    if rec.status == "done":
+                        out[i, j, k] = float(result_value(rec.result, field_))
+        self.failed += int(np.sum(np.isnan(out)))
+        return out
+
+    def sim_uncertainty(self, sd: np.ndarray, n: np.ndarray, rows=None) -> np.ndarray:
+        """u_sim of each condition's simulated mean: the scatter over seeds pooled per test and
+        response (a few seeds per condition give a poor sd each), over sqrt(n); the spec's
+        ``sim_sd`` prior when no condition has two seeds."""
+        summary = self.summary if rows is None else rows.reset_index(drop=True)
+        u = np.zeros(len(summary))
+        keys = list(zip(summary["test"], summary["response"]))
+        for key in set(keys):
+            idx = [j for j, k in enumerate(keys) if k == key]
+            s = sd[idx]
+            good = np.isfinite(s) & (n[idx] > 1)
+            if good.any():
+                pooled = math.sqrt(
+                    float(np.sum((n[idx][good] - 1) * s[good] ** 2) / np.sum(n[idx][good] - 1))
+                )
+            else:
+                pooled = float(self.spec.sim_sd.get(key[1], 0.0))
+            for j in idx:
+                u[j] = pooled / math.sqrt(max(n[j], 1))
+        return u
+
+
+def import_procedure(name: str):
+    module, _, func = name.partition(":")
+    return getattr(importlib.import_module(module), func)

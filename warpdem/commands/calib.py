@@ -1,0 +1,359 @@
+"""``warpdem compare``, ``diagnose``, ``calibrate`` and ``synth``: compare a model specification
+with measurements, find the missing effect, fit the free coefficients (and add an effect), and make
+synthetic measurements from a truth model (``calibration.md`` §§2-5)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+COMPARE_EPILOG = """\
+Simulates every measured condition (cached in the spec's run cache; a killed command resumes) with
+the spec's seeds, and prints per condition: measured ± u_meas, simulated ± u_sim, E, u_val and
+FAILS where |E| > 2 u_val; per-test bias; RMSE and chi2/dof.
+--json keys: conditions [{test, <conditions>, response, measured, u_meas, simulated, u_sim, E,
+u_val, E_over_uval, fails}], rmse, chi2, dof, chi2_dof, failing, bias {test/response: {n, mean_E,
+u_mean_E, rmse, failing}}, runs, runs_cached, plots.
+"""
+
+DIAGNOSE_EPILOG = """\
+For every registered effect not already enabled (or --candidates): the sensitivity of every
+response, projected on what the free coefficients cannot absorb, the score (LM) statistic, refits
+of the best ones over simulations (Delta chi2, AIC, BIC, cross-validated RMSE, fitted phi and its
+plausibility), collinearity, and the verdict.
+--json keys: verdict (effect_found | nothing_missing | indistinguishable | unexplained), group,
+candidates [{effect, parameter, form, score, p, q, delta_chi2, delta_aic, delta_bic, cv_rmse,
+fitted, fitted_sd, fitted_ci, parameter_range, plausible_range, plausible, admissible, refit}]
+ranked best first, separating_tests [{test, cos}], baseline {chi2, dof, chi2_dof, p_fit, rmse,
+conditions_failing}, cosines, runs, runs_cached, plots.
+"""
+
+CALIBRATE_EPILOG = """\
+Fits the spec's free coefficients (--free to choose) by Levenberg-Marquardt over simulations
+(finite differences with common random numbers; each iteration one batch of 1 + p points). --add
+EFFECT first enables a candidate effect with its scalar phi free (the diagnosis' parametrisation).
+Writes the calibrated spec (--out, default SPEC.calibrated.toml) with its error waterfall: one row
+per calibration step, appended.
+--json keys: values, sd, chi2, dof, chi2_dof, rmse, rmse_start, iterations, runs, runs_cached,
+out, waterfall [{step, effects, n_free, rmse, chi2_dof, max_abs_e_over_uval}], plots.
+"""
+
+
+def _common(p: argparse.ArgumentParser, meas: bool = True) -> None:
+    p.add_argument("spec", metavar="SPEC.toml", help="model specification")
+    if meas:
+        p.add_argument("meas", metavar="MEAS.csv", help="measurements (calibration.md §2 format)")
+    p.add_argument("--fidelity", help="override the spec's fidelity preset")
+    p.add_argument("--seeds", type=int, help="override the spec's seeds per condition")
+    p.add_argument("--cache", help="run cache folder (default: the spec's, or runs/ next to it)")
+    p.add_argument("--executor", choices=["local", "serial", "dask"], help="how runs are executed")
+    p.add_argument("--workers", type=int, help="worker processes (default one per core)")
+    p.add_argument("--device", help="Warp device (cpu, cuda)")
+    p.add_argument("--json", action="store_true", help="print a JSON object (keys below)")
+    p.add_argument("--plots", metavar="DIR", help="write PNG plots into DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def register(subparsers) -> None:
+    fmt = argparse.RawDescriptionHelpFormatter
+    p = subparsers.add_parser(
+        "compare", help="compare a model with measurements", epilog=COMPARE_EPILOG, formatter_class=fmt
+    )
+    _common(p)
+    p.set_defaults(func=_compare)
+
+    p = subparsers.add_parser(
+        "diagnose", help="which physical effect is missing", epilog=DIAGNOSE_EPILOG, formatter_class=fmt
+    )
+    _common(p)
+    p.add_argument("--candidates", metavar="A,B", help="effects to test (default: every registered one)")
+    p.add_argument("--alpha", type=float, default=0.01, help="significance level (Bonferroni) (0.01)")
+    p.add_argument(
+        "--collinear", type=float, default=0.95, help="|cos| above which two are indistinguishable"
+    )
+    p.add_argument("--verify", type=int, default=3, help="candidates refitted over simulations (3)")
+    p.add_argument("--refit-iterations", type=int, default=4, help="iterations of each refit (4)")
+    p.add_argument(
+        "--no-separate", action="store_true", help="do not simulate other tests to separate a pair"
+    )
+    p.set_defaults(func=_diagnose)
+
+    p = subparsers.add_parser(
+        "calibrate",
+        help="fit the free coefficients; add an effect",
+        epilog=CALIBRATE_EPILOG,
+        formatter_class=fmt,
+    )
+    _common(p)
+    p.add_argument(
+        "--add", metavar="EFFECT", action="append", default=[], help="enable a candidate effect first"
+    )
+    p.add_argument("--free", metavar="A,B", help="coefficients to fit (default: all)")
+    p.add_argument("--max-iter", type=int, default=6, help="Levenberg-Marquardt iterations (6)")
+    p.add_argument("--out", metavar="CAL.toml", help="calibrated spec (default SPEC.calibrated.toml)")
+    p.set_defaults(func=_calibrate)
+
+    p = subparsers.add_parser("synth", help="synthetic measurements from a truth model")
+    _common(p, meas=False)
+    p.add_argument("--out", required=True, metavar="MEAS.csv", help="measurement file to write")
+    p.set_defaults(func=_synth)
+
+
+def _load(args, meas: bool = True):
+    from warpdem.calib.measurements import KNOWN_RESPONSES, KNOWN_TESTS, load_measurements
+    from warpdem.calib.spec import load_spec
+
+    spec = load_spec(args.spec)
+    for k in ("fidelity", "seeds", "cache", "executor", "workers", "device"):
+        v = getattr(args, k, None)
+        if v is not None:
+            setattr(spec, k, v)
+    if not meas:
+        return spec, None
+    responses = set(KNOWN_RESPONSES) | {r for t in spec.tests.values() for r in t.responses}
+    m = load_measurements(
+        args.meas, tests=sorted(set(KNOWN_TESTS) | set(spec.tests)), responses=sorted(responses)
+    )
+    summary = m.summary()
+    skipped = sorted(set(summary["test"]) - set(spec.tests))
+    if skipped:
+        print(
+            f"note: {args.meas}: the tests {skipped} are not simulated by {args.spec} (no [tests.NAME]); "
+            "their rows are left out",
+            file=sys.stderr,
+        )
+        summary = summary[summary["test"].isin(list(spec.tests))].reset_index(drop=True)
+    if summary.empty:
+        from warpdem.errors import InputError
+
+        raise InputError(f"{args.meas}: no measured condition of a test that {args.spec} simulates")
+    return spec, summary
+
+
+def _log(args):
+    if args.quiet or args.json:
+        return None
+    return lambda line: print(line, file=sys.stderr)
+
+
+def _evaluator(spec, summary, args):
+    from warpdem.calib.spec import Evaluator
+
+    return Evaluator(spec, summary, progress=not (args.quiet or args.json))
+
+
+def _print_json(obj) -> None:
+    print(json.dumps(obj, indent=1, default=_jsonable, allow_nan=False))
+
+
+def _jsonable(o):
+    import numpy as np
+
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def _clean(obj):
+    """NaN/inf -> None for strict JSON."""
+    import math
+
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def _compare(args) -> int:
+    from warpdem.calib.compare import compare
+
+    spec, summary = _load(args)
+    cmp = compare(spec, summary, evaluator=_evaluator(spec, summary, args))
+    plots = []
+    if args.plots:
+        from warpdem.calib.plots import plot_comparison
+
+        plots = [str(p) for p in plot_comparison(cmp, args.plots)]
+    if args.json:
+        _print_json(_clean(cmp.to_dict() | {"plots": plots}))
+    else:
+        print(cmp.format_text())
+        for p in plots:
+            print(f"plot: {p}")
+    return 0
+
+
+def _diagnose(args) -> int:
+    from warpdem.calib.diagnose import diagnose
+
+    spec, summary = _load(args)
+    names = [n.strip() for n in args.candidates.split(",")] if args.candidates else None
+    if names:
+        from warpdem import effects
+
+        for n in names:
+            effects.get(n)
+    ev = _evaluator(spec, summary, args)
+    d = diagnose(
+        spec,
+        summary,
+        evaluator=ev,
+        names=names,
+        alpha=args.alpha,
+        collinear=args.collinear,
+        verify=args.verify,
+        refit_iterations=args.refit_iterations,
+        separate=not args.no_separate,
+        log=_log(args),
+    )
+    plots = []
+    if args.plots:
+        from warpdem.calib.compare import compare
+        from warpdem.calib.plots import plot_diagnosis
+
+        cmp = compare(spec, summary, evaluator=ev)
+        plots = [
+            str(p)
+            for p in plot_diagnosis(
+                d, ev.summary, cmp.table["measured"].to_numpy(), cmp.table["simulated"].to_numpy(), args.plots
+            )
+        ]
+    if args.json:
+        _print_json(_clean(d.to_dict() | {"plots": plots}))
+    else:
+        print(format_diagnosis(d))
+        for p in plots:
+            print(f"plot: {p}")
+    return 0
+
+
+def format_diagnosis(d) -> str:
+    b = d.baseline
+    lines = [
+        f"baseline: chi2/dof {b['chi2']:.2f}/{b['dof']} = {b['chi2_dof']:.2f} (p {b['p_fit']:.3g}), RMSE "
+        f"{b['rmse']:.3f}, {b['conditions_failing']}/{b['conditions']} conditions outside 2 u_val",
+        "",
+        f"{'rank':<5}{'effect':<26}{'score':>9}{'q':>10}{'dchi2':>10}{'dBIC':>10}{'cv RMSE':>9}  fitted phi "
+        "(95 % CI)                  plausible",
+    ]
+    for i, r in enumerate(d.candidates, 1):
+        ci = r["fitted_ci"]
+        fitted = f"{r['fitted']:.3g} ({ci[0]:.3g} .. {ci[1]:.3g})" if not r["switch"] else "on"
+        flag = ("yes" if r["plausible"] else "no") + ("" if r["admissible"] else " (impossible sign)")
+        cv = r.get("cv_rmse", float("nan"))
+        lines.append(
+            f"{i:<5}{r['effect']:<26}{r['score']:>9.2f}{r['q']:>10.2g}{r['delta_chi2']:>10.2f}"
+            f"{r['delta_bic']:>10.2f}{cv:>9.3f}  {fitted:<36}{flag}"
+        )
+    lines.append("")
+    if d.verdict == "effect_found":
+        lines.append(
+            f"verdict: effect found: {d.group[0]} (enable it: warpdem calibrate SPEC MEAS --add {d.group[0]})"
+        )
+    elif d.verdict == "indistinguishable":
+        lines.append(f"verdict: indistinguishable with these tests: {', '.join(d.group)}")
+        if d.separating:
+            s = d.separating[0]
+            if s.get("cos") is not None and s["cos"] < 0.95:
+                lines.append(
+                    f"  the test that would separate them: {s['test']} (|cos| {s['cos']:.2f} with it)"
+                )
+            else:
+                lines.append(
+                    "  none of the spec's other tests separates them: "
+                    + ", ".join(
+                        f"{x['test']} |cos| {x['cos']:.2f}" for x in d.separating if x.get("cos") is not None
+                    )
+                )
+    elif d.verdict == "nothing_missing":
+        lines.append("verdict: nothing missing: the residuals are inside the uncertainty band")
+    else:
+        lines.append(
+            "verdict: unexplained: the residuals are outside the band, but no candidate explains them"
+        )
+    lines.append(f"runs: {d.runs} ({d.runs_cached} from the cache)")
+    return "\n".join(lines)
+
+
+def _calibrate(args) -> int:
+    from pathlib import Path
+
+    from warpdem.calib.calibrate import calibrate, waterfall_step
+    from warpdem.calib.diagnose import candidates_for
+
+    spec, summary = _load(args)
+    ev = _evaluator(spec, summary, args)
+    labels = []
+    for name in args.add:
+        from warpdem import effects
+
+        effects.get(name)
+        cands = candidates_for(spec, ev.summary, [name])
+        if not cands:
+            from warpdem.errors import InputError
+
+            raise InputError(f"--add {name}: the effect has no parameter the diagnosis can scale")
+        c = cands[0]
+        spec = spec.with_effect(c.effect_spec(), [c.free(0.0)])
+        labels.append(f"+ {name}")
+    free = [n.strip() for n in args.free.split(",")] if args.free else None
+    fit = calibrate(spec, summary, evaluator=ev, free=free, max_iter=args.max_iter, log=_log(args))
+    step = waterfall_step(
+        fit, " ".join(labels) if labels else ("baseline" if not spec.waterfall else "recalibrated")
+    )
+    out_spec = fit.spec
+    out_spec.waterfall = list(spec.waterfall) + [step]
+    out = Path(args.out) if args.out else Path(args.spec).with_suffix(".calibrated.toml")
+    if out_spec.path is not None and out.resolve().parent != out_spec.path.resolve().parent:
+        out_spec.effect_files = [str(f.resolve()) for f in out_spec.resolved_effect_files()]
+        if out_spec.cache is None:
+            out_spec.cache = str(out_spec.cache_root().resolve())
+    out_spec.write(out)
+    plots = []
+    if args.plots:
+        from warpdem.calib.plots import plot_waterfall
+
+        plots = [str(plot_waterfall(out_spec.waterfall, Path(args.plots) / "waterfall.png"))]
+    if args.json:
+        _print_json(
+            _clean(fit.to_dict() | {"out": str(out), "waterfall": out_spec.waterfall, "plots": plots})
+        )
+    else:
+        lines = [f"calibrated {', '.join(f'{k} = {v:.6g} ± {fit.sd[k]:.2g}' for k, v in fit.values.items())}"]
+        lines.append(
+            f"RMSE {fit.rmse_start:.3f} -> {fit.rmse:.3f}; chi2/dof {fit.chi2_dof:.2f}; runs {fit.runs} "
+            f"({fit.runs_cached} cached); written to {out}"
+        )
+        lines.append("error waterfall:")
+        for s in out_spec.waterfall:
+            lines.append(
+                f"  {s['step']:<28} RMSE {s['rmse']:.3f}  chi2/dof {s['chi2_dof']:.2f}  "
+                f"effects {s['effects']}"
+            )
+        print("\n".join(lines))
+        for p in plots:
+            print(f"plot: {p}")
+    return 0
+
+
+def _synth(args) -> int:
+    from warpdem.calib.synth import synth
+
+    spec, _ = _load(args, meas=False)
+    info = synth(spec, args.out, progress=not (args.quiet or args.json))
+    if args.json:
+        _print_json(info)
+    else:
+        print(
+            f"wrote {info['rows']} measured values ({info['conditions']} conditions x "
+            f"{info['replicates']} replicates) to {info['file']}"
+        )
+    return 0
