@@ -19,7 +19,16 @@ from pxr import Gf, Sdf, Usd, UsdGeom  # noqa: E402
 import warpdem.usd as wu  # noqa: E402
 from warpdem.clumps import ClumpTemplate  # noqa: E402
 from warpdem.errors import InputError  # noqa: E402
-from warpdem.scene import Box, CylinderShell, Material, Motion, Plane, Scene, SolverSettings  # noqa: E402
+from warpdem.scene import (  # noqa: E402
+    Box,
+    CylinderShell,
+    Material,
+    MeshWall,
+    Motion,
+    Plane,
+    Scene,
+    SolverSettings,
+)
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
 SMALL = ["Factory.count=12", "CottonStalk.shearModulus=1e7"]
@@ -150,8 +159,11 @@ def test_plate_draw_asset():
 
 
 def test_throwing_machine_asset():
-    """throwing_machine.usda loads (auger 1000 r/min, machine 8 km/h, 8 kg feed) and load_scene says
-    that its mesh walls and timed feed are not supported by the engine yet."""
+    """throwing_machine.usda loads (auger 1000 r/min, machine 8 km/h, 8 kg fed at once); its trough
+    and auger flight become MeshWalls whose triangles lie where USD puts the faces and that move as
+    their prims do; a timed feed (rate > 0) is refused, saying the engine does not support it."""
+    from scipy.spatial.transform import Rotation
+
     path = ASSETS / "throwing_machine.usda"
     d = wu.load_stage(path)
     assert {m.name for m in d.mesh_walls} == {"Trough", "Flight"}
@@ -162,27 +174,30 @@ def test_throwing_machine_asset():
     shaft = next(w for w in d.walls if w.name == "Shaft")
     assert shaft.kind == "cylinder" and shaft.radius + shaft.thickness == pytest.approx(0.03)
     (f,) = d.factories
-    assert (f.mass, f.rate, f.count) == (8.0, pytest.approx(0.8), 0)
+    assert (f.mass, f.rate, f.count) == (8.0, 0.0, 0)
+    ls = wu.load_scene(path, ["Feed.count=10", "CottonStalk.shearModulus=1e7"])
+    walls = {w.name: w for w in ls.scene.walls}
+    assert ls.scene.body_count == 10 and walls["Flight"].kind == walls["Trough"].kind == "mesh"
+    m = walls["Flight"].motion
+    assert float(m.angle.rate(0.5)) == pytest.approx(1000 * 2 * math.pi / 60, rel=1e-6)
+    np.testing.assert_allclose(m.translation.rate(0.5), (8 / 3.6, 0, 0), rtol=1e-6)
+    assert walls["Trough"].motion.angle is None
+    np.testing.assert_allclose(walls["Trough"].motion.translation.rate(0.5), (8 / 3.6, 0, 0), rtol=1e-6)
+    stage = Usd.Stage.Open(str(path))
+    for name, prim_path in (("Flight", "/World/Machine/Auger/Flight"), ("Trough", "/World/Machine/Trough")):
+        mesh = UsdGeom.Mesh(stage.GetPrimAtPath(prim_path))
+        xf = mesh.ComputeLocalToWorldTransform(Usd.TimeCode(0))
+        usd = np.array([xf.Transform(Gf.Vec3d(*map(float, p))) for p in mesh.GetPointsAttr().Get()])
+        w = walls[name]
+        placed = Rotation.from_quat(w.orientation).apply(w.vertices) + np.asarray(w.position)
+        np.testing.assert_allclose(placed, usd, atol=1e-6)
+        assert len(w.triangles) == 2 * len(mesh.GetFaceVertexCountsAttr().Get())  # quads, fanned
+    np.testing.assert_allclose(walls["Flight"].position, (0, 0, 0.6), atol=1e-12)  # on the spin axis
     with pytest.raises(InputError) as e:
-        wu.load_scene(path)
+        wu.load_scene(path, ["Feed.rate=0.8", "Feed.count=5"])
     msg = str(e.value)
-    assert "/World/Machine/Trough" in msg and "/World/Machine/Auger/Flight" in msg
-    assert "not yet supported by the engine" in msg and "warpdem:factory:rate" in msg
-    ok = wu.load_scene(
-        path,
-        [
-            "Trough.collisionEnabled=0",
-            "Flight.collisionEnabled=0",
-            "Feed.rate=0",
-            "Feed.mass=0.05",
-            "CottonStalk.shearModulus=1e7",
-        ],
-    )
-    from warpdem.clumps import mass_properties
-
-    placed = sum(mass_properties(ok.scene.templates[t], 1170).mass for t in ok.scene.body_template)
-    assert placed == pytest.approx(0.05, rel=0.25)  # ceil(target / mean clump mass) clumps
-    assert {"/World/Machine/Trough", "/World/Machine/Auger/Flight"} <= set(ok.description.visual_only)
+    assert "/World/Machine/Feed.warpdem:factory:rate = 0.8 kg/s" in msg
+    assert "timed release" in msg and "not supported by the engine" in msg
 
 
 # -- round trip -------------------------------------------------------------------------------------
@@ -245,6 +260,17 @@ def _scene() -> Scene:
             motion=Motion.keyframes([0, 1], angles=[0, 10.0], axis=(0.6, 0, 0.8)),
         )
     )
+    scene.add_wall(
+        MeshWall(
+            material="steel",
+            vertices=[(0, 0, 0), (0.05, 0, 0), (0.05, 0.04, 0), (0, 0.04, 0.01)],
+            triangles=[(0, 1, 2), (0, 2, 3)],
+            position=(0.7, 0, 0.05),
+            orientation=(0, math.sin(0.1), 0, math.cos(0.1)),
+            name="sheet",
+            motion=Motion.constant(angular_speed=20.0, axis=(0, 1, 0)),
+        )
+    )
     return scene
 
 
@@ -256,7 +282,8 @@ def _same_rotation(a, b, tol):
 @pytest.mark.parametrize("ext", ["usda", "usdc"])
 def test_round_trip(tmp_path, ext):
     """Scene -> export_scene -> load_scene gives the same materials, pairs, templates, bodies,
-    walls and motions (to float32 precision where USD stores float32)."""
+    walls (a triangle-mesh sheet among them) and motions (to float32 precision where USD stores
+    float32)."""
     a = _scene()
     b = wu.load_scene(wu.export_scene(a, tmp_path / f"scene.{ext}")).scene
     np.testing.assert_allclose(b.gravity, a.gravity, rtol=1e-7)
@@ -279,6 +306,9 @@ def test_round_trip(tmp_path, ext):
     for wa, wb in zip(a.walls, b.walls):
         assert (wa.kind, wa.name, wa.material) == (wb.kind, wb.name, wb.material)
         np.testing.assert_allclose(wb.params(), wa.params(), rtol=1e-12, atol=1e-15)
+        if wa.kind == "mesh":  # float32 points in USD
+            np.testing.assert_allclose(wb.vertices, wa.vertices, atol=1e-8)
+            np.testing.assert_array_equal(wb.triangles, wa.triangles)
         np.testing.assert_allclose(wb.position, wa.position, atol=1e-12)
         _same_rotation(wa.orientation, wb.orientation, 1e-12)
         for part in ("translation", "angle"):
@@ -504,6 +534,15 @@ RUBBER = """
         rel material:binding:physics = </World/Rubber>
     }
 """
+SHEET = """
+    def Mesh "Sheet" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
+    {
+        point3f[] points = [(0, 0, 0), (0.1, 0, 0), (0.1, 0.1, 0), (0, 0.1, 0), (0.2, 0, 0)]
+        int[] faceVertexCounts = [4, 3]
+        int[] faceVertexIndices = [0, 1, 2, 3, 0, 1, 4]
+        rel material:binding:physics = </World/Materials/Q235>
+    }
+"""
 S0 = "/World/Stalks/Prototypes/stalk_30mm/s0"
 PAIR = "/World/Materials/Pairs/stalk_steel"
 BAD_STAGES = {
@@ -532,6 +571,11 @@ BAD_STAGES = {
         "/World/Tube.warpdem:wall:thickness = <float value>: must be of type double",
     ),
     "sphere-wall": (FLOOR + BALL, None, "/World/Ball"),
+    "degenerate-mesh": (
+        FLOOR + SHEET,
+        None,
+        "/World/Sheet.faceVertexIndices = [0, 1, 4]: face 1 (triangle 2",
+    ),
     "empty-factory": (
         FLOOR,
         ("/World/Factory", "warpdem:factory:count", "Int", 0),
@@ -777,3 +821,169 @@ def test_simulate_starts_the_triggered_motion(tmp_path):
     expected = 0.125 + 0.05 * np.clip(t - summary["rest_time"], 0.0, None)
     np.testing.assert_allclose(z, expected, atol=1e-6)
     assert z[-1] > 0.125 + 0.0015
+
+
+# -- every asset through `warpdem simulate --fidelity smoke` ----------------------------------------
+SHORT = [
+    "PhysicsScene.settleMinTime=0.02",
+    "PhysicsScene.settleMaxTime=0.1",
+    "PhysicsScene.afterRestTime=0.1",
+    "PhysicsScene.outputInterval=0.02",
+]
+THROW = [  # 60 pieces over the last 0.5 m of the feed mouth, 2 s: conveyed, thrown, landed
+    "Feed.count=60",
+    "Feed.translate=0,1.25,0.86",
+    "Feed.scale=0.2,0.5,0.2",
+    "PhysicsScene.endTime=2.0",
+    "PhysicsScene.outputInterval=0.05",
+]
+SMOKE_RUNS = {  # sets, pieces, stalk shear modulus
+    "cylinder_lift.usda": (SHORT, 200, 1e6),  # the smoke preset's 200 pieces and 1 MPa
+    "plate_draw.usda": (SHORT, 500, 1e6),  # the plate keeps 500 at every preset
+    # --set wins over the preset's 200; the stage's warpdem:fidelity:minShearModulus over its 1 MPa
+    "throwing_machine.usda": (THROW, 60, 1e7),
+}
+
+
+def _simulate_cli(name: str, out: Path, sets) -> tuple[dict, str]:
+    from warpdem.cli import main
+
+    argv = ["simulate", str(ASSETS / name), "--out", str(out), "--fidelity", "smoke", "--formats", "npz,usd"]
+    for s in sets:
+        argv += ["--set", s]
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(argv) == 0
+    return json.loads((out / "run.json").read_text()), buf.getvalue()
+
+
+@pytest.fixture(scope="module")
+def throwing_run(tmp_path_factory):
+    """The throwing machine at smoke fidelity: auger and trough as mesh walls, 60 pieces, 2 s."""
+    out = tmp_path_factory.mktemp("throwing")
+    summary, printed = _simulate_cli("throwing_machine.usda", out, THROW)
+    return out, summary, printed
+
+
+@pytest.mark.parametrize("name", sorted(SMOKE_RUNS))
+def test_asset_runs_at_smoke_fidelity(name, tmp_path, request):
+    """`warpdem simulate ASSET --fidelity smoke` (short times by --set) prints and records what the
+    preset changed (the stalk's shear modulus, the piece count) and writes a USD file whose
+    PointInstancer has one time sample per frame and one instance per piece."""
+    sets, count, g = SMOKE_RUNS[name]
+    if name == "throwing_machine.usda":
+        out, summary, printed = request.getfixturevalue("throwing_run")
+    else:
+        out = tmp_path / "run"
+        summary, printed = _simulate_cli(name, out, sets)
+    assert "fidelity 'smoke'" in printed and f"changed: CottonStalk shear modulus {g:.3g} Pa" in printed
+    fid = summary["fidelity"]
+    assert fid["name"] == "smoke" and fid["shear_modulus_Pa"] == 1e6
+    assert f"/World/Materials/CottonStalk.warpdem:shearModulus={g!r}" in fid["overrides"]
+    assert (g > 1e6) == ("warpdem:fidelity:minShearModulus" in printed)
+    assert summary["bodies"] == count and summary["steps"] > 0
+    assert summary["dt"] == pytest.approx(0.2 * summary["rayleigh_time"], rel=1e-6)  # G = 1e6 Pa
+    stage = Usd.Stage.Open(str(out / "frames.usdc"))
+    pi = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Particles"))
+    tcs = pi.GetPositionsAttr().GetTimeSamples()
+    assert len(tcs) == summary["frames"] >= 3
+    assert len(pi.GetPositionsAttr().Get(tcs[-1])) == count == len(pi.GetProtoIndicesAttr().Get())
+    assert len(pi.GetOrientationsfAttr().GetTimeSamples()) == len(tcs)
+
+
+def test_smoke_fidelity_count_for_a_mass_target():
+    """At smoke fidelity the throwing machine's 8 kg feed becomes the preset's 200 pieces; at quick
+    and paper the stage's 8 kg stays; an explicit --set of the count wins over the preset."""
+    from warpdem.usd.fidelity import plan_fidelity
+
+    path = ASSETS / "throwing_machine.usda"
+    smoke = plan_fidelity(wu.load_stage(path), "smoke")
+    assert "/World/Machine/Feed.warpdem:factory:count=200" in smoke.overrides
+    assert any("200 pieces" in line and "8 kg" in line for line in smoke.lines)
+    for name in ("quick", "paper"):
+        plan = plan_fidelity(wu.load_stage(path), name)
+        assert not any("factory:count" in o for o in plan.overrides)
+    paper = plan_fidelity(wu.load_stage(path), "paper")
+    assert not paper.overrides  # the assets hold the paper's values
+    mine = plan_fidelity(wu.load_stage(path, ["Feed.count=7", "CottonStalk.shearModulus=5e7"]), "smoke")
+    assert not mine.overrides and sum("as --set gives it" in line for line in mine.lines) == 2
+
+
+def test_edited_asset_copy_changes_the_simulation(tmp_path):
+    """An edited copy of cylinder_lift.usda (tube radius 60 -> 50 mm with the fill region to match,
+    lift speed 50 -> 100 mm/s) runs accordingly: no sphere leaves the narrower tube while the
+    original's spheres reach beyond 50 mm (before the lift), and the tube rises at the edited speed
+    from rest."""
+    from warpdem.commands.simulate import simulate
+    from warpdem.io.frames import load_frames
+
+    copy = _copy_rig("cylinder_lift.usda", tmp_path)
+    text = copy.read_text()
+    for a, b in (
+        ("double radius = 0.06\n", "double radius = 0.05\n"),
+        ("double radius = 0.0585\n", "double radius = 0.0485\n"),
+        ("vector3f physics:velocity = (0, 0, 0.05)", "vector3f physics:velocity = (0, 0, 0.1)"),
+    ):
+        assert text.count(a) == 1
+        text = text.replace(a, b)
+    copy.write_text(text)
+    sets = [
+        "Factory.count=40",
+        "Factory.height=0.3",
+        "Factory.translate=0,0,0.16",
+        "PhysicsScene.settleMinTime=0.05",
+        "PhysicsScene.settleMaxTime=0.15",
+        "PhysicsScene.afterRestTime=0.1",
+        "PhysicsScene.outputInterval=0.01",
+    ]
+    reach, slope = {}, {}
+    for key, path in (("original", ASSETS / "cylinder_lift.usda"), ("edited", copy)):
+        out = tmp_path / key
+        summary = simulate(path, sets, out=out, formats=("npz",), fidelity="smoke")
+        f = load_frames(out)
+        t = f["time"]
+        fill = t <= summary["rest_time"]  # before the lift: afterwards pieces run out under the tube
+        r = np.hypot(f["sphere_pos"][fill, :, 0], f["sphere_pos"][fill, :, 1]) + f["sphere_radius"]
+        reach[key] = float(r.max())
+        k = list(f["wall_names"]).index("Tube")
+        z = f["wall_pos"][:, k, 2]
+        late = t > summary["rest_time"] + 0.02
+        slope[key] = np.polyfit(t[late], z[late], 1)[0]
+        np.testing.assert_allclose(z[t <= summary["rest_time"]], 0.0, atol=1e-12)
+    assert reach["original"] > 0.051 and reach["edited"] < 0.05 + 0.0005  # 10 % of R overlap at most
+    assert slope["original"] == pytest.approx(0.05, rel=1e-6)
+    assert slope["edited"] == pytest.approx(0.1, rel=1e-6)
+
+
+def test_throwing_machine_smoke_uniformity(throwing_run, tmp_path):
+    """The smoke throwing run gives a landing map and three uniformity values (Eqs. 5-6) from its
+    run folder; the measuring points are shortened to fit the short landed strip of 2 s.
+
+    The values are not in 0..100 % (about -37, +11, -37 %): 28 of the 60 pieces have landed by
+    2 s, 16 of them in the 15 cells, about one per cell, where pieces falling at random would
+    already give Y of 20, 7 and -58 % (``random_floor_pct``). A meaningful Y needs a steady
+    stream: the paper's 8 kg (2549 pieces) released over 10 s of travel (a timed factory, which the
+    engine lacks), or at least some 25 pieces per cell: about 400 pieces in the three points."""
+    from warpdem.measure.uniformity import landing_map, landings_from_run, uniformity_from_run
+
+    run, summary, _ = throwing_run
+    land = landings_from_run(run)
+    assert land.landed.sum() >= 0.3 * land.landed.size  # thrown out of the machine and landed
+    x = land.position[land.landed, 0]
+    lo, hi = np.quantile(x, [0.05, 0.95])  # the landed strip, a few far bouncers left out
+    centres = lo + (hi - lo) * np.arange(1, 4) / 4  # three points equally spaced along the travel
+    res = uniformity_from_run(
+        run,
+        centres=centres,
+        point_length=min(1.0, 0.25 * (hi - lo)),
+        spread_quantiles=(0.05, 0.95),
+        outlet=2.2,  # the auger's open end, y = 2.2 m (the throw distance is measured from it)
+    )
+    assert len(res.points) == 3 and all(np.isfinite(res.points)) and max(res.points) <= 100
+    assert res.cell_count.sum() == res.n_in_points > 0 and np.all(res.cell_count.sum(axis=1) > 0)
+    png = landing_map(res, tmp_path / "landing.png")
+    assert png.stat().st_size > 1000
+    (run / "uniformity.json").write_text(json.dumps(res.to_dict(), indent=1))

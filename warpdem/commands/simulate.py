@@ -3,8 +3,9 @@
 The Python API is :func:`simulate` (the command is a thin wrapper). Outputs in ``--out``:
 ``frames.npz`` (:mod:`warpdem.io.frames`), ``frames.usdc`` (a PointInstancer animation),
 ``vtk/particles.pvd`` + ``vtk/particles_NNNNNN.vtp`` (ParaView), and ``run.json``: scene,
-overrides, seed, device, warpdem/warp/usd versions, dt, T_R, steps, simulated and wall time,
-final kinetic energy, the procedure's rest time, notes.
+overrides, fidelity (the preset and what it changed, :mod:`warpdem.usd.fidelity`), seed, device,
+warpdem/warp/usd versions, dt, T_R, steps, simulated and wall time, final kinetic energy, the
+procedure's rest time, notes.
 """
 
 from __future__ import annotations
@@ -43,6 +44,14 @@ def register(sub) -> None:
         help="override (repeatable)",
     )
     p.add_argument("--out", default=None, help="output folder (default: runs/<scene name>)")
+    p.add_argument(
+        "--fidelity",
+        choices=("smoke", "quick", "paper"),
+        default=None,
+        help="a preset of warpdem.procedures.fidelity: caps the particles' shear modulus (smoke 1e6 Pa, "
+        "quick 1e7 Pa, paper 0.69 GPa) and, at smoke, the pieces per factory (200); prints what it "
+        "changes and records it in run.json; --set wins over it (default: the stage as written)",
+    )
     p.add_argument("--device", default="cpu", help='Warp device: "cpu" (default), "cuda", "cuda:0"')
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scene's warpdem:seed)")
     p.add_argument("--formats", default=",".join(FORMATS), help="frame formats to write: npz,usd,vtk")
@@ -68,10 +77,13 @@ def simulate(
     seed: int | None = None,
     formats=FORMATS,
     progress=None,
+    fidelity=None,
 ) -> dict:
     """Load ``scene_path`` with ``overrides``, run it on ``device`` and write the frames and
     ``run.json`` into ``out``; returns the summary (the content of run.json). ``progress`` is
-    called with one line of text at each phase."""
+    called with one line of text at each phase. ``fidelity`` (``"smoke"``, ``"quick"``,
+    ``"paper"`` or a :class:`~warpdem.procedures.fidelity.Fidelity`) applies a preset as overrides
+    before ``overrides`` (:mod:`warpdem.usd.fidelity`); None runs the stage as written."""
     import warnings
 
     import numpy as np
@@ -88,7 +100,21 @@ def simulate(
     if unknown:
         raise InputError(f"--formats {','.join(formats)}: unknown {unknown}; choose from {list(FORMATS)}")
     t_start = time.perf_counter()
-    loaded = load_scene(scene_path, overrides, seed=seed)
+    plan = None
+    all_overrides = list(overrides)
+    if fidelity is not None:
+        from warpdem.errors import SceneError
+        from warpdem.usd import load_stage
+        from warpdem.usd.fidelity import plan_fidelity
+
+        try:
+            plan = plan_fidelity(load_stage(scene_path, overrides), fidelity)
+        except SceneError as exc:
+            raise InputError(f"--fidelity {fidelity!r}: {exc.allowed}") from None
+        for line in plan.lines:
+            say(line)
+        all_overrides = plan.overrides + all_overrides
+    loaded = load_scene(scene_path, all_overrides, seed=seed)
     scene, proc = loaded.scene, loaded.procedure
     out = Path(out) if out is not None else Path("runs") / Path(scene_path).stem
     notes = list(loaded.notes)
@@ -181,6 +207,8 @@ def simulate(
     summary = {
         "scene": str(scene_path),
         "overrides": loaded.description.overrides,
+        "user_overrides": list(overrides),
+        "fidelity": plan.to_dict() if plan is not None else None,
         "seed": scene.seed,
         "device": str(sim.model.device),
         "versions": _versions(),
@@ -234,6 +262,7 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed,
         formats=formats,
         progress=say,
+        fidelity=args.fidelity,
     )
     if args.json:
         print(json.dumps(summary, indent=1, default=str))

@@ -195,13 +195,26 @@ augers and returners):
   y > {mouth:g} m (Cube); the feed mouth is the open top over 0 < y < {mouth:g} m (the full trough
   width: simplified from 0.20 m); outlet window cut over the last pitch, {arc:g} deg of arc on the
   rear-lower side, plus the open end at y = {length:g} m.
-  feed: a factory (Cube) over the mouth, {rate:g} kg/s for {feed_time:g} s = {mass:g} kg of the
-  five stalk lengths, random orientations, initial velocity of the machine plus 1.5 m/s down.
+  feed: a factory (Cube, {feed_h:g} m tall, from {feed_z0:g} m) over the mouth: {mass:g} kg of the five
+  stalk lengths (the paper's {rate:g} kg/s for {feed_time:g} s), random orientations, initial velocity
+  of the machine plus 1.5 m/s down. The engine cannot create clumps during a run, so the factory
+  places them all at t = 0 (warpdem:factory:rate = {release:g}); a timed release (rate > 0, the
+  paper's feed) is refused with a message. Fewer pieces: --set Feed.count=N (or --fidelity smoke).
+  fidelity: warpdem:fidelity:minShearModulus = {min_g:.3g} Pa on the PhysicsScene: a preset softens
+  the stalk no further (at 1e6 Pa, the smoke preset's, the first pieces the flight meets overlap it
+  by more than 0.25 R and the run stops). Soft stalks also jam: with the smoke preset's 200 pieces
+  at once, pieces squeezed between others that the flight pushes and the trough pass 0.25 R at
+  about 0.3 s at 1e7 and 1e8 Pa (at the paper's 0.69 GPa the first 0.6 s ran clean); 60 pieces
+  run at 1e7 Pa.
   ground: Plane z = 0 (Soil), visual extent x in [-1, 26] m, y in [-1, {ground_y:g}] m.
   measuring strips (visual only): 1 m long in x at x = 6, 11, 16 m, each split into 5 cells across
   the spread (the paper's uniformity Y = 1 - s/mean).
-The engine does not run triangle-mesh walls or timed factories yet: warpdem.usd.load_stage reads
-this file; load_scene reports what is missing. Edit dimensions by regenerating:
+Run it (the trough and the flight are triangle-mesh walls; the auger turns about its axis while
+the machine carries it): warpdem simulate assets/throwing_machine.usda --fidelity smoke
+--set Feed.count=60 --set PhysicsScene.endTime=2; measure: warpdem measure uniformity RUN (a short
+run lands on a strip shorter than the paper's three 1 m points: give uniformity_from_run centres
+and a point_length that fit it).
+Edit dimensions by regenerating:
     python -m warpdem.usd.assets throwing-machine assets/throwing_machine.usda --auger-diameter 0.25 ..."""
 
 
@@ -221,13 +234,21 @@ def write_throwing_machine(
     travel_speed: float = 8.0 / 3.6,
     feed_rate: float = 0.8,
     feed_time: float = 10.0,
+    release_rate: float = 0.0,
+    feed_height: float = 0.4,
+    fidelity_min_shear_modulus: float = 1e7,
     end_time: float = 13.0,
     materials: str = "./materials.usda",
     stalks: str = "./stalks.usda",
 ) -> Path:
-    """Write the simplified throwing machine (see the layer doc for what each part is)."""
+    """Write the simplified throwing machine (see the layer doc for what each part is).
+    ``feed_rate`` x ``feed_time`` is the mass fed; ``release_rate`` is the factory's
+    ``warpdem:factory:rate`` (0: all at once, the only release the engine runs);
+    ``feed_height`` is the height of the factory region, from 20 mm above the trough's sides;
+    ``fidelity_min_shear_modulus`` [Pa] the softest stalk a fidelity preset may use here."""
     mass = feed_rate * feed_time
     ground_y = auger_length + 6.0
+    feed_z0 = axis_height + trough_radius + 0.02
     doc = _MACHINE_DOC.format(
         speed=travel_speed,
         axis_height=axis_height,
@@ -244,6 +265,10 @@ def write_throwing_machine(
         feed_time=feed_time,
         mass=mass,
         ground_y=ground_y,
+        release=release_rate,
+        min_g=fidelity_min_shear_modulus,
+        feed_h=feed_height,
+        feed_z0=feed_z0,
     )
     stage, tmp, path = new_stage(path, doc, 100.0)
     sp = UsdPhysics.Scene.Define(stage, "/World/PhysicsScene")
@@ -254,6 +279,7 @@ def write_throwing_machine(
     author(prim, "warpdem:endTime", float(end_time))
     author(prim, "warpdem:outputInterval", 0.05)
     author(prim, "warpdem:pairCombineMode", "none")
+    author(prim, "warpdem:fidelity:minShearModulus", float(fidelity_min_shear_modulus))
     mats = stage.DefinePrim("/World/Materials", "Scope")
     mats.GetReferences().AddReference(materials, "/Materials")
     st = stage.DefinePrim("/World/Stalks", "PointInstancer")
@@ -346,15 +372,15 @@ def write_throwing_machine(
     feed = _box(
         stage,
         "/World/Machine/Feed",
-        (0.0, 0.5 * mouth_length, top + 0.35 - trough_radius + 0.05),
-        (0.1, 0.5 * mouth_length, 0.05),
+        (0.0, 0.5 * mouth_length, feed_z0 + 0.5 * feed_height),
+        (0.1, 0.5 * mouth_length, 0.5 * feed_height),
         collide=False,
     )
     fp = feed.GetPrim()
     feed.CreatePurposeAttr("guide")
     apply_api(fp, "WarpDemFactoryAPI")
     author(fp, "warpdem:factory:mass", float(mass))
-    author(fp, "warpdem:factory:rate", float(feed_rate))
+    author(fp, "warpdem:factory:rate", float(release_rate))
     author(fp, "warpdem:factory:velocity", Gf.Vec3f(float(travel_speed), 0.0, -1.5))
     author(fp, "warpdem:factory:seed", 1)
     fp.CreateRelationship("warpdem:factory:templates").SetTargets(

@@ -27,7 +27,7 @@ from scipy.spatial.transform import Rotation
 
 from warpdem.clumps import ClumpTemplate, mass_properties
 from warpdem.errors import InputError, SceneError
-from warpdem.scene import Box, CylinderShell, Plane, Scene, Wall
+from warpdem.scene import Box, CylinderShell, MeshWall, Plane, Scene, Wall
 from warpdem.usd.stage import apply_api, author
 
 __all__ = ["export_scene", "write_frames_usd", "read_frames_usd", "save_stage_atomically", "new_stage"]
@@ -203,8 +203,18 @@ def _wall_geometry(stage, path: str, wall: Wall, physics: bool, size: float = 1.
         g.AddScaleOp(UsdGeom.XformOp.PrecisionDouble).Set(
             Gf.Vec3d(*(2.0 * float(h) for h in wall.half_extents))
         )
+    elif isinstance(wall, MeshWall):
+        g = UsdGeom.Mesh.Define(stage, path)
+        tris = np.asarray(wall.triangles, dtype=np.int32)
+        g.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.asarray(wall.vertices, dtype=np.float32)))
+        g.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(tris), 3, dtype=np.int32)))
+        g.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(tris.ravel()))
+        g.CreateSubdivisionSchemeAttr("none")
+        g.CreateDoubleSidedAttr(True)
+        if physics:
+            UsdPhysics.MeshCollisionAPI.Apply(g.GetPrim()).CreateApproximationAttr("none")
     else:
-        raise SceneError("wall.kind", wall.kind, "must be a plane, cylinder or box to be exported")
+        raise SceneError("wall.kind", wall.kind, "must be a plane, cylinder, box or mesh to be exported")
     if physics:
         UsdPhysics.CollisionAPI.Apply(g.GetPrim())
     return g

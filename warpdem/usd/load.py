@@ -15,8 +15,11 @@ What a stage holds, and where warpdem looks (schema: ``warpdem/usd/schema/genera
   children; ``WarpDemClumpAPI`` records a stalk recipe); bodies: the instancers' instances;
 * walls: gprims with ``PhysicsCollisionAPI`` (``physics:collisionEnabled`` true) outside the
   prototypes: ``Plane`` (solid on the side opposite its axis), ``Cube`` (a solid box),
-  ``Cylinder`` (a tube with ``warpdem:wall:thickness``, else a solid rod), ``Mesh`` (triangles;
-  described, not yet run by the engine). A gprim without the collision API is visual only.
+  ``Cylinder`` (a tube with ``warpdem:wall:thickness``, else a solid rod), ``Mesh`` (its faces
+  fan-triangulated into a :class:`~warpdem.scene.MeshWall` in the prim's frame, scale applied;
+  spheres touch both sides of each triangle, so an open sheet such as a trough is fine; a degenerate
+  face is refused naming ``faceVertexIndices`` and the face). A gprim without the collision API is
+  visual only.
   The material is the physics-purpose material binding; the motion comes from
   :mod:`warpdem.usd.motion`;
 * factories: Cube or Cylinder prims with ``WarpDemFactoryAPI`` (:mod:`warpdem.usd.factory`).
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,7 +41,17 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
 
 from warpdem.clumps import ClumpTemplate
 from warpdem.errors import InputError, SceneError
-from warpdem.scene import Box, CylinderShell, Material, Motion, Plane, Scene, SolverSettings, Wall
+from warpdem.scene import (
+    Box,
+    CylinderShell,
+    Material,
+    MeshWall,
+    Motion,
+    Plane,
+    Scene,
+    SolverSettings,
+    Wall,
+)
 from warpdem.usd.factory import factory_count, place_factory, read_factories
 from warpdem.usd.motion import wall_motion
 from warpdem.usd.stage import (
@@ -96,7 +110,8 @@ _COMBINE = {
 
 @dataclass
 class MeshWallDescription:
-    """A triangle-mesh wall as the stage describes it (the engine cannot run these yet)."""
+    """A triangle-mesh wall as the stage describes it (the :class:`~warpdem.scene.MeshWall` built
+    from it is in :attr:`StageDescription.walls` at index ``wall_index``)."""
 
     name: str
     path: str
@@ -111,6 +126,10 @@ class MeshWallDescription:
     trigger: str
     approximation: str
     """``physics:approximation`` of PhysicsMeshCollisionAPI ("none" = exact triangles)."""
+    face_of_triangle: np.ndarray = None
+    """Index of the USD face each triangle comes from, shape [M]."""
+    wall_index: int = -1
+    """Index of the MeshWall in :attr:`StageDescription.walls`."""
 
 
 @dataclass
@@ -148,8 +167,13 @@ class StageDescription:
     output_interval: float
     pair_combine_mode: str
     procedure: Procedure
+    fidelity_min_shear_modulus: float = 0.0
+    """Softest particle shear modulus a fidelity preset may use [Pa] (0: no limit)."""
     materials: list = field(default_factory=list)
     material_paths: list = field(default_factory=list)
+    material_modulus_attr: dict = field(default_factory=dict)
+    """Material name -> the modulus attribute its prim authors (``warpdem:shearModulus`` or
+    ``warpdem:youngsModulus``)."""
     material_pair_defaults: dict = field(default_factory=dict)
     """Material name -> its own friction, rolling friction, restitution, rolling damping."""
     pairs: dict = field(default_factory=dict)
@@ -160,6 +184,7 @@ class StageDescription:
     wall_paths: list = field(default_factory=list)
     wall_triggers: list = field(default_factory=list)
     mesh_walls: list = field(default_factory=list)
+    """:class:`MeshWallDescription` of the Mesh colliders (their MeshWall is also in ``walls``)."""
     bodies: dict = field(default_factory=dict)
     """Arrays template (B,), position (B, 3), orientation (B, 4), velocity, angular_velocity
     (B, 3) [rad/s], and the list material (B,) of names, from the PointInstancers."""
@@ -170,18 +195,14 @@ class StageDescription:
 
     def unsupported(self) -> list[str]:
         """What the engine cannot run yet, one line each."""
-        out = [
-            f"{m.path}: mesh wall (UsdGeom.Mesh with PhysicsCollisionAPI): triangle-mesh walls are not yet "
-            "supported by the engine (mark it visual only with physics:collisionEnabled = 0, or remove its "
-            "PhysicsCollisionAPI)"
-            for m in self.mesh_walls
-        ]
+        out = []
         for f in self.factories:
             if f.rate > 0:
                 out.append(
-                    f"{f.path}.warpdem:factory:rate = {f.rate:g} kg/s: timed release is not yet supported "
-                    "by the "
-                    "engine (set it to 0 to create every clump at t = 0)"
+                    f"{f.path}.warpdem:factory:rate = {f.rate:g} kg/s: timed release (a factory creating "
+                    "clumps during the run) is not supported by the engine; set it to 0 to create every "
+                    "clump at t = 0 in the factory region (--set "
+                    f"{f.path}.rate=0)"
                 )
             if f.start_time > 0:
                 out.append(
@@ -239,6 +260,7 @@ def _settings(rd: StageReader, sp) -> tuple[SolverSettings, dict]:
         )
     extra = {
         "seed": int(g(sp, "warpdem:seed")),
+        "min_g": rd.number(sp, "warpdem:fidelity:minShearModulus", lo=0, unit="Pa"),
         "output_interval": rd.number(sp, "warpdem:outputInterval", lo=0, lo_open=True, unit="s"),
         "combine": str(g(sp, "warpdem:pairCombineMode")),
     }
@@ -323,6 +345,7 @@ def _materials(rd: StageReader, desc: StageDescription) -> dict[str, str]:
         )
         desc.materials.append(mat)
         desc.material_paths.append(str(prim.GetPath()))
+        desc.material_modulus_attr[name] = "warpdem:shearModulus" if g_mod > 0 else "warpdem:youngsModulus"
         desc.material_pair_defaults[name] = {
             "friction": rd.number(prim, "physics:staticFriction", lo=0),
             "rolling_friction": rd.number(prim, "warpdem:rollingFriction", lo=0),
@@ -521,7 +544,8 @@ def _instancers(rd: StageReader, desc: StageDescription, mats: dict[str, str]) -
     return roots
 
 
-def _faces(rd: StageReader, prim) -> tuple[np.ndarray, np.ndarray]:
+def _faces(rd: StageReader, prim) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points [N, 3], fan triangles [M, 3] and the face index of each triangle [M] of a Mesh."""
     pts = np.asarray(rd.get(prim, "points", required=True), dtype=np.float64).reshape(-1, 3)
     counts = np.asarray(rd.get(prim, "faceVertexCounts", required=True), dtype=np.int64)
     idx = np.asarray(rd.get(prim, "faceVertexIndices", required=True), dtype=np.int64)
@@ -534,13 +558,36 @@ def _faces(rd: StageReader, prim) -> tuple[np.ndarray, np.ndarray]:
         )
     if len(idx) and (idx.min() < 0 or idx.max() >= len(pts)):
         raise rd.fail(prim, "faceVertexIndices", int(idx.max()), f"must index the {len(pts)} points")
-    tris = []
+    tris, face = [], []
     start = 0
-    for c in counts:
+    for j, c in enumerate(counts):
         f = idx[start : start + c]
         tris.extend((f[0], f[k], f[k + 1]) for k in range(1, c - 1))
+        face.extend([j] * (c - 2))
         start += c
-    return pts, np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    return pts, np.asarray(tris, dtype=np.int64).reshape(-1, 3), np.asarray(face, dtype=np.int64)
+
+
+def _check_mesh(rd: StageReader, prim, wall: MeshWall, face: np.ndarray, name: str) -> None:
+    """Validate a MeshWall; a SceneError becomes an InputError naming the prim's attribute (a
+    degenerate triangle: ``faceVertexIndices`` and the USD face it comes from)."""
+    try:
+        wall.validate(f"wall[{name}]")
+    except SceneError as exc:
+        m = re.search(r"\.triangles\[(\d+)\]$", exc.field)
+        if m:
+            t = int(m.group(1))
+            j = int(face[t]) if face is not None and t < len(face) else t
+            raise rd.fail(
+                prim,
+                "faceVertexIndices",
+                exc.value,
+                f"face {j} (triangle {t} of the fan triangulation) {exc.allowed}; remove or merge the "
+                "zero-area faces (points repeated or in a line)",
+            ) from None
+        field_name = exc.field.rsplit(".", 1)[-1]
+        attr = {"vertices": "points", "triangles": "faceVertexIndices"}.get(field_name, exc.field)
+        raise rd.fail(prim, attr, exc.value, exc.allowed) from None
 
 
 def _qmul(a, b):
@@ -556,17 +603,18 @@ def _wall(rd: StageReader, desc: StageDescription, prim, mats: dict[str, str]) -
     name = prim.GetName()
     if name in [w.name for w in desc.walls] + [w.name for w in desc.mesh_walls]:
         name = str(prim.GetPath())
+    mesh_face = None
     if prim.IsA(UsdGeom.Mesh):
-        pts, tris = _faces(rd, prim)
-        motion, trigger = wall_motion(rd, prim, p)
-        approx = str(rd.get(prim, "physics:approximation", default="none"))
-        desc.mesh_walls.append(
-            MeshWallDescription(
-                name, str(prim.GetPath()), mat, pts * s, tris, tuple(p), tuple(q), motion, trigger, approx
-            )
+        pts, tris, mesh_face = _faces(rd, prim)
+        wall: Wall = MeshWall(
+            material=mat,
+            vertices=pts * s,
+            triangles=tris,
+            position=tuple(p),
+            orientation=tuple(q),
+            name=name,
         )
-        return
-    if prim.IsA(UsdGeom.Plane):
+    elif prim.IsA(UsdGeom.Plane):
         ax = str(rd.get(prim, "axis"))
         wall: Wall = Plane(
             material=mat, position=tuple(p), orientation=tuple(_qmul(q, AXIS_QUAT[ax])), name=name
@@ -608,17 +656,37 @@ def _wall(rd: StageReader, desc: StageDescription, prim, mats: dict[str, str]) -
         )
     motion, trigger = wall_motion(rd, prim, np.asarray(wall.position))
     wall.motion = motion if trigger == "time" else Motion.still()
-    rd.scene_call(
-        prim,
-        {
-            "radius": "radius",
-            "height": "height",
-            "thickness": "warpdem:wall:thickness",
-            "half_extents": "size",
-        },
-        wall.validate,
-        f"wall[{name}]",
-    )
+    if isinstance(wall, MeshWall):
+        _check_mesh(rd, prim, wall, mesh_face, name)
+        approx = str(rd.get(prim, "physics:approximation", default="none"))
+        desc.mesh_walls.append(
+            MeshWallDescription(
+                name,
+                str(prim.GetPath()),
+                mat,
+                np.asarray(wall.vertices),
+                np.asarray(wall.triangles, dtype=np.int64),
+                tuple(wall.position),
+                tuple(wall.orientation),
+                motion,
+                trigger,
+                approx,
+                mesh_face,
+                len(desc.walls),
+            )
+        )
+    else:
+        rd.scene_call(
+            prim,
+            {
+                "radius": "radius",
+                "height": "height",
+                "thickness": "warpdem:wall:thickness",
+                "half_extents": "size",
+            },
+            wall.validate,
+            f"wall[{name}]",
+        )
     if trigger == "rest":
         desc.procedure.triggered.append((len(desc.walls), motion))
     desc.walls.append(wall)
@@ -678,7 +746,8 @@ def load_stage(path, overrides=()) -> StageDescription:
     if sp is not None:
         settings, extra = _settings(rd, sp)
     else:
-        settings, extra = SolverSettings(), {"seed": 0, "output_interval": 0.01, "combine": "average"}
+        settings = SolverSettings()
+        extra = {"seed": 0, "output_interval": 0.01, "combine": "average", "min_g": 0.0}
     desc = StageDescription(
         file=file,
         gravity=_gravity(rd, sp),
@@ -686,6 +755,7 @@ def load_stage(path, overrides=()) -> StageDescription:
         seed=extra["seed"],
         output_interval=extra["output_interval"],
         pair_combine_mode=extra["combine"],
+        fidelity_min_shear_modulus=extra["min_g"],
         procedure=_procedure(rd, sp),
         notes=notes,
         overrides=applied,
@@ -734,7 +804,7 @@ def _interaction(desc: StageDescription, a: str, b: str) -> dict:
 def load_scene(path, overrides=(), *, seed: int | None = None) -> LoadedScene:
     """Read the stage at ``path`` and build the Scene it describes (bodies of the PointInstancers
     and of the factories, placed now). Raises InputError for anything the engine cannot run yet
-    (mesh walls that collide, timed factories), listing every such prim."""
+    (timed factories: ``warpdem:factory:rate`` > 0 or a ``startTime`` > 0), listing every such prim."""
     desc = load_stage(path, overrides)
     bad = desc.unsupported()
     if bad:
