@@ -14,4 +14,5 @@ COMMAND_MODULES = [
     "warpdem.commands.measure_uniformity",
     "warpdem.commands.simulate",
     "warpdem.commands.calib",
+    "warpdem.commands.study",
 ]

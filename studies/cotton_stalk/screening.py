@@ -1,0 +1,295 @@
+"""Steps 1-3 of the chain: moisture -> angle (Table 4, Eq. 2), the Plackett-Burman screening
+(Tables 3, 5, 6) and the steepest ascent (Table 7)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from warpdem.doe import plackett_burman, two_level_effects
+from warpdem.report import fmt, fmt_printed
+from warpdem.report.doe import effects_comparison
+from warpdem.study import StudyError
+
+from .common import CODES, PAPER_SIGNIFICANT, RULE_PATH, RULE_SELECT, SEED, picture, require, simulate
+
+
+def step_moisture(ctx, d) -> np.ndarray:
+    r = ctx.report
+    r.heading("1. Moisture content -> angle of repose (Table 4, Eq. 2)")
+    t4, t4s = d["t4"], d["t4s"].set_index("moisture_pct")
+    g = t4.groupby("moisture_pct")["value"]
+    means, sds = g.mean(), g.std(ddof=1)
+    x, y = means.index.to_numpy(float), means.to_numpy(float)
+    coef = np.polyfit(x, y, 2)
+    resid = y - np.polyval(coef, x)
+    r2 = 1.0 - float(resid @ resid) / float(np.sum((y - y.mean()) ** 2))
+    eq2 = np.asarray(d["paper"]["eq2"], dtype=float)
+    r.text(
+        "Quadratic least squares on the five means (the measured angles are physical tests, so the "
+        "paper and warpdem columns are the same data: warpdem's column is the refit)."
+    )
+    r.table(
+        (
+            ["term", "Eq. 2 (printed)", "refit (warpdem)"],
+            [
+                ["x^2", fmt_printed(eq2[0]), fmt(coef[0], 5)],
+                ["x", fmt_printed(eq2[1]), fmt(coef[1], 5)],
+                ["1", fmt_printed(eq2[2]), fmt(coef[2], 5)],
+                ["R^2", fmt_printed(d["paper"]["eq2_r2"]), fmt(r2, 4)],
+            ],
+        ),
+        caption="Moisture -> angle: angle = a x^2 + b x + c (x = moisture %, dry basis)",
+    )
+    rows = []
+    for m in sorted(x, reverse=True):
+        rows.append(
+            [
+                fmt(m, 4),
+                fmt_printed(t4s.loc[m, "mean_deg"]),
+                fmt(means[m], 4),
+                fmt_printed(t4s.loc[m, "sd_deg"]),
+                fmt(sds[m], 3),
+                fmt(np.polyval(eq2, m), 4),
+                fmt(np.polyval(coef, m), 4),
+            ]
+        )
+    r.table(
+        (["moisture %", "mean (printed)", "mean", "sd (printed)", "sd (n-1)", "Eq. 2", "refit"], rows),
+        caption="Replicate scatter of Table 4 (5 repeats each)",
+    )
+    xs = np.linspace(x.min() - 1, x.max() + 1, 100)
+    from warpdem.report.plots import line_plot
+
+    path = line_plot(
+        ctx.figure_path("moisture_angle.png"),
+        [
+            {
+                "x": t4["moisture_pct"],
+                "y": t4["value"],
+                "kind": "points",
+                "marker": ".",
+                "label": "repeats",
+                "alpha": 0.5,
+            },
+            {"x": x, "y": y, "yerr": sds.to_numpy(), "kind": "points", "label": "mean +- sd"},
+            {"x": xs, "y": np.polyval(coef, xs), "label": "refit"},
+            {"x": xs, "y": np.polyval(eq2, xs), "style": "k--", "label": "Eq. 2 (printed)"},
+        ],
+        xlabel="moisture content [% dry basis]",
+        ylabel="angle of repose [deg]",
+        title="Table 4 and Eq. 2",
+    )
+    r.figure(path, "Moisture -> angle: Table 4's repeats, the refit and the printed Eq. 2")
+    ctx.summary["eq2"] = {
+        "refit": coef.tolist(),
+        "printed": eq2.tolist(),
+        "r2": r2,
+        "r2_printed": d["paper"]["eq2_r2"],
+    }
+    ctx.step("moisture_angle", r2=r2, coefficients=coef.tolist())
+    return coef
+
+
+def select_factors(effects: pd.DataFrame, alpha: float, k: int) -> list[str]:
+    ordered = list(effects["factor"])  # sorted by |effect|
+    sig = [f for f, p in zip(effects["factor"], effects["p"], strict=True) if p < alpha]
+    chosen = sig[:k] + [f for f in ordered if f not in sig][: max(0, k - len(sig))]
+    return sorted(chosen, key=CODES.index)
+
+
+def _effects_rows(eff: pd.DataFrame) -> dict:
+    return {row.factor: row for row in eff.itertuples(index=False)}
+
+
+def step_screening(ctx, d) -> dict:
+    from warpdem.doe.plots import plot_half_normal, plot_pareto
+
+    r = ctx.report
+    r.heading("2. Screening: Plackett-Burman (Tables 3, 5, 6)")
+    alpha, k = float(ctx.settings["alpha"]), int(ctx.settings["n_significant"])
+    factors = [d["factor"][c] for c in CODES]
+    design = plackett_burman(factors, order="paper")
+    t5 = d["t5"]
+    if not np.array_equal(design.coded, t5[CODES].to_numpy(float)):
+        raise StudyError(f"{ctx.data_path('pb')}: the coded rows differ from warpdem.doe's PB12_PAPER_TABLE5")
+    paper = two_level_effects(design.coded, t5["angle_deg"], names=CODES)
+    sel_paper = select_factors(paper, alpha, k)
+    r.text(
+        "The 12-run design of Table 5 (its run order; a rearrangement of a 12-run Plackett-Burman, the "
+        "4 unused columns estimate the error: residual df 4). Effect = mean(+1) - mean(-1); t and p of "
+        "the main-effects model. Selection rule: " + RULE_SELECT.format(alpha=alpha, k=k) + "."
+    )
+    warp = None
+    if not ctx.from_paper:
+        points = [dict(zip(CODES, design.actual[i], strict=True)) for i in range(design.n_runs)]
+        labels = [f"PB run {i + 1}" for i in range(design.n_runs)]
+        res = simulate(ctx, d, "plackett-burman", "cylinder_lift", points, SEED["pb"], labels)
+        angles = require("plackett-burman", res, labels)
+        warp = {"effects": two_level_effects(design.coded, angles, names=CODES), "angles": angles, "res": res}
+        warp["selected"] = select_factors(warp["effects"], alpha, k)
+    rows = []
+    for i in range(design.n_runs):
+        row = [str(i + 1)] + [fmt(v) for v in design.coded[i]] + [fmt(t5["angle_deg"][i], 4)]
+        if warp:
+            res = warp["res"][i]
+            row += [fmt(res["mean"], 4) + (f" +- {res['sd']:.2f}" if res["n"] > 1 else "")]
+        rows.append(row)
+    r.table(
+        (["run", *CODES, "paper (EDEM)", *(["warpdem"] if warp else [])], rows),
+        caption="Plackett-Burman runs and their angles of repose [deg]",
+    )
+    effects = [("refit", paper)] + ([("warpdem", warp["effects"])] if warp else [])
+    r.table(
+        effects_comparison(
+            effects,
+            printed=d["t6"].set_index("factor"),
+            labels=d["name"],
+            caption="Effects (Table 6): printed, the refit of Table 5, warpdem's simulations",
+        )
+    )
+    r.bullets(
+        [f"significant (paper, refit): {', '.join(sel_paper)}"]
+        + ([f"significant (warpdem): {', '.join(warp['selected'])}"] if warp else [])
+    )
+    for tag, eff in (("paper", paper), ("warpdem", warp["effects"] if warp else None)):
+        if eff is None:
+            continue
+        hn = plot_half_normal(
+            eff, ctx.figure_path(f"half_normal_{tag}.png"), title=f"Half-normal plot ({tag})"
+        )
+        pa = plot_pareto(eff, ctx.figure_path(f"pareto_{tag}.png"), title=f"Pareto chart of |t| ({tag})")
+        r.figure(hn, f"Half-normal plot of the Plackett-Burman effects, {tag}")
+        r.figure(pa, f"Pareto chart, {tag} (t limit and Bonferroni limit at alpha = 0.05)")
+    if warp:
+        lo, hi = int(np.argmin(warp["angles"])), int(np.argmax(warp["angles"]))
+        for i in (hi, lo):
+            picture(
+                ctx,
+                warp["res"][i]["records"][0],
+                f"pile_pb_run{i + 1}.png",
+                f"PB run {i + 1}: warpdem pile with the fitted flank lines ({warp['angles'][i]:.1f} deg; "
+                f"EDEM {t5['angle_deg'][i]:.2f} deg)",
+            )
+    ctx.summary["screening"] = {
+        "paper_ranking": list(paper["factor"]),
+        "paper_selected": sel_paper,
+        **(
+            {
+                "warpdem_ranking": list(warp["effects"]["factor"]),
+                "warpdem_selected": warp["selected"],
+                "warpdem_effects": dict(
+                    zip(warp["effects"]["factor"], warp["effects"]["effect"], strict=True)
+                ),
+            }
+            if warp
+            else {}
+        ),
+    }
+    ctx.step("plackett_burman", selected=warp["selected"] if warp else sel_paper)
+    return {"paper": paper, "paper_selected": sel_paper, "warpdem": warp}
+
+
+def _target(d) -> tuple[float, float]:
+    m = float(d["paper"]["steepest_target_moisture"])
+    t4 = d["t4"]
+    return m, float(t4.loc[np.isclose(t4["moisture_pct"], m), "value"].mean())
+
+
+def step_steepest(ctx, d, screening) -> dict:
+    from warpdem.doe import path_relative_errors
+    from warpdem.report.plots import line_plot
+
+    r = ctx.report
+    r.heading("3. Steepest ascent (Table 7)")
+    m, target = _target(d)
+    t7 = d["t7"]
+    rel_p, best_p = path_relative_errors(t7["angle_deg"], target)
+    r.text(
+        f"Target: {target:.2f} deg, the physical angle at {m:g} % moisture (Table 4). Path rule: {RULE_PATH}."
+    )
+    warp = None
+    if screening["warpdem"]:
+        sel = screening["warpdem"]["selected"]
+        n = int(ctx.settings["steepest_steps"])
+        if sel == PAPER_SIGNIFICANT:
+            path = t7[sel].iloc[:n].reset_index(drop=True)
+        else:
+            eff = _effects_rows(screening["warpdem"]["effects"])
+            cols = {}
+            for c in sel:
+                f = d["factor"][c]
+                sign = 1.0 if eff[c].effect >= 0 else -1.0
+                start = f.low if sign > 0 else f.high
+                cols[c] = start + sign * (f.high - f.low) / 5.0 * np.arange(n)
+            path = pd.DataFrame(cols)
+        points = [dict(path.iloc[i]) for i in range(len(path))]
+        labels = [f"step {i + 1}" for i in range(len(path))]
+        res = simulate(ctx, d, "steepest ascent", "cylinder_lift", points, SEED["steepest"], labels)
+        angles = require("steepest ascent", res, labels)
+        rel_w, best_w = path_relative_errors(angles, target)
+        warp = {"selected": sel, "path": path, "angles": angles, "rel": rel_w, "best": best_w, "res": res}
+    rows = []
+    for i in range(len(t7)):
+        row = [str(i + 1)] + [fmt(t7[c][i], 3) for c in PAPER_SIGNIFICANT]
+        row += [fmt_printed(t7["angle_deg"][i]), fmt_printed(t7["rel_error_pct"][i]), fmt(rel_p[i], 4)]
+        if warp and i < len(warp["path"]):
+            row += [", ".join(f"{c}={warp['path'][c][i]:.4g}" for c in warp["selected"])]
+            row += [fmt(warp["angles"][i], 4), fmt(warp["rel"][i], 4)]
+        elif warp:
+            row += ["", "", ""]
+        rows.append(row)
+    head = ["step", *PAPER_SIGNIFICANT, "paper angle", "rel. err % (printed)", "rel. err % (refit)"]
+    r.table(
+        (head + (["warpdem path", "warpdem angle", "warpdem rel. err %"] if warp else []), rows),
+        caption="Steepest ascent: angles [deg] and relative error against the target",
+    )
+    r.bullets(
+        [f"paper: step {best_p + 1} is nearest the target ({rel_p[best_p]:.3f} %): centre of Table 8"]
+        + (
+            [f"warpdem: step {warp['best'] + 1} is nearest the target ({warp['rel'][warp['best']]:.3f} %)"]
+            if warp
+            else []
+        )
+    )
+    series = [
+        {
+            "x": np.arange(1, len(t7) + 1),
+            "y": t7["angle_deg"],
+            "kind": "both",
+            "style": "--",
+            "label": "paper (EDEM)",
+        }
+    ]
+    if warp:
+        series.append(
+            {
+                "x": np.arange(1, len(warp["angles"]) + 1),
+                "y": warp["angles"],
+                "kind": "both",
+                "label": "warpdem",
+            }
+        )
+    path_png = line_plot(
+        ctx.figure_path("steepest_ascent.png"),
+        series,
+        xlabel="step",
+        ylabel="angle of repose [deg]",
+        title="Steepest ascent",
+        hlines=[(target, f"target {target:.2f} deg")],
+    )
+    r.figure(path_png, "Steepest ascent: angle per step against the target")
+    if warp:
+        picture(
+            ctx,
+            warp["res"][warp["best"]]["records"][0],
+            "pile_steepest_best.png",
+            f"Steepest ascent step {warp['best'] + 1} (warpdem, {warp['angles'][warp['best']]:.1f} deg)",
+        )
+        ctx.summary["steepest"] = {
+            "warpdem_best_step": warp["best"] + 1,
+            "warpdem_angles": warp["angles"].tolist(),
+        }
+    ctx.summary.setdefault("steepest", {})["paper_best_step"] = best_p + 1
+    ctx.step("steepest_ascent", best_step=(warp["best"] if warp else best_p) + 1)
+    return {"paper_best": best_p, "warpdem": warp}

@@ -1,0 +1,400 @@
+"""Steps 4-6 of the chain: the Box-Behnken design and its response surface (Tables 8-10), the
+inverse solutions per moisture (Table 11) and the moisture -> parameter model (Eq. 4)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from warpdem.doe import Factor, fit_response_surface, solve_target
+from warpdem.errors import InputError
+from warpdem.report import Table, fmt
+from warpdem.report.doe import (
+    anova_comparison,
+    anova_table,
+    coefficients_table,
+    fit_statistics_table,
+    surface_figures,
+)
+from warpdem.study import StudyError
+
+from .common import PAPER_SIGNIFICANT, RULE_BBD, RULE_INVERSE, SEED, picture, rel_error, require, simulate
+
+
+def _bbd_rows(t9: pd.DataFrame, centre_points: int) -> pd.DataFrame:
+    """Table 9's rows in its run order, keeping its first ``centre_points`` centre runs."""
+    centre = (t9[PAPER_SIGNIFICANT] == 0).all(axis=1)
+    keep = ~centre | (centre.cumsum() <= centre_points)
+    return t9[keep].reset_index(drop=True)
+
+
+def _surface_section(ctx, tag: str, quad, reduced, *, anova: bool = True) -> None:
+    r = ctx.report
+    if anova:
+        r.table(anova_table(quad, caption=f"ANOVA of the full quadratic, {tag} (partial SS)"))
+    alpha_out = ctx.settings["reduced_alpha_out"]
+    r.table(
+        coefficients_table(reduced, caption=f"Reduced model, {tag} (backward elimination at p > {alpha_out})")
+    )
+    surface_figures(r, reduced, ctx.figure_path, f"{tag}_reduced")
+
+
+def step_bbd(ctx, d, steepest) -> dict:
+    r = ctx.report
+    r.heading("4. Box-Behnken design and response surface (Tables 8-10)")
+    t8 = d["t8"].set_index("code")
+    pf = [Factor(c, float(t8.loc[c, "low"]), float(t8.loc[c, "high"])) for c in PAPER_SIGNIFICANT]
+    t9 = d["t9"]
+    alpha_out = float(ctx.settings["reduced_alpha_out"])
+    z = t9[PAPER_SIGNIFICANT].to_numpy(float)
+    quad_p = fit_response_surface(z, t9["angle_deg"], pf, model="quadratic", response="angle")
+    red_p = fit_response_surface(
+        z, t9["angle_deg"], pf, model="reduced", alpha_out=alpha_out, response="angle"
+    )
+    r.text(f"Levels rule for warpdem's design: {RULE_BBD}.")
+    printed = {row.source: row._asdict() for row in d["t10"].itertuples(index=False)}
+    r.table(
+        anova_comparison(
+            quad_p,
+            printed,
+            caption="ANOVA of Table 9, full quadratic: Table 10 as printed against warpdem.doe's refit",
+        )
+    )
+    eq3 = d["paper"]["eq3_actual"]
+    centre = {c: float(t8.loc[c, "centre"]) for c in PAPER_SIGNIFICANT}
+    eq3_centre = eq3["Intercept"] + sum(
+        v * (centre[t[:2]] ** (2 if t.endswith("^2") else 1)) for t, v in eq3.items() if t != "Intercept"
+    )
+    r.table(
+        fit_statistics_table(
+            [("paper refit", quad_p)],
+            printed=d["paper"]["bbd_fit"],
+            caption="Fit statistics of the full quadratic",
+        )
+    )
+    r.note(
+        f"The paper prints R^2 = 0.9900, but Table 10's own sums of squares give 1 - 71.30/1912.22 = "
+        f"{1 - 71.30 / 1912.22:.4f}, which is what the refit of Table 9 gives "
+        f"({quad_p.fit_statistics()['r2']:.4f}). "
+        f"Eq. 3 as printed (actual units) gives {eq3_centre:.1f} deg at the design centre, where Table 9's "
+        f"centre runs average {t9.loc[(z == 0).all(axis=1), 'angle_deg'].mean():.2f} deg and the refit "
+        "reduced model "
+        f"{float(red_p.predict(np.zeros((1, 3)))[0]):.2f} deg: Eq. 3 is garbled, the chain uses the refit."
+    )
+    ctx.note(
+        "Eq. 3 as printed is not consistent with Table 9; the paper's side of steps 5-6 uses the refit "
+        "of Table 9."
+    )
+    _surface_section(ctx, "paper", quad_p, red_p, anova=False)  # its ANOVA is the comparison above
+    out = {"paper": {"factors": pf, "quad": quad_p, "reduced": red_p}, "warpdem": None}
+    ctx.summary["bbd"] = {
+        "paper_refit_r2": quad_p.fit_statistics()["r2"],
+        "paper_r2_printed": d["paper"]["bbd_fit"]["r2"],
+    }
+    warp = steepest["warpdem"]
+    if warp is None:
+        ctx.step("box_behnken", r2=quad_p.fit_statistics()["r2"])
+        return out
+    from warpdem.procedures import PAPER_FACTORS
+
+    sel, path, best = warp["selected"], warp["path"], warp["best"]
+    wf = []
+    for c in sel:
+        f = d["factor"][c]
+        phys = PAPER_FACTORS[d["name"][c]]
+        mid = float(path[c][best])
+        step = float(path[c][1] - path[c][0]) if len(path) > 1 else (f.high - f.low) / 5.0
+        half = abs(step) if step else (f.high - f.low) / 5.0
+        half = min(
+            half,
+            mid - phys.minimum if phys.min_inclusive else 0.999 * (mid - phys.minimum),
+            phys.maximum - mid,
+        )
+        if not half > 0:
+            raise StudyError(
+                f"box-behnken: factor {c} centred at {mid:g} has no room inside its physical range"
+            )
+        wf.append(Factor(c, mid - half, mid + half))
+    rows9 = _bbd_rows(t9, int(ctx.settings["bbd_centre_points"]))
+    zc = rows9[PAPER_SIGNIFICANT].to_numpy(float)
+    actual = np.column_stack([f.decode(zc[:, j]) for j, f in enumerate(wf)])
+    points = [dict(zip(sel, actual[i], strict=True)) for i in range(len(rows9))]
+    labels = [f"BBD run {int(rw)}" for rw in rows9["run"]]
+    res = simulate(ctx, d, "box-behnken", "cylinder_lift", points, SEED["bbd"], labels)
+    angles = require("box-behnken", res, labels)
+    quad_w = fit_response_surface(zc, angles, wf, model="quadratic", response="angle")
+    red_w = fit_response_surface(zc, angles, wf, model="reduced", alpha_out=alpha_out, response="angle")
+    r.table(
+        Table(
+            ["factor", "-1", "0", "+1", "paper (Table 8)"],
+            [
+                [
+                    f.name,
+                    fmt(f.low, 4),
+                    fmt(f.centre, 4),
+                    fmt(f.high, 4),
+                    (
+                        " / ".join(f"{t8.loc[f.name, k]:g}" for k in ("low", "centre", "high"))
+                        if f.name in t8.index
+                        else "not in the paper's design"
+                    ),
+                ]
+                for f in wf
+            ],
+            caption="warpdem's Box-Behnken levels",
+        )
+    )
+    rows = []
+    for i, rw in rows9.iterrows():
+        rows.append(
+            [str(int(rw["run"]))]
+            + [fmt(v) for v in zc[i]]
+            + [
+                fmt(rw["angle_deg"], 4),
+                fmt(res[i]["mean"], 4) + (f" +- {res[i]['sd']:.2f}" if res[i]["n"] > 1 else ""),
+            ]
+        )
+    r.table(
+        (["run", *[f"{c} (coded)" for c in sel], "paper (EDEM)", "warpdem"], rows),
+        caption="Box-Behnken runs [deg] (Table 9's coded rows; warpdem's factors and levels above)",
+    )
+    r.table(
+        fit_statistics_table(
+            [("paper refit", quad_p), ("warpdem", quad_w)],
+            printed=d["paper"]["bbd_fit"],
+            caption="Fit statistics of the full quadratic: paper (printed, refit) and warpdem",
+        )
+    )
+    _surface_section(ctx, "warpdem", quad_w, red_w)
+    centre_runs = [res[i]["records"][0] for i in range(len(rows9)) if (zc[i] == 0).all()]
+    if centre_runs:
+        picture(ctx, centre_runs[0], "pile_bbd_centre.png", "Box-Behnken centre point (warpdem)")
+    out["warpdem"] = {"factors": wf, "quad": quad_w, "reduced": red_w}
+    ctx.summary["bbd"].update(
+        {
+            "warpdem_factors": {f.name: [f.low, f.high] for f in wf},
+            "warpdem_r2": quad_w.fit_statistics()["r2"],
+            "warpdem_reduced_terms": red_w.term_names,
+            "warpdem_equation_actual": red_w.equation("actual", digits=6),
+        }
+    )
+    ctx.step("box_behnken", r2=quad_w.fit_statistics()["r2"], terms=red_w.term_names)
+    return out
+
+
+def _solve(surface, target: float, n_samples: int = 200) -> dict:
+    """Chosen solution, level-set ranges, or the unreachable range."""
+    try:
+        sol = solve_target(surface, target, n_samples=n_samples, seed=0)
+    except InputError as exc:
+        lo, hi = getattr(exc, "low", math.nan), getattr(exc, "high", math.nan)
+        return {"ok": False, "why": f"unreachable (surface spans {lo:.2f}-{hi:.2f} deg in the box)"}
+    samples = sol.samples()
+    out = {"ok": True, "n_samples": len(samples), "predicted": sol.chosen_prediction}
+    for f in sol.factors:
+        out[f.name] = float(sol.chosen()[f.name])
+        if len(samples):
+            out[f"{f.name}_range"] = (float(samples[f.name].min()), float(samples[f.name].max()))
+    return out
+
+
+def step_inverse(ctx, d, bbd) -> dict:
+    r = ctx.report
+    r.heading("5. Inverse: parameters for each moisture (Table 11)")
+    r.text(
+        "The targets are Table 4's physical angles. The solutions form a level set (a surface in the "
+        f"3-factor box): rule {RULE_INVERSE}. The ranges give the spread of each factor over the level set."
+    )
+    t11 = d["t11"].set_index("moisture_pct")
+    red_p = bbd["paper"]["reduced"]
+    warp_s = bbd["warpdem"]["reduced"] if bbd["warpdem"] else None
+    rows, found = [], {"paper": {}, "warpdem": {}}
+    for m in sorted(t11.index):
+        target = float(d["t4"].loc[np.isclose(d["t4"]["moisture_pct"], m), "value"].mean())
+        printed = t11.loc[m]
+        pred_printed = float(red_p.predict_actual(np.array([[printed[c] for c in PAPER_SIGNIFICANT]]))[0])
+        sp = _solve(red_p, target)
+        found["paper"][m] = sp
+        row = [
+            fmt(m, 4),
+            fmt(target, 4),
+            ", ".join(f"{printed[c]:.3f}" for c in PAPER_SIGNIFICANT),
+            fmt(pred_printed, 4),
+        ]
+        row.append(", ".join(f"{sp[c]:.4f}" for c in PAPER_SIGNIFICANT) if sp["ok"] else sp["why"])
+        if warp_s is not None:
+            sw = _solve(warp_s, target)
+            found["warpdem"][m] = sw
+            names = warp_s.names
+            row.append(", ".join(f"{c}={sw[c]:.4f}" for c in names) if sw["ok"] else sw["why"])
+            row.append(
+                "; ".join(
+                    f"{c} {sw[c + '_range'][0]:.3g}-{sw[c + '_range'][1]:.3g}"
+                    for c in names
+                    if c + "_range" in sw
+                )
+                if sw["ok"]
+                else ""
+            )
+        rows.append(row)
+    head = [
+        "moisture %",
+        "target deg",
+        "Table 11 x1, x2, x5",
+        "refit surface at Table 11's",
+        "paper refit: x1, x2, x5",
+    ]
+    r.table(
+        (head + (["warpdem: chosen", "warpdem: level-set ranges"] if warp_s is not None else []), rows),
+        caption="Inverse solutions (chosen: nearest the design centre)",
+        notes=[
+            "Table 11's parameters predict, on the refit of Table 9, the angles in the 4th column: "
+            "the printed optimiser output does not sit on the refit surface's level set (Eq. 3 is "
+            "garbled, and the optimiser is Design-Expert's, whose rule the paper does not state)."
+        ],
+    )
+    if warp_s is not None and ctx.settings.get("inverse_check"):
+        ms = [m for m in sorted(t11.index) if found["warpdem"][m]["ok"]]
+        points = [{c: found["warpdem"][m][c] for c in warp_s.names} for m in ms]
+        labels = [f"inverse {m:g} %" for m in ms]
+        res = simulate(ctx, d, "inverse check", "cylinder_lift", points, SEED["inverse"], labels)
+        rows = []
+        for m, rs in zip(ms, res, strict=True):
+            target = float(t11.loc[m, "physical_angle_deg"])
+            rows.append(
+                [
+                    fmt(m, 4),
+                    fmt(target, 4),
+                    fmt(t11.loc[m, "sim_angle_deg"], 4),
+                    fmt(t11.loc[m, "rel_error_pct"], 3),
+                    fmt(rs["mean"], 4),
+                    fmt(rel_error(rs["mean"], target), 3),
+                ]
+            )
+        r.table(
+            (
+                [
+                    "moisture %",
+                    "physical",
+                    "paper sim",
+                    "paper rel. err %",
+                    "warpdem sim",
+                    "warpdem rel. err %",
+                ],
+                rows,
+            ),
+            caption="The solved parameters simulated again (Table 11's check)",
+        )
+    ctx.summary["inverse"] = {
+        side: {
+            f"{m:g}": {k: v for k, v in s.items() if not k.endswith("_range")} for m, s in found[side].items()
+        }
+        for side in found
+        if found[side]
+    }
+    ctx.step(
+        "inverse", solved=sum(s["ok"] for s in found["warpdem"].values()) if warp_s is not None else None
+    )
+    return found
+
+
+def _compose(coef, surface, moistures) -> pd.DataFrame:
+    rows = []
+    for m in moistures:
+        target = float(np.polyval(coef, m))
+        s = _solve(surface, target, n_samples=32)
+        rows.append(
+            {
+                "moisture": float(m),
+                "target": target,
+                "ok": s["ok"],
+                **{c: s.get(c, math.nan) for c in surface.names},
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def step_moisture_parameters(ctx, d, coef, bbd) -> dict:
+    from warpdem.report.plots import panel_plot
+
+    r = ctx.report
+    r.heading("6. Moisture -> parameters (Eq. 4)")
+    r.text(
+        "Eq. 4 sets the moisture -> angle fit equal to the response surface; for each moisture the "
+        f"parameters are the inverse solution ({RULE_INVERSE}). Paper side: the printed Eq. 2 with the "
+        "refit of Table 9; warpdem side: warpdem's refit of Table 4 with warpdem's own surface."
+    )
+    a, b, n = ctx.settings["curve_moistures"]
+    grid = np.linspace(float(a), float(b), int(n))
+    eq2 = np.asarray(d["paper"]["eq2"], dtype=float)
+    paper_curve = _compose(eq2, bbd["paper"]["reduced"], grid)
+    warp_s = bbd["warpdem"]["reduced"] if bbd["warpdem"] else None
+    warp_curve = _compose(coef, warp_s, grid) if warp_s is not None else None
+    t1213, t11 = d["t1213"], d["t11"]
+    factors = list(dict.fromkeys(PAPER_SIGNIFICANT + (warp_s.names if warp_s is not None else [])))
+    panels = []
+    for c in factors:
+        series = []
+        if c in paper_curve:
+            series.append({"x": grid, "y": paper_curve[c], "style": "k--", "label": "paper (Eq. 2 + refit)"})
+            series.append(
+                {"x": t11["moisture_pct"], "y": t11[c], "kind": "points", "marker": "s", "label": "Table 11"}
+            )
+            v = t1213[t1213["test"] == "cylinder_lift"]
+            series.append(
+                {"x": v["moisture_pct"], "y": v[c], "kind": "points", "marker": "^", "label": "Tables 12-13"}
+            )
+        if warp_curve is not None and c in warp_curve:
+            series.append({"x": grid, "y": warp_curve[c], "label": "warpdem"})
+        panels.append({"series": series, "ylabel": f"{c} {d['name'][c]}", "title": c})
+    path = panel_plot(
+        ctx.figure_path("moisture_parameters.png"),
+        panels,
+        xlabel="moisture content [%]",
+        title="Moisture -> parameters (nearest-centre solutions; gaps: target unreachable in the box)",
+    )
+    r.figure(path, "Moisture -> parameter curves, paper and warpdem")
+    wanted = [*ctx.settings["verification_moistures"], float(d["paper"]["throwing_moisture"])]
+    all_v = sorted(set(float(m) for m in [*t1213["moisture_pct"], *wanted]))
+    comp_p = _compose(eq2, bbd["paper"]["reduced"], all_v).set_index("moisture")
+    comp_w = _compose(coef, warp_s, all_v).set_index("moisture") if warp_s is not None else None
+    printed = t1213[t1213["test"] == "cylinder_lift"].set_index("moisture_pct")
+    rows = []
+    for m in all_v:
+        row = [
+            fmt(m, 4),
+            fmt(printed.loc[m, "eq2_angle_deg"], 4) if m in printed.index else "",
+            fmt(np.polyval(eq2, m), 4),
+            fmt(np.polyval(coef, m), 4),
+        ]
+        row.append(
+            ", ".join(f"{printed.loc[m, c]:.3f}" for c in PAPER_SIGNIFICANT)
+            if m in printed.index
+            else (
+                ", ".join(f"{v:.3f}" for v in d["paper"]["throwing_parameters"].values())
+                if math.isclose(m, float(d["paper"]["throwing_moisture"]))
+                else ""
+            )
+        )
+        cp = comp_p.loc[m]
+        row.append(", ".join(f"{cp[c]:.4f}" for c in PAPER_SIGNIFICANT) if cp["ok"] else "unreachable")
+        if comp_w is not None:
+            cw = comp_w.loc[m]
+            row.append(", ".join(f"{c}={cw[c]:.4f}" for c in warp_s.names) if cw["ok"] else "unreachable")
+        rows.append(row)
+    head = [
+        "moisture %",
+        "Eq. 2 angle (printed)",
+        "Eq. 2",
+        "warpdem fit",
+        "paper params (printed)",
+        "paper refit composed",
+    ]
+    r.table(
+        (head + (["warpdem composed"] if comp_w is not None else []), rows),
+        caption="Parameters at the verification and throwing moistures",
+    )
+    ctx.step("moisture_parameters")
+    return {"paper": comp_p, "warpdem": comp_w, "names": warp_s.names if warp_s is not None else None}

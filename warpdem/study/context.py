@@ -1,0 +1,254 @@
+"""What a study's chain works with: its settings and data, the runs (through :mod:`warpdem.run`,
+cached in the study's output folder), the report it fills, the key numbers and its own checks."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from warpdem.errors import InputError, WarpDemError
+from warpdem.report import Report
+from warpdem.study.config import Study, read_table
+
+__all__ = ["StudyContext", "StudyStopped", "StudyError", "Check", "InventoryRow"]
+
+
+class StudyStopped(WarpDemError):
+    """The run budget (``max_runs``) was spent: the finished runs are cached, run again to go on."""
+
+
+class StudyError(WarpDemError):
+    """A step of the chain cannot go on (failed runs, an unusable design); the report says which."""
+
+
+@dataclass
+class Check:
+    """One of the study's own sanity checks."""
+
+    name: str
+    ok: bool
+    detail: str = ""
+
+
+@dataclass
+class InventoryRow:
+    """One run of the study, for the run inventory."""
+
+    step: str
+    label: str
+    key: str
+    procedure: str
+    seed: int
+    fidelity: str
+    device: str
+    status: str
+    cached: bool
+    wall_s: float | None
+    host: str | None
+    code_version: str
+    params: dict = field(default_factory=dict)
+
+
+class StudyContext:
+    """Handed to the chain's ``run(ctx)``.
+
+    ``ctx.settings``: ``[chain]`` merged with ``[fidelity.<name>]`` of ``study.toml``;
+    ``ctx.report``: the :class:`~warpdem.report.Report` the chain fills, section by section;
+    ``ctx.summary``: key numbers for ``--json``; ``ctx.from_paper``: statistics on the paper's
+    numbers only, no simulation.
+    """
+
+    def __init__(
+        self,
+        study: Study,
+        *,
+        fidelity: str,
+        out: Path,
+        device: str = "cpu",
+        executor: str = "local",
+        workers: int | None = None,
+        scheduler: str | None = None,
+        from_paper: bool = False,
+        max_runs: int | None = None,
+        progress: bool = True,
+    ):
+        self.study = study
+        self.fidelity = fidelity
+        self.settings = study.settings(fidelity)
+        self.out = Path(out)
+        self.figures_dir = self.out / "figures"
+        self.cache_dir = self.out / "cache"
+        self.device = device
+        self.executor = executor
+        self.workers = workers
+        self.scheduler = scheduler
+        self.from_paper = from_paper
+        self.max_runs = max_runs
+        self.progress = progress
+        self.report = Report(study.title)
+        self.summary: dict[str, Any] = {}
+        self.steps: list[dict] = []
+        self.checks: list[Check] = []
+        self.inventory: list[InventoryRow] = []
+        self.notes: list[str] = []
+        self.computed = 0
+        self.cached = 0
+        self.t0 = time.perf_counter()
+        self._cache = None
+
+    # -- data ----------------------------------------------------------------------------------
+
+    def data_path(self, name: str) -> Path:
+        if name not in self.study.data:
+            raise InputError(
+                f"{self.study.root / 'study.toml'}: no data file {name!r} in [data] "
+                f"(it has {sorted(self.study.data)})"
+            )
+        return self.study.data[name]
+
+    def table(self, name: str, numeric: list[str] | None = None):
+        """The data file ``name`` of ``[data]`` as a DataFrame (source notes in ``attrs``)."""
+        return read_table(self.data_path(name), numeric=numeric)
+
+    def figure_path(self, name: str) -> Path:
+        self.figures_dir.mkdir(parents=True, exist_ok=True)
+        return self.figures_dir / name
+
+    def copy_run_file(self, record, filename: str, dest: str) -> Path | None:
+        """Copy ``filename`` of a finished run's folder into ``figures/dest``; None if absent."""
+        if record is None or record.run_dir is None:
+            return None
+        src = Path(record.run_dir) / filename
+        if not src.is_file():
+            return None
+        dst = self.figure_path(dest)
+        shutil.copyfile(src, dst)
+        return dst
+
+    # -- runs ----------------------------------------------------------------------------------
+
+    def procedure(self, function: str, module: str = "procedures") -> str:
+        """``"<study package>.<module>:<function>"``: a procedure in the study's own folder."""
+        return f"{self.study.package}.{module}:{function}"
+
+    def spec(self, procedure: str, params: dict, seed: int):
+        """A :class:`~warpdem.run.RunSpec` at this study's fidelity and device."""
+        from warpdem.run import RunSpec
+
+        return RunSpec(
+            procedure, params=params, seed=int(seed), fidelity=self.fidelity_name, device=self.device
+        )
+
+    @property
+    def fidelity_name(self) -> str:
+        """The fidelity string handed to procedures (``procedure_fidelity`` of the settings)."""
+        return str(self.settings.get("procedure_fidelity", self.fidelity))
+
+    def cache(self):
+        from warpdem.run import RunCache
+
+        if self._cache is None:
+            self._cache = RunCache(self.cache_dir)
+        return self._cache
+
+    def close(self) -> None:
+        if self._cache is not None:
+            self._cache.close()
+            self._cache = None
+
+    def run(self, step: str, specs: list, labels: list[str] | None = None) -> list:
+        """Run ``specs`` (cached in ``<out>/cache``) and return their records in order.
+
+        With a run budget (``max_runs``), only as many not-yet-finished runs as the budget has left
+        are computed; then :class:`StudyStopped` is raised (the finished ones stay cached)."""
+        from warpdem.run import run_all
+
+        if self.from_paper:
+            raise StudyError(f"{step}: no simulation in --from-paper mode (a chain bug)")
+        labels = labels or [f"{step} {i + 1}" for i in range(len(specs))]
+        cache = self.cache()
+        known = cache.lookup([s.key() for s in specs])
+        todo = [s for s in specs if not (s.key() in known and known[s.key()].status in ("done", "failed"))]
+        stop = False
+        if self.max_runs is not None:
+            left = max(0, self.max_runs - self.computed)
+            if len(todo) > left:
+                keep = {s.key() for s in todo[:left]}
+                specs_now = [s for s in specs if s.key() not in {t.key() for t in todo} or s.key() in keep]
+                stop = True
+            else:
+                specs_now = specs
+        else:
+            specs_now = specs
+        records = (
+            run_all(
+                specs_now,
+                cache,
+                executor=self.executor,
+                workers=self.workers,
+                scheduler=self.scheduler,
+                progress=self.progress,
+            )
+            if specs_now
+            else []
+        )
+        by_key = {r.key: r for r in records}
+        for spec, label in zip(specs, labels, strict=True):
+            rec = by_key.get(spec.key())
+            if rec is None:
+                continue
+            if rec.cached:
+                self.cached += 1
+            else:
+                self.computed += 1
+            self.inventory.append(
+                InventoryRow(
+                    step=step,
+                    label=label,
+                    key=rec.key,
+                    procedure=spec.procedure.rpartition(":")[2],
+                    seed=spec.seed,
+                    fidelity=spec.fidelity,
+                    device=rec.device or spec.device,
+                    status=rec.status,
+                    cached=bool(rec.cached),
+                    wall_s=rec.wall_s,
+                    host=rec.host,
+                    code_version=spec.code_version,
+                    params=dict(spec.params),
+                )
+            )
+        if stop:
+            raise StudyStopped(
+                f"run budget of {self.max_runs} new runs spent during {step!r}: {self.computed} runs "
+                f"computed, cached in {self.cache_dir}; run the study again to go on"
+            )
+        return [by_key[s.key()] for s in specs]
+
+    # -- results -------------------------------------------------------------------------------
+
+    def check(self, name: str, ok: bool, detail: str = "") -> bool:
+        """Record one of the study's own sanity checks (it does not stop the study)."""
+        self.checks.append(Check(name, bool(ok), detail))
+        return bool(ok)
+
+    def note(self, text: str) -> None:
+        """A note on what is simplified or assumed, gathered into the report's notes section."""
+        if text not in self.notes:
+            self.notes.append(text)
+
+    def step(self, name: str, **numbers) -> None:
+        """Mark a step of the chain as done, with its key numbers (for ``--json``)."""
+        self.steps.append({"step": name, "seconds": round(time.perf_counter() - self.t0, 3), **numbers})
+
+    @staticmethod
+    def finite(v) -> float | None:
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            return None
+        return v if math.isfinite(v) else None
