@@ -65,3 +65,17 @@ def test_ci_runs_the_readme_test_command():
     assert block, "README must mark its test command with <!-- tests-command -->"
     cmd = block.group(1).strip().splitlines()[-1].strip()
     assert cmd in ci
+
+
+def test_readme_main_command_runs_the_cotton_stalk_study():
+    """The README's main job is the cotton-stalk study at its default fidelity, and that study's
+    folder and its default fidelity exist (the command line parses it)."""
+    readme = (ROOT / "README.md").read_text()
+    block = re.search(r"<!-- main-command -->\s*```(?:bash|sh)?\n(.*?)```", readme, re.S)
+    assert block, "README must mark its main command with <!-- main-command -->"
+    cmd = block.group(1).strip().splitlines()[-1].strip()
+    assert cmd.endswith("warpdem study studies/cotton_stalk"), cmd
+    import tomllib
+
+    study = tomllib.loads((ROOT / "studies" / "cotton_stalk" / "study.toml").read_text())
+    assert study["study"]["default_fidelity"] in study["fidelity"]

@@ -46,7 +46,7 @@ KEY_SCHEMA = "warpdem.run/1"
 SOURCE_SUFFIXES = (".py", ".json", ".usda", ".dat")
 """Files of the warpdem package that can change a result (code and packaged data)."""
 
-DOWNSTREAM = ("doe", "calib", "report", "commands", "cli.py")
+DOWNSTREAM = ("doe", "calib", "report", "study", "commands", "cli.py")
 """Parts of the package downstream of the runs (statistics, reports, the command line): by the
 one-way data flow a procedure never calls them, so editing them keeps the cache valid."""
 
