@@ -417,3 +417,38 @@ def test_real_adapter_runs_the_procedure_with_an_effect_and_caches(tmp_path, cap
         recs = cache.records("done")
     vols = sorted(r.result["calib_effects"][0]["params"]["bridge_volume"] for r in recs)
     assert vols == pytest.approx([1.6e-9, 2e-9])
+
+
+# --- the budget route (warpdem.calib.story) on the stand-in ------------------------------------
+
+
+def _budget_story(tmp: Path, hidden: str, tests, names=None):
+    from warpdem.calib.story import run_story
+
+    truth, base = _specs(tmp, hidden, tests)
+    synth(load_spec(truth), tmp / "meas.csv")
+    summary = load_measurements(tmp / "meas.csv").summary()
+    return run_story(load_spec(base), summary, names=names)
+
+
+def test_budget_route_finds_the_liquid_bridge_and_verifies_the_refit_on_real_runs(tmp_path):
+    """The design / surrogate route: baseline on a 2^2 design, candidates by one finite difference
+    each, the refit by secant steps; before and after are the simulator's own numbers."""
+    s = _budget_story(tmp_path, LB_HIDDEN, ["cylinder_lift", "plate_draw"])
+    d = s.diagnosis
+    assert d.verdict == "effect_found", d.to_dict()["candidates"][:3]
+    assert d.candidates[0]["effect"] == "liquid_bridge"
+    assert s.added == "liquid_bridge"
+    assert s.before.rmse / s.after.rmse >= 3
+    assert s.after.chi2_dof < 2
+    assert s.fit.values["phi_liquid_bridge"] == pytest.approx(2e-9, rel=0.25)
+    # "after" is the simulator's own result at the refitted values, not the surrogate's
+    again = compare(s.fit.spec, s.summary)
+    assert again.runs_cached == again.runs
+    assert again.rmse == pytest.approx(s.after.rmse, rel=1e-9)
+
+
+def test_budget_route_null_case_flags_nothing(tmp_path):
+    s = _budget_story(tmp_path, "", ["cylinder_lift", "plate_draw"])
+    assert s.diagnosis.verdict == "nothing_missing", s.diagnosis.to_dict()["candidates"][:2]
+    assert s.added is None and s.after is None

@@ -35,6 +35,7 @@ from warpdem.calib.spec import EffectSpec, Evaluator, Expression, Free, ModelSpe
 
 __all__ = [
     "CANDIDATE_FORMS",
+    "rank_candidates",
     "Candidate",
     "candidates_for",
     "project_out",
@@ -262,6 +263,56 @@ def decide(
     return ("indistinguishable" if len(group) > 1 else "effect_found"), group
 
 
+def rank_candidates(cands, r, J0, Jk, sigma, names_free) -> tuple[list[dict], np.ndarray]:
+    """The candidate rows, best first, from whitened residuals ``r`` [C], whitened sensitivities
+    ``J0`` [C, p] (None for p = 0) and ``Jk`` [C, K], and ``sigma`` [C]: projected score, p, q,
+    linearised nested refit (Delta chi2, AIC, BIC, CV RMSE, fitted phi and its interval,
+    plausibility); and the |cos| matrix of the projected columns. Pure linear algebra."""
+    nC = len(r)
+    sc = score_statistics(r, J0, Jk)
+    cos = collinearity(sc["J_tilde"])
+    K = len(cands)
+    rows = []
+    for i, c in enumerate(cands):
+        nl = nested_linear(r, J0, Jk[:, i], sigma, c.switch)
+        phi = nl["phi"]
+        d_chi2 = nl["chi2"] - nl["chi2_base"]
+        lo, hi = c.parameter_range(phi)
+        in_bounds = c.bounds[0] - 1e-12 <= phi <= c.bounds[1] + 1e-12
+        plausible = bool(c.plausible[0] - 1e-12 <= lo and hi <= c.plausible[1] + 1e-12) and in_bounds
+        ci = (phi - 1.96 * nl["phi_sd"], phi + 1.96 * nl["phi_sd"]) if not c.switch else (1.0, 1.0)
+        rows.append(
+            {
+                "effect": c.effect,
+                "parameter": c.parameter,
+                "form": c.form,
+                "score": float(sc["lm"][i]),
+                "p": float(sc["p"][i]),
+                "q": float(min(1.0, sc["p"][i] * K)),
+                "chi2_base": nl["chi2_base"],
+                "chi2": nl["chi2"],
+                "delta_chi2": d_chi2,
+                "delta_aic": d_chi2 + 2 * (0 if c.switch else 1),
+                "delta_bic": d_chi2 + (0 if c.switch else 1) * math.log(nC),
+                "cv_rmse_base": nl["cv_rmse_base"],
+                "cv_rmse": nl["cv_rmse"],
+                "fitted": phi,
+                "fitted_sd": nl["phi_sd"],
+                "fitted_ci": list(ci),
+                "parameter_range": [lo, hi],
+                "plausible_range": list(c.plausible),
+                "plausible": plausible,
+                "admissible": bool(in_bounds),
+                "refit": "linearised",
+                "d_theta": dict(zip(names_free, map(float, nl["d_theta"]))),
+                "switch": c.switch,
+                "_index": i,
+            }
+        )
+    rows.sort(key=lambda row: (not row["admissible"], -row["score"]))
+    return rows, cos
+
+
 # --- the workflow over simulations --------------------------------------------------------------
 
 
@@ -357,47 +408,8 @@ def diagnose(
     chi2_now = float(np.sum(r**2))
     nC = len(y)
     dof = nC - p
-    sc = score_statistics(r, J0, Jk)
-    cos = collinearity(sc["J_tilde"])
+    rows, cos = rank_candidates(cands, r, J0, Jk, sigma, names_free)
     K = len(cands)
-    rows = []
-    for i, c in enumerate(cands):
-        nl = nested_linear(r, J0, Jk[:, i], sigma, c.switch)
-        phi = nl["phi"]
-        d_chi2 = nl["chi2"] - nl["chi2_base"]
-        lo, hi = c.parameter_range(phi)
-        in_bounds = c.bounds[0] - 1e-12 <= phi <= c.bounds[1] + 1e-12
-        plausible = bool(c.plausible[0] - 1e-12 <= lo and hi <= c.plausible[1] + 1e-12) and in_bounds
-        ci = (phi - 1.96 * nl["phi_sd"], phi + 1.96 * nl["phi_sd"]) if not c.switch else (1.0, 1.0)
-        rows.append(
-            {
-                "effect": c.effect,
-                "parameter": c.parameter,
-                "form": c.form,
-                "score": float(sc["lm"][i]),
-                "p": float(sc["p"][i]),
-                "q": float(min(1.0, sc["p"][i] * K)),
-                "chi2_base": nl["chi2_base"],
-                "chi2": nl["chi2"],
-                "delta_chi2": d_chi2,
-                "delta_aic": d_chi2 + 2 * (0 if c.switch else 1),
-                "delta_bic": d_chi2 + (0 if c.switch else 1) * math.log(nC),
-                "cv_rmse_base": nl["cv_rmse_base"],
-                "cv_rmse": nl["cv_rmse"],
-                "fitted": phi,
-                "fitted_sd": nl["phi_sd"],
-                "fitted_ci": list(ci),
-                "parameter_range": [lo, hi],
-                "plausible_range": list(c.plausible),
-                "plausible": plausible,
-                "admissible": bool(in_bounds),
-                "refit": "linearised",
-                "d_theta": dict(zip(names_free, map(float, nl["d_theta"]))),
-                "switch": c.switch,
-                "_index": i,
-            }
-        )
-    rows.sort(key=lambda row: (not row["admissible"], -row["score"]))
     patterns = {c.effect: (Jk[:, i] * sigma * rows_phi(rows, c.effect)).tolist() for i, c in enumerate(cands)}
 
     # refit the top candidates over simulations (nonlinear effects, noise): the real nested models

@@ -29,15 +29,20 @@ Expressions may use the condition columns (``moisture``, ...), the free coeffici
 ``+ - * / **``, ``min max abs sqrt exp log tanh`` and ``interp(x, [xs], [ys])``; nothing else.
 
 Every simulation goes through :mod:`warpdem.run` (cache, resume): the run's procedure is
-:func:`run_condition`, an adapter that builds the test's scene through its procedure and enables
-the effects on it (the procedures do not take a list of effects yet).
+:func:`run_condition`, an adapter that calls the test's procedure with the parameters, the enabled
+effects and the test conditions (the procedures' ``effects=`` and ``conditions=``).
+
+A run's request holds only what its simulation uses: the conditions are left out of it when no
+enabled effect is a property law (contact and body terms get their parameters already resolved
+for the condition), so two conditions that simulate the same thing (the baseline, without
+moisture-dependent effects, at two moistures) share one cached run.
 """
 
 from __future__ import annotations
 
 import ast
-import contextlib
 import copy
+import functools
 import hashlib
 import importlib
 import math
@@ -65,7 +70,7 @@ __all__ = [
     "Point",
 ]
 
-ADAPTER_VERSION = 1
+ADAPTER_VERSION = 2
 """Version of :func:`run_condition`, part of every run's parameters: warpdem.calib is downstream of
 the run cache's code hash, so a change of the adapter's meaning must bump this."""
 
@@ -286,10 +291,12 @@ class ModelSpec:
         env = {k: float(v) for k, v in conditions.items()} | self.values() | dict(values or {})
         params = {k: e(env) for k, e in (self.parameters | t.parameters).items()}
         effects = [{"name": e.name, "params": e.resolve(env)} for e in self.effects]
+        conds = {k: float(v) for k, v in conditions.items() if not _isnan(v)}
         return {
             "test": test,
             "procedure": t.procedure,
-            "conditions": {k: float(v) for k, v in conditions.items() if not _isnan(v)},
+            # only what the simulation reads: property laws read the conditions, nothing else does
+            "conditions": conds if _reads_conditions(self.effects, t.procedure) else {},
             "parameters": params,
             "effects": effects,
         }
@@ -345,6 +352,35 @@ class ModelSpec:
         path = Path(path)
         path.write_text(self.to_toml())
         return path
+
+
+@functools.lru_cache(maxsize=64)
+def _conditions_via_effects_only(procedure: str) -> bool:
+    """Whether the procedure declares (``conditions_via_effects = True``, as the
+    ``run_for_runner`` of :mod:`warpdem.procedures` do) that it reads the conditions only through
+    the property laws of its effects."""
+    try:
+        return bool(getattr(import_procedure(procedure), "conditions_via_effects", False))
+    except Exception:  # noqa: BLE001 - not importable here: keep the conditions (safe)
+        return False
+
+
+def _reads_conditions(effects, procedure: str) -> bool:
+    """Whether a simulation of ``procedure`` with ``effects`` reads the test conditions: always,
+    unless the procedure declares that it reads them only through its effects; then only when a
+    property law is enabled (it applies itself for the condition, e.g. the moisture; contact and
+    body terms get numbers already resolved for it). An effect not registered counts as reading."""
+    from warpdem import effects as registry
+
+    if not _conditions_via_effects_only(procedure):
+        return True
+    for e in effects:
+        try:
+            if registry.get(e.name).kind == "property":
+                return True
+        except Exception:  # noqa: BLE001 - unknown here: keep the conditions (safe)
+            return True
+    return False
 
 
 def _isnan(v) -> bool:
@@ -579,38 +615,14 @@ def _file_digest(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
-@contextlib.contextmanager
-def _effects_enabled(effects: list[dict], conditions: dict):
-    """Enable ``effects`` on the scene every :class:`ProcedureRun` builds while inside the block.
-
-    The thin hook the procedures lack: they build their scene inside ``ProcedureRun.__init__``, and
-    the effects must be on it before the bodies are added (property laws change the materials)."""
-    from warpdem.procedures import settle
-
-    if not effects:
-        yield
-        return
-    original = settle.ProcedureRun.__init__
-
-    def patched(self, *args, **kwargs):
-        original(self, *args, **kwargs)
-        for e in effects:
-            self.scene.add_effect(e["name"], conditions=conditions, **e["params"])
-
-    settle.ProcedureRun.__init__ = patched
-    try:
-        yield
-    finally:
-        settle.ProcedureRun.__init__ = original
-
-
 def run_condition(params: dict, fidelity: str, seed: int, out_dir, device: str) -> dict:
     """The :class:`warpdem.run.RunSpec` procedure of one measured condition.
 
     ``params``: :meth:`ModelSpec.request`'s dict plus ``effect_files`` ([path, digest] pairs) and
-    ``adapter``. Calls the test's procedure with the parameters and, around it, enables the effects
-    on its scene. A procedure with ``calib_request = True`` gets the whole request instead (a study's
-    own procedure that handles effects itself)."""
+    ``adapter``. Calls the test's procedure (a ``run_for_runner`` of :mod:`warpdem.procedures`)
+    with the parameters and the keys ``effects`` and ``conditions``, which the procedure enables on
+    its scene and records. A procedure with ``calib_request = True`` gets the whole request instead
+    (a study's own procedure that handles effects itself)."""
     from warpdem import effects as registry
     from warpdem.run.executors import resolve_procedure
 
@@ -620,8 +632,13 @@ def run_condition(params: dict, fidelity: str, seed: int, out_dir, device: str) 
     if getattr(proc, "calib_request", False):
         return proc(params, fidelity, seed, out_dir, device)
     conditions = params.get("conditions", {})
-    with _effects_enabled(params.get("effects", []), conditions):
-        result = proc(dict(params.get("parameters", {})), fidelity, seed, out_dir, device)
+    effects = params.get("effects", [])
+    runner_params = dict(params.get("parameters", {}))
+    if effects:
+        runner_params["effects"] = [{"name": e["name"], "params": dict(e["params"])} for e in effects]
+    if conditions:
+        runner_params["conditions"] = dict(conditions)
+    result = proc(runner_params, fidelity, seed, out_dir, device)
     result = dict(result)
     result["calib_effects"] = params.get("effects", [])
     result["calib_conditions"] = conditions
@@ -641,6 +658,9 @@ class Point:
     """Extra :class:`EffectSpec` objects (replace the spec's effect of the same name)."""
     free: tuple = ()
     """Extra :class:`Free` coefficients the extra effects use."""
+    seeds: int | None = None
+    """Seeds of this point (the first ``seeds`` of the spec's: common random numbers with the
+    points that have more); None: the spec's ``seeds``."""
 
 
 class Evaluator:
@@ -667,7 +687,7 @@ class Evaluator:
     def _conditions(self, row) -> dict:
         return {c: float(row[c]) for c in self.condition_columns if not _isnan(float(row[c]))}
 
-    def run_specs(self, spec: ModelSpec, values: dict, rows=None) -> list[list]:
+    def run_specs(self, spec: ModelSpec, values: dict, rows=None, seeds: int | None = None) -> list[list]:
         from warpdem.run import RunSpec
 
         files = [[str(f), _file_digest(f)] for f in spec.resolved_effect_files()]
@@ -686,7 +706,7 @@ class Evaluator:
                         fidelity=spec.fidelity,
                         device=spec.device,
                     )
-                    for k in range(spec.seeds)
+                    for k in range(spec.seeds if seeds is None else seeds)
                 ]
             )
         return out
@@ -712,15 +732,16 @@ class Evaluator:
             spec = self.spec
             for e in p.effects:
                 spec = spec.with_effect(e, list(p.free))
-            grid.append(self.run_specs(spec, p.values, summary))
+            grid.append(self.run_specs(spec, p.values, summary, self._seeds(p)))
         flat = [s for per_point in grid for per_cond in per_point for s in per_cond]
         records = run_all(
             flat, self.cache, executor=self.executor, workers=self.spec.workers, progress=self.progress
         )
         by_key = {r.spec.key(): r for r in records}
-        self.runs += len(flat)
-        self.cached += sum(bool(r.cached) for r in records)
-        out = np.full((len(points), len(summary), self.spec.seeds), np.nan)
+        # a run shared by several conditions (same simulation) counts once
+        self.runs += len(by_key)
+        self.cached += sum(bool(r.cached) for r in by_key.values())
+        out = np.full((len(points), len(summary), max([self._seeds(p) for p in points] or [1])), np.nan)
         for i, per_point in enumerate(grid):
             for j, per_cond in enumerate(per_point):
                 test, resp = summary.loc[j, "test"], summary.loc[j, "response"]
@@ -734,8 +755,15 @@ class Evaluator:
                     rec = by_key[s.key()]
                     if rec.status == "done":
                         out[i, j, k] = float(result_value(rec.result, field_))
-        self.failed += int(np.sum(np.isnan(out)))
+        self.failed += sum(r.status != "done" for r in by_key.values())
         return out
+
+    def _seeds(self, point: Point) -> int:
+        if point.seeds is None:
+            return self.spec.seeds
+        if isinstance(point.seeds, bool) or not isinstance(point.seeds, int) or point.seeds < 1:
+            raise InputError(f"Point.seeds = {point.seeds!r} is not allowed: expected an integer >= 1")
+        return point.seeds
 
     def sim_uncertainty(self, sd: np.ndarray, n: np.ndarray, rows=None) -> np.ndarray:
         """u_sim of each condition's simulated mean: the scatter over seeds pooled per test and

@@ -45,6 +45,7 @@ from warpdem.procedures.settle import (
     json_ready,
     pack_column,
     require_positive,
+    split_runner_params,
 )
 from warpdem.scene import CylinderShell, Motion, Plane
 
@@ -101,6 +102,8 @@ def run_cylinder_lift(
     device: str = "cpu",
     progress: Callable[[str], None] | None = None,
     *,
+    effects: list | None = None,
+    conditions: dict | None = None,
     rig: CylinderRig | None = None,
 ) -> LiftResult:
     """Run the cylinder-lifting test once (one replicate) and measure its pile.
@@ -110,10 +113,17 @@ def run_cylinder_lift(
     and the ``_stalk_steel`` ones; or the codes x0..x6), Table 2's centre otherwise; a bad name or
     value raises :class:`~warpdem.errors.SceneError` naming it. ``fidelity``: a preset name or a
     :class:`Fidelity`. ``out_dir``: the run folder (None: nothing is written). ``progress``: called
-    with one line of text per stage (``print`` for a console). ``rig``: the paper's by default.
+    with one line of text per stage (``print`` for a console). ``effects``: effects to enable on the
+    scene before the pieces are added, ``[{"name": "liquid_bridge", "params": {"bridge_volume": 2e-9}}]``
+    (:mod:`warpdem.effects`; a name, a ``(name, params)`` pair or ``{name, <parameter>: value}`` also
+    do); ``conditions``: the test conditions the property laws read (``{"moisture": 35.0}``). Both are
+    recorded in ``result.json``; through :func:`run_for_runner` they are keys ``effects`` and
+    ``conditions`` of the run's ``params``, so part of its cache key. ``rig``: the paper's by default.
     """
     rig = rig or CylinderRig()
-    with ProcedureRun("cylinder_lift", params, fidelity, seed, out_dir, progress) as run:
+    with ProcedureRun(
+        "cylinder_lift", params, fidelity, seed, out_dir, progress, effects=effects, conditions=conditions
+    ) as run:
         fid = run.fid
         kinds, pos, quat, top = pack_column(run.templates, fid.clump_count, rig.radius, 5e-4, seed=seed)
         run.add_pieces(kinds, pos, quat)
@@ -241,8 +251,19 @@ def run_cylinder_lift(
 
 def run_for_runner(params: dict, fidelity: str, seed: int, out_dir, device: str) -> dict:
     """The cylinder-lifting test as a :class:`warpdem.run.RunSpec` procedure: ``run_cylinder_lift`` with the
-    runner's positional arguments, returning the JSON-ready record (``result.json``'s content)."""
-    return json_ready(run_cylinder_lift(params, fidelity, seed, out_dir, device).to_dict())
+    runner's positional arguments, returning the JSON-ready record (``result.json``'s content).
+    ``params``: parameter overrides, plus the optional keys ``effects`` and ``conditions``
+    (:func:`~warpdem.procedures.settle.split_runner_params`)."""
+    overrides, effects, conditions = split_runner_params(params)
+    result = run_cylinder_lift(
+        overrides, fidelity, seed, out_dir, device, effects=effects, conditions=conditions
+    )
+    return json_ready(result.to_dict())
+
+
+run_for_runner.conditions_via_effects = True
+"""The conditions reach the run only through the property laws of its effects (warpdem.calib
+leaves them out of a run's key when no property law is enabled)."""
 
 
 def _measure(pos: np.ndarray, radii: np.ndarray, fid: Fidelity, selection: dict):

@@ -43,6 +43,7 @@ from warpdem.procedures.settle import (
     json_ready,
     pack_box,
     require_positive,
+    split_runner_params,
 )
 from warpdem.scene import Box, Motion, Plane
 
@@ -115,12 +116,17 @@ def run_plate_draw(
     device: str = "cpu",
     progress: Callable[[str], None] | None = None,
     *,
+    effects: list | None = None,
+    conditions: dict | None = None,
     rig: PlateRig | None = None,
 ) -> PlateDrawResult:
     """Run the plate-drawing test once and measure the slope left in the box; arguments as
-    :func:`~warpdem.procedures.run_cylinder_lift` (the piece count is ``fidelity.plate_clump_count``)."""
+    :func:`~warpdem.procedures.run_cylinder_lift` (the piece count is ``fidelity.plate_clump_count``;
+    ``effects`` and ``conditions`` as there)."""
     rig = rig or PlateRig()
-    with ProcedureRun("plate_draw", params, fidelity, seed, out_dir, progress) as run:
+    with ProcedureRun(
+        "plate_draw", params, fidelity, seed, out_dir, progress, effects=effects, conditions=conditions
+    ) as run:
         fid = run.fid
         kinds, pos, quat, top = pack_box(
             run.templates, fid.plate_clump_count, rig.length, rig.width, 5e-4, seed=seed
@@ -210,8 +216,19 @@ def run_plate_draw(
 
 def run_for_runner(params: dict, fidelity: str, seed: int, out_dir, device: str) -> dict:
     """The plate-drawing test as a :class:`warpdem.run.RunSpec` procedure: ``run_plate_draw`` with the
-    runner's positional arguments, returning the JSON-ready record (``result.json``'s content)."""
-    return json_ready(run_plate_draw(params, fidelity, seed, out_dir, device).to_dict())
+    runner's positional arguments, returning the JSON-ready record (``result.json``'s content).
+    ``params``: parameter overrides, plus the optional keys ``effects`` and ``conditions``
+    (:func:`~warpdem.procedures.settle.split_runner_params`)."""
+    overrides, effects, conditions = split_runner_params(params)
+    result = run_plate_draw(
+        overrides, fidelity, seed, out_dir, device, effects=effects, conditions=conditions
+    )
+    return json_ready(result.to_dict())
+
+
+run_for_runner.conditions_via_effects = True
+"""The conditions reach the run only through the property laws of its effects (warpdem.calib
+leaves them out of a run's key when no property law is enabled)."""
 
 
 def measure_box_slope(

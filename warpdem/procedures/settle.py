@@ -46,6 +46,8 @@ __all__ = [
     "write_json",
     "json_ready",
     "environment",
+    "normalize_effects",
+    "split_runner_params",
 ]
 
 
@@ -290,7 +292,18 @@ class ProcedureRun:
     stage records and the warnings. Use it as a context manager: warnings raised inside are
     recorded (and passed on to the caller's filters at the end)."""
 
-    def __init__(self, procedure: str, params, fidelity, seed: int, out_dir, progress=None):
+    def __init__(
+        self,
+        procedure: str,
+        params,
+        fidelity,
+        seed: int,
+        out_dir,
+        progress=None,
+        *,
+        effects=None,
+        conditions=None,
+    ):
         from warpdem.procedures.fidelity import get_fidelity
         from warpdem.procedures.stalks import resolve_parameters, stalk_scene
 
@@ -311,6 +324,12 @@ class ProcedureRun:
         self.template_index = np.asarray(tpl)
         """Scene template index of each stalk length."""
         self.templates = [self.scene.templates[k] for k in tpl]
+        # effects go on the scene before any body: property laws change the materials and pairs
+        self.conditions = _conditions(conditions)
+        self.effects = normalize_effects(effects)
+        for e in self.effects:
+            eff = self.scene.add_effect(e["name"], conditions=self.conditions, **e["params"])
+            e["kind"] = eff.kind
         self.stages: list[StageRecord] = []
         self.warnings: list[str] = []
         self.sim = None
@@ -430,6 +449,8 @@ class ProcedureRun:
             "seed": self.seed,
             "parameters": self.params,
             "overrides": self.overrides,
+            "effects": [dict(e) for e in self.effects],
+            "conditions": dict(self.conditions),
             "fidelity": self.fid.to_dict(),
             "rig": rig.to_dict(),
             "clump_count": int(self.sim.model.body_count),
@@ -479,6 +500,77 @@ class ProcedureRun:
             record=record,
             **extra,
         )
+
+
+def normalize_effects(effects) -> list[dict]:
+    """The ``effects=`` argument of the procedures as ``[{"name", "params"}]``.
+
+    Accepted: None; a list whose items are a name, ``{"name": ..., "params": {...}}``, ``{"name":
+    ..., <parameter>: value, ...}`` or a ``(name, params)`` pair. Unknown names and parameters are
+    refused by :meth:`warpdem.scene.Scene.add_effect` (SceneError naming them)."""
+    if effects is None:
+        return []
+    if isinstance(effects, (str, dict)) or not isinstance(effects, (list, tuple)):
+        raise SceneError(
+            "effects",
+            effects,
+            "must be a list of effects, e.g. [{'name': 'liquid_bridge', 'params': {'bridge_volume': 2e-9}}]",
+        )
+    out = []
+    for i, e in enumerate(effects):
+        if isinstance(e, str):
+            name, params = e, {}
+        elif isinstance(e, dict) and "params" in e:
+            name, params = e.get("name"), e["params"]
+            extra = sorted(set(e) - {"name", "params", "kind"})
+            if extra:
+                raise SceneError(f"effects[{i}].{extra[0]}", e[extra[0]], "unknown key (name, params)")
+        elif isinstance(e, dict):
+            name, params = e.get("name"), {k: v for k, v in e.items() if k not in ("name", "kind")}
+        elif isinstance(e, (list, tuple)) and len(e) == 2:
+            name, params = e
+        else:
+            raise SceneError(f"effects[{i}]", e, "must be a name, a {name, params} table or a pair")
+        if not isinstance(name, str) or not name:
+            raise SceneError(f"effects[{i}].name", name, "must be a registered effect's name")
+        if not isinstance(params, dict):
+            raise SceneError(f"effects[{i}].params", params, "must be a table of parameter values")
+        for k, v in params.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise SceneError(f"effects[{i}] {name}.{k}", v, "must be a number")
+            if not math.isfinite(float(v)):
+                raise SceneError(f"effects[{i}] {name}.{k}", v, "must be finite")
+        out.append({"name": name, "params": {str(k): float(v) for k, v in params.items()}})
+    return out
+
+
+def _conditions(conditions) -> dict:
+    if conditions is None:
+        return {}
+    if not isinstance(conditions, dict):
+        raise SceneError(
+            "conditions", conditions, "must be a table of test conditions, e.g. {'moisture': 35.0}"
+        )
+    out = {}
+    for k, v in conditions.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise SceneError(f"conditions.{k}", v, "must be a number")
+        out[str(k)] = float(v)
+    return out
+
+
+RUNNER_KEYS = ("effects", "conditions")
+"""Keys of a :class:`warpdem.run.RunSpec`'s ``params`` that the procedures' ``run_for_runner``
+take as their ``effects=`` and ``conditions=`` (so they are part of the run's cache key); every
+other key is a parameter override."""
+
+
+def split_runner_params(params: dict | None) -> tuple[dict, list | None, dict | None]:
+    """``(overrides, effects, conditions)`` of a runner's ``params`` (see :data:`RUNNER_KEYS`)."""
+    params = dict(params or {})
+    effects = params.pop("effects", None)
+    conditions = params.pop("conditions", None)
+    return params, effects, conditions
 
 
 def bed_height(pos: np.ndarray, radii: np.ndarray, inside: np.ndarray, cell: float = 0.01) -> float:

@@ -1,0 +1,558 @@
+"""The whole hidden-effect story at a budget of simulations (``calibration.md`` §5):
+compare -> diagnose -> add -> recalibrate -> compare, with a small design and local surrogates in
+place of finite differences and Levenberg-Marquardt over simulations.
+
+Why: at ``smoke`` fidelity one DEM run costs 10-30 s on a laptop CPU; the direct workflow
+(``calibrate`` then ``diagnose`` with refits over simulations) needs about a thousand runs. The
+route here needs about a hundred, and every number it reports as "before" or "after" is measured on
+real DEM runs at the parameters the surrogate proposed, with the runs' own scatter in u_val:
+
+1. **baseline calibration on a design** (:func:`design_calibrate`): a 2-level factorial in the
+   free coefficients (plus a centre point) around their start, one seed per corner, the spec's
+   seeds at the centre; per condition a linear surrogate eta_c(theta) = a_c + b_c . (theta -
+   theta_0) by least squares; the weighted chi^2 of the surrogate minimised within the bounds and a
+   trust box (``trust`` half-widths); then the **real** simulation of the proposed point (the
+   spec's seeds). A proposal on the edge of the trust box starts another round there.
+   Runs of the baseline are shared between conditions that simulate the same thing (no
+   moisture-dependent effect: one run per test and seed, :meth:`ModelSpec.request`).
+2. **diagnosis** (:func:`design_diagnose`): the calibrated sensitivities J0 are the surrogate's
+   slopes (no new run); each candidate's column J_k is a finite difference with common random
+   numbers, (eta(theta^, phi_k = step) - eta(theta^)) / step over the first ``candidate_seeds``
+   seeds; the projected score test, linearised nested refits, collinearity and the verdict are
+   those of :func:`warpdem.calib.diagnose.rank_candidates` / :func:`~warpdem.calib.diagnose.decide`.
+3. **recalibration with the effect** (:func:`secant_refit`): Gauss-Newton in (theta, phi) on the
+   Jacobian [J0, J_k] from the linearised nested refit, updated after each real simulation
+   (Broyden's rank-one secant update), one simulated point (every condition, the spec's seeds) per
+   iteration; the result is the real simulated point with the lowest chi^2.
+
+The price of the shortcuts, stated in the story's result: the surrogate is linear (it is checked,
+not trusted: the real runs say where it was wrong); the finite differences are secants over large
+steps (DEM is noisy), so the score test sees the effect's average slope; the best of the refit's
+real points is kept (with one or two points the selection bias is small against the scatter).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from warpdem.calib.calibrate import Fit, rmse, waterfall_step
+from warpdem.calib.compare import Comparison, comparison_from_arrays
+from warpdem.calib.diagnose import (
+    Candidate,
+    Diagnosis,
+    candidates_for,
+    decide,
+    rank_candidates,
+    rows_phi,
+    separating_tests,
+)
+from warpdem.calib.spec import Evaluator, ModelSpec, Point
+from warpdem.errors import InputError
+
+__all__ = ["factorial", "design_calibrate", "design_diagnose", "secant_refit", "Story", "run_story"]
+
+
+def factorial(p: int) -> np.ndarray:
+    """A 2-level design in coded units (rows of +-1): the full 2^p factorial for p <= 3, a
+    Plackett-Burman design (pyDOE3) beyond."""
+    if p < 1:
+        return np.zeros((0, 0))
+    if p <= 3:
+        return np.array(list(itertools.product([-1.0, 1.0], repeat=p)))
+    from pyDOE3 import pbdesign
+
+    return np.asarray(pbdesign(p), dtype=float)
+
+
+def _sigma(u_meas: np.ndarray, u_sim: np.ndarray) -> np.ndarray:
+    s = np.sqrt(u_meas**2 + u_sim**2)
+    return np.where(s > 0, s, 1.0)
+
+
+def _chi2(y, eta, sigma) -> float:
+    ok = np.isfinite(eta)
+    return float(np.sum(((y[ok] - eta[ok]) / sigma[ok]) ** 2))
+
+
+@dataclass
+class Surrogate:
+    """Per-condition linear model eta = a + B (x - x0) from a design; ``resid_sd`` the pooled
+    residual standard deviation of the design's runs about it (scatter + curvature)."""
+
+    names: list[str]
+    x0: np.ndarray
+    a: np.ndarray
+    """[C]"""
+    B: np.ndarray
+    """[C, p]"""
+    resid_sd: float
+    dof: int
+    points: int
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.a + self.B @ (np.asarray(x, float) - self.x0)
+
+
+def fit_surrogate(names, X: np.ndarray, Y: np.ndarray, x0: np.ndarray) -> Surrogate:
+    """Least squares of every column of Y [N, C] on [1, X - x0] (X [N, p]); NaN runs are left out
+    per condition."""
+    N, C = Y.shape
+    p = X.shape[1]
+    D = np.column_stack([np.ones(N), X - x0])
+    a, B = np.zeros(C), np.zeros((C, p))
+    ss, dof = 0.0, 0
+    for c in range(C):
+        ok = np.isfinite(Y[:, c])
+        if ok.sum() < p + 1:
+            a[c], B[c] = np.nan, np.nan
+            continue
+        coef, *_ = np.linalg.lstsq(D[ok], Y[ok, c], rcond=None)
+        a[c], B[c] = coef[0], coef[1:]
+        e = Y[ok, c] - D[ok] @ coef
+        ss += float(e @ e)
+        dof += int(ok.sum()) - p - 1
+    return Surrogate(
+        list(names), np.asarray(x0, float), a, B, math.sqrt(ss / dof) if dof > 0 else math.nan, dof, N
+    )
+
+
+def _minimise(sur: Surrogate, y, sigma, lo, hi) -> np.ndarray:
+    """argmin of sum(((y - sur(x)) / sigma)^2) within [lo, hi] (bounded linear least squares)."""
+    from scipy.optimize import lsq_linear
+
+    ok = np.isfinite(sur.a)
+    A = sur.B[ok] / sigma[ok, None]
+    b = (y[ok] - sur.a[ok]) / sigma[ok]
+    # in units of the box: the coefficients' scales may differ by orders of magnitude
+    w = np.where(hi - lo > 0, hi - lo, 1.0)
+    res = lsq_linear(A * w, b, bounds=((lo - sur.x0) / w, (hi - sur.x0) / w))
+    return sur.x0 + res.x * w
+
+
+def _fit_of(spec, names, x, y, eta, sigma, J, chi2_start, rmse_start, history, ev, runs0, cached0) -> Fit:
+    dof = len(y) - len(names)
+    chi2 = _chi2(y, eta, sigma)
+    sd = {}
+    if len(names) and J is not None:
+        Jw = J / sigma[:, None]
+        try:
+            cov = np.linalg.pinv(Jw.T @ Jw) * max(1.0, chi2 / dof if dof > 0 else 1.0)
+            sd = {k: float(math.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(names)}
+        except np.linalg.LinAlgError:
+            sd = {k: math.nan for k in names}
+    values = {k: float(v) for k, v in zip(names, x)}
+    return Fit(
+        spec=spec.with_values(values),
+        values=values,
+        sd=sd,
+        chi2=chi2,
+        dof=dof,
+        rmse=rmse((y - eta)[np.isfinite(eta)]),
+        rmse_start=rmse_start,
+        chi2_start=chi2_start,
+        iterations=history,
+        runs=ev.runs - runs0,
+        runs_cached=ev.cached - cached0,
+        y=y,
+        eta=eta,
+        sigma=sigma,
+        jac=(J / sigma[:, None]) if J is not None else None,
+    )
+
+
+def design_calibrate(
+    spec: ModelSpec,
+    summary,
+    *,
+    evaluator: Evaluator | None = None,
+    free: list[str] | None = None,
+    rounds: int = 2,
+    trust: float = 2.0,
+    log=None,
+) -> tuple[Fit, Surrogate, dict]:
+    """Fit the free coefficients on a linear surrogate of a 2-level design (module docstring, 1).
+
+    Returns (fit at the real simulated point with the lowest chi^2, the last surrogate, the real
+    simulation of that point: {mean, sd, n, u_sim}). The half-widths of the design are the
+    coefficients' finite-difference steps."""
+    ev = evaluator or Evaluator(spec, summary)
+    ev.spec = spec
+    names = list(spec.free) if free is None else list(free)
+    if not names:
+        raise InputError(f"{spec._name()}: design calibration needs at least one free coefficient")
+    y = ev.summary["mean"].to_numpy(float)
+    u_meas = ev.summary["u"].to_numpy(float)
+    runs0, cached0 = ev.runs, ev.cached
+    lo = np.array([spec.free[k].bounds[0] for k in names])
+    hi = np.array([spec.free[k].bounds[1] for k in names])
+    h = np.array([abs(spec.free[k].fd_step()) for k in names])
+    x0 = np.array([spec.values()[k] for k in names])
+    base_vals = spec.values()
+    history, best, sur = [], None, None
+    Xall, Yall = [], []
+    for rnd in range(1, max(1, rounds) + 1):
+        # the design about x0 (shifted inside the bounds), one seed a corner
+        corners = np.clip(x0 + factorial(len(names)) * h, lo, hi)
+        pts = [Point(base_vals | dict(zip(names, x0)))]
+        pts += [Point(base_vals | dict(zip(names, c)), seeds=1) for c in corners]
+        values = ev.values(pts)  # [P, C, S]
+        # the surrogate on the first seed of every point (common random numbers) plus the design's
+        # earlier rounds
+        Xall += [x0] + list(corners)
+        Yall += [values[0, :, 0]] + [values[1 + i, :, 0] for i in range(len(corners))]
+        sur = fit_surrogate(names, np.array(Xall), np.array(Yall), x0)
+        centre = values[0]
+        n = np.sum(np.isfinite(centre), axis=1)
+        with np.errstate(invalid="ignore"):
+            sd = np.where(n > 1, np.nanstd(centre, axis=1, ddof=1), np.nan)
+        u_sim = ev.sim_uncertainty(sd, n)
+        sigma = _sigma(u_meas, u_sim)
+        mean0 = np.nanmean(centre, axis=1)
+        if rnd == 1:
+            chi2_start, rmse_start = _chi2(y, mean0, sigma), rmse((y - mean0)[np.isfinite(mean0)])
+            history.append(
+                {
+                    "iteration": 0,
+                    "values": dict(zip(names, map(float, x0))),
+                    "chi2": chi2_start,
+                    "rmse": rmse_start,
+                    "kind": "design centre (real)",
+                }
+            )
+        box_lo, box_hi = np.maximum(lo, x0 - trust * h), np.minimum(hi, x0 + trust * h)
+        x_new = _minimise(sur, y, sigma, box_lo, box_hi)
+        chi2_sur = _chi2(y, sur(x_new), sigma)
+        # the real simulation of the proposal
+        m, s_, n_ = ev.evaluate([Point(base_vals | dict(zip(names, x_new)))])
+        u_new = ev.sim_uncertainty(s_[0], n_[0])
+        sig_new = _sigma(u_meas, u_new)
+        chi2_real = _chi2(y, m[0], sig_new)
+        history.append(
+            {
+                "iteration": rnd,
+                "values": dict(zip(names, map(float, x_new))),
+                "chi2": chi2_real,
+                "chi2_surrogate": chi2_sur,
+                "rmse": rmse((y - m[0])[np.isfinite(m[0])]),
+                "kind": "surrogate proposal (real)",
+                "surrogate_resid_sd": sur.resid_sd,
+            }
+        )
+        if log:
+            log(
+                f"design calibration round {rnd}: {dict(zip(names, np.round(x_new, 4)))}: chi2 surrogate "
+                f"{chi2_sur:.3g}, real {chi2_real:.3g}"
+            )
+        for cand in ((x0, mean0, u_sim, sigma, sd, n), (x_new, m[0], u_new, sig_new, s_[0], n_[0])):
+            c2 = _chi2(y, cand[1], cand[3])
+            if best is None or c2 < best[0]:
+                best = (c2, *cand)
+        on_edge = np.any((np.abs(x_new - box_lo) < 1e-9 * (1 + np.abs(x_new))) & (box_lo > lo)) or np.any(
+            (np.abs(x_new - box_hi) < 1e-9 * (1 + np.abs(x_new))) & (box_hi < hi)
+        )
+        if not on_edge:
+            break
+        x0 = x_new
+    _, x, eta, u_sim, sigma, sd, n = best
+    fit = _fit_of(spec, names, x, y, eta, sigma, sur.B, chi2_start, rmse_start, history, ev, runs0, cached0)
+    return fit, sur, {"mean": eta, "sd": sd, "n": n, "u_sim": u_sim}
+
+
+def design_diagnose(
+    spec: ModelSpec,
+    summary,
+    sur: Surrogate,
+    at: dict,
+    *,
+    evaluator: Evaluator,
+    names=None,
+    candidates: list[Candidate] | None = None,
+    candidate_seeds: int = 1,
+    alpha: float = 0.01,
+    collinear: float = 0.95,
+    separate: bool = True,
+    log=None,
+) -> tuple[Diagnosis, list[Candidate], np.ndarray]:
+    """Diagnose at the spec's free values with J0 from the surrogate (module docstring, 2).
+    ``at``: the real simulation of that point (:func:`design_calibrate`'s third result).
+    Returns (diagnosis, candidates, Jk in response units [C, K])."""
+    ev = evaluator
+    ev.spec = spec
+    runs0, cached0 = ev.runs, ev.cached
+    cands = candidates if candidates is not None else candidates_for(spec, ev.summary, names)
+    if not cands:
+        raise InputError(f"{spec._name()}: no candidate effect to test")
+    theta = spec.values()
+    names_free = list(sur.names)
+    y = ev.summary["mean"].to_numpy(float)
+    u_meas = ev.summary["u"].to_numpy(float)
+    eta0 = np.asarray(at["mean"], float)
+    sigma = _sigma(u_meas, np.asarray(at["u_sim"], float))
+    nS = int(candidate_seeds)
+    pts = [Point(dict(theta), seeds=nS)]
+    pts += [Point(dict(theta) | {c.phi: c.step}, (c.effect_spec(),), (c.free(),), seeds=nS) for c in cands]
+    vals = ev.values(pts)  # [1 + K, C, S]
+    with np.errstate(invalid="ignore"):
+        base_crn = np.nanmean(vals[0, :, :nS], axis=1)
+        Jk = np.stack(
+            [(np.nanmean(vals[1 + i, :, :nS], axis=1) - base_crn) / c.step for i, c in enumerate(cands)],
+            axis=1,
+        )
+    Jk = np.where(np.isfinite(Jk), Jk, 0.0)
+    r = (y - eta0) / sigma
+    J0 = sur.B / sigma[:, None]
+    rows, cos = rank_candidates(cands, r, J0, Jk / sigma[:, None], sigma, names_free)
+    for row in rows:
+        row["refit"] = "linearised (design surrogate + finite difference with common random numbers)"
+    nC = len(y)
+    p = len(names_free)
+    dof = nC - p
+    chi2_now = _chi2(y, eta0, sigma)
+    chi2_ref = rows[0]["chi2_base"] if rows else chi2_now
+    verdict, group = decide(rows, chi2_ref, dof, alpha=alpha, collinear=collinear, cos=cos)
+    separating = []
+    if verdict == "indistinguishable" and separate:
+        h = {k: abs(spec.free[k].fd_step()) for k in names_free}
+        separating = separating_tests(
+            ev, spec, cands, group, theta, h, sigma, J0, Jk / sigma[:, None], log=log
+        )
+    K = len(cands)
+    patterns = {c.effect: (Jk[:, i] * rows_phi(rows, c.effect)).tolist() for i, c in enumerate(cands)}
+    baseline = {
+        "chi2": chi2_now,
+        "dof": dof,
+        "chi2_dof": chi2_now / dof if dof > 0 else math.nan,
+        "p_fit": float(stats.chi2.sf(chi2_now, dof)) if dof > 0 else math.nan,
+        "rmse": float(np.sqrt(np.nanmean((y - eta0) ** 2))),
+        "conditions": nC,
+        "conditions_failing": int(np.sum(np.abs(y - eta0) > 2 * sigma)),
+        "free": names_free,
+    }
+    diag = Diagnosis(
+        verdict=verdict,
+        candidates=rows,
+        group=group,
+        separating=separating,
+        baseline=baseline,
+        cosines={
+            cands[i].effect: {cands[j].effect: float(cos[i, j]) for j in range(K) if j != i} for i in range(K)
+        },
+        runs=ev.runs - runs0,
+        runs_cached=ev.cached - cached0,
+        residual_patterns=patterns,
+        notes=[
+            "sensitivities: J0 from the baseline's design surrogate; each candidate by one finite "
+            f"difference over {nS} seed(s) with common random numbers (step = the candidate's)"
+        ],
+    )
+    if log:
+        log(
+            f"diagnosis: {verdict}; ranking "
+            + ", ".join(f"{r_['effect']} ({r_['score']:.3g})" for r_ in rows)
+        )
+    return diag, cands, Jk
+
+
+def secant_refit(
+    spec: ModelSpec,
+    summary,
+    cand: Candidate,
+    row: dict,
+    sur: Surrogate,
+    jk: np.ndarray,
+    at: dict,
+    *,
+    evaluator: Evaluator,
+    iterations: int = 2,
+    tol: float = 0.05,
+    log=None,
+) -> Fit:
+    """Recalibrate the spec's free coefficients and the candidate's phi together (module
+    docstring, 3): Gauss-Newton on [J0 | J_k] with Broyden updates, each iterate simulated for real
+    (every condition, the spec's seeds). Returns the fit at the best real point."""
+    ev = evaluator
+    runs0, cached0 = ev.runs, ev.cached
+    names = list(sur.names) + [cand.phi]
+    spec2 = spec.with_effect(cand.effect_spec(), [cand.free(0.0)])
+    ev.spec = spec2
+    y = ev.summary["mean"].to_numpy(float)
+    u_meas = ev.summary["u"].to_numpy(float)
+    lo = np.array([spec2.free[k].bounds[0] for k in names])
+    hi = np.array([spec2.free[k].bounds[1] for k in names])
+    theta = spec.values()
+    x_prev = np.array([theta[k] for k in sur.names] + [0.0])
+    eta_prev = np.asarray(at["mean"], float)
+    sig_prev = _sigma(u_meas, np.asarray(at["u_sim"], float))
+    J = np.column_stack([sur.B, jk])  # response units
+    x = np.clip(
+        np.array([theta[k] + row["d_theta"].get(k, 0.0) for k in sur.names] + [row["fitted"]]), lo, hi
+    )
+    chi2_start = _chi2(y, eta_prev, sig_prev)
+    history = [
+        {
+            "iteration": 0,
+            "values": dict(zip(names, map(float, x_prev))),
+            "chi2": chi2_start,
+            "rmse": rmse(y - eta_prev),
+            "kind": "baseline (real)",
+        }
+    ]
+    best = None
+    base_vals = spec2.values()
+    for it in range(1, max(1, iterations) + 1):
+        m, s_, n_ = ev.evaluate([Point(base_vals | dict(zip(names, x)))])
+        eta = m[0]
+        u_sim = ev.sim_uncertainty(s_[0], n_[0])
+        sigma = _sigma(u_meas, u_sim)
+        chi2 = _chi2(y, eta, sigma)
+        history.append(
+            {
+                "iteration": it,
+                "values": dict(zip(names, map(float, x))),
+                "chi2": chi2,
+                "rmse": rmse((y - eta)[np.isfinite(eta)]),
+                "kind": "Gauss-Newton/Broyden step (real)",
+            }
+        )
+        if log:
+            log(
+                f"refit with {cand.effect}, iteration {it}: {dict(zip(names, [f'{v:.4g}' for v in x]))}: "
+                f"chi2 {chi2:.3g} (chi2/dof {chi2 / max(len(y) - len(names), 1):.3g})"
+            )
+        if best is None or chi2 < best[0]:
+            best = (chi2, x.copy(), eta, sigma)
+        if it == iterations or chi2 / max(len(y) - len(names), 1) < 1.0:
+            break
+        # Broyden's update of the Jacobian along the step just simulated, then the next step from
+        # the best point
+        dx, de = x - x_prev, np.where(np.isfinite(eta - eta_prev), eta - eta_prev, 0.0)
+        if float(dx @ dx) > 0:
+            scale = np.where(hi - lo > 0, hi - lo, 1.0)
+            dxs = dx / scale
+            J = J + np.outer(de - J @ dx, dxs / scale) / float(dxs @ dxs)
+        x_prev, eta_prev = x, eta
+        cb, xb, eb, sb = best
+        ok = np.isfinite(eb)
+        from scipy.optimize import lsq_linear
+
+        w = np.where(hi - lo > 0, hi - lo, 1.0)
+        res = lsq_linear(
+            (J[ok] / sb[ok, None]) * w, (y[ok] - eb[ok]) / sb[ok], bounds=((lo - xb) / w, (hi - xb) / w)
+        )
+        x_next = xb + res.x * w
+        if np.all(np.abs(x_next - xb) <= tol * np.abs(w)) and cb / max(len(y) - len(names), 1) < 2:
+            break
+        x = x_next
+    chi2, x, eta, sigma = best
+    fit = _fit_of(
+        spec2, names, x, y, eta, sigma, J, chi2_start, history[0]["rmse"], history, ev, runs0, cached0
+    )
+    return fit
+
+
+@dataclass
+class Story:
+    """Everything :func:`run_story` did, for the report and ``--json``."""
+
+    summary: object
+    baseline_fit: Fit
+    before: Comparison
+    diagnosis: Diagnosis
+    added: str | None = None
+    fit: Fit | None = None
+    after: Comparison | None = None
+    waterfall: list[dict] = field(default_factory=list)
+    surrogate: dict = field(default_factory=dict)
+    runs: dict = field(default_factory=dict)
+    seconds: dict = field(default_factory=dict)
+
+    def rmse_ratio(self) -> float:
+        return (
+            self.before.rmse / self.after.rmse if self.after is not None and self.after.rmse > 0 else math.nan
+        )
+
+
+def _comparison(ev, fit: Fit, n_sim, u_sim, n_free) -> Comparison:
+    return comparison_from_arrays(ev.summary, fit.eta, u_sim, n_sim, ev.condition_columns, n_free=n_free)
+
+
+def run_story(
+    spec: ModelSpec,
+    summary,
+    *,
+    evaluator: Evaluator | None = None,
+    names=None,
+    candidate_seeds: int = 1,
+    rounds: int = 2,
+    refit_iterations: int = 3,
+    alpha: float = 0.01,
+    collinear: float = 0.95,
+    separate: bool = True,
+    log=None,
+) -> Story:
+    """Calibrate the baseline on a design, compare, diagnose, add the best candidate when the
+    verdict is ``effect_found``, recalibrate and compare again (module docstring)."""
+    ev = evaluator or Evaluator(spec, summary)
+    t0 = time.perf_counter()
+    r0 = ev.runs
+    fit, sur, at = design_calibrate(spec, summary, evaluator=ev, rounds=rounds, log=log)
+    before = _comparison(ev, fit, at["n"], at["u_sim"], len(fit.values))
+    t1 = time.perf_counter()
+    r1 = ev.runs
+    diag, cands, Jk = design_diagnose(
+        fit.spec,
+        summary,
+        sur,
+        at,
+        evaluator=ev,
+        names=names,
+        candidate_seeds=candidate_seeds,
+        alpha=alpha,
+        collinear=collinear,
+        separate=separate,
+        log=log,
+    )
+    t2 = time.perf_counter()
+    r2 = ev.runs
+    story = Story(
+        summary=ev.summary,
+        baseline_fit=fit,
+        before=before,
+        diagnosis=diag,
+        surrogate={
+            "points": sur.points,
+            "resid_sd": sur.resid_sd,
+            "dof": sur.dof,
+            "slopes": {k: sur.B[:, i].tolist() for i, k in enumerate(sur.names)},
+        },
+    )
+    story.waterfall.append(waterfall_step(fit, "baseline"))
+    if diag.verdict == "effect_found":
+        top = diag.candidates[0]
+        cand = next(c for c in cands if c.effect == top["effect"])
+        jk = Jk[:, [c.effect for c in cands].index(cand.effect)]
+        fit2 = secant_refit(
+            fit.spec, summary, cand, top, sur, jk, at, evaluator=ev, iterations=refit_iterations, log=log
+        )
+        u_sim = np.sqrt(np.maximum(fit2.sigma**2 - ev.summary["u"].to_numpy(float) ** 2, 0.0))
+        n_sim = np.full(len(fit2.eta), fit2.spec.seeds)
+        story.added = cand.effect
+        story.fit = fit2
+        story.after = _comparison(ev, fit2, n_sim, u_sim, len(fit2.values))
+        story.waterfall.append(waterfall_step(fit2, f"+ {cand.effect}"))
+    ev.spec = spec
+    t3 = time.perf_counter()
+    story.runs = {
+        "calibrate": r1 - r0,
+        "diagnose": r2 - r1,
+        "recalibrate": ev.runs - r2,
+        "total": ev.runs - r0,
+    }
+    story.seconds = {"calibrate": t1 - t0, "diagnose": t2 - t1, "recalibrate": t3 - t2, "total": t3 - t0}
+    return story
