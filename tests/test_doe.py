@@ -15,6 +15,7 @@ from warpdem.doe import (
     fit_response_surface,
     latin_hypercube,
     moisture_to_parameters,
+    nearest_reachable,
     path_relative_errors,
     plackett_burman,
     reachable_range,
@@ -285,6 +286,27 @@ def test_inverse_nearest_point_on_a_plane_is_the_projection():
     s = fit_response_surface(z, 10 + z @ b, BB_FACTORS, model="linear")
     sol = solve_target(s, 11.0)
     assert sol.chosen_coded == pytest.approx(b * 1.0 / (b @ b), abs=1e-6)
+
+
+def test_nearest_reachable_is_the_box_extreme_nearest_the_centre(bbd):
+    """An unreachable target gets the box's extreme on its side (checked on a dense grid); a flat
+    direction is settled towards the design centre; a reachable one is solve_target's solution."""
+    lo, hi = reachable_range(bbd)
+    g = np.linspace(-1, 1, 41)
+    grid = np.array(np.meshgrid(g, g, g)).reshape(3, -1).T
+    pred = bbd.predict(grid)
+    up = nearest_reachable(bbd, 80.0)
+    assert up.chosen_prediction == pytest.approx(hi, abs=1e-6) and up.chosen_prediction >= pred.max() - 1e-9
+    down = nearest_reachable(bbd, 0.0)
+    assert down.chosen_prediction == pytest.approx(lo, abs=1e-6) and "minimum" in down.rule
+    assert np.abs(up.chosen_coded).max() <= 1 and len(up.samples_coded) == 0
+    assert nearest_reachable(bbd, 40.0).chosen_prediction == pytest.approx(40.0, abs=1e-6)
+    # linear surface in x0 only: every point with x0 = 1 reaches the maximum; the nearest to the
+    # centre has the other two coordinates at 0
+    z = box_behnken(BB_FACTORS, centre_points=3).coded
+    s = fit_response_surface(z, 10 + 2 * z[:, 0], BB_FACTORS, model="linear")
+    flat = nearest_reachable(s, 20.0)
+    assert flat.chosen_coded == pytest.approx([1.0, 0.0, 0.0], abs=1e-4)
 
 
 def test_unreachable_target_names_the_range(bbd):

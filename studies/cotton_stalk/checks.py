@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 from warpdem.report import fmt
 
 from .common import PAPER_SIGNIFICANT, SEED, collect, picture, prepare, rel_error, run_params
@@ -35,14 +37,30 @@ def run_checks(ctx, d, composed) -> dict:
     t1213 = d["t1213"]
     comp = composed["warpdem"]
     moistures = [float(m) for m in ctx.settings["verification_moistures"]]
-    usable = [m for m in moistures if bool(comp.loc[m, "ok"])]
-    for m in sorted(set(moistures) - set(usable)):
-        ctx.note(
-            f"verification at {m:g} %: warpdem's target angle is outside its surface's reach; not simulated"
-        )
+    usable = []
+    for m in moistures:
+        if bool(comp.loc[m, "ok"]):
+            usable.append(m)
+        elif all(math.isfinite(float(comp.loc[m, f"{c}_nearest"])) for c in composed["names"]):
+            usable.append(m)
+            ctx.note(
+                f"verification at {m:g} %: warpdem's target angle {comp.loc[m, 'target']:.2f} deg is outside "
+                f"its surface's reach in the design box; simulated at the box's nearest point (the surface "
+                f"predicts {comp.loc[m, 'predicted']:.2f} deg there), marked 'nearest' in the tables"
+            )
+        else:
+            ctx.note(
+                f"verification at {m:g} %: warpdem's target angle is outside its surface's reach; "
+                "not simulated"
+            )
+
+    def point_at(m):
+        suffix = "" if bool(comp.loc[m, "ok"]) else "_nearest"
+        return {c: float(comp.loc[m, c + suffix]) for c in composed["names"]}
+
     batches = {}
     for test in ("cylinder_lift", "plate_draw"):
-        points = [{c: float(comp.loc[m, c]) for c in composed["names"]} for m in usable]
+        points = [point_at(m) for m in usable]
         batches[(test, "warpdem")] = (
             usable,
             prepare(ctx, d, test, points, SEED["verify"], [f"{test} {m:g} %" for m in usable]),
@@ -73,6 +91,10 @@ def run_checks(ctx, d, composed) -> dict:
             zip(ms, collect(ctx, f"verification {key[0]} ({key[1]})", b, records[at : at + n]), strict=True)
         )
         at += n
+    for key, by_m in sims.items():
+        for m, s in by_m.items():
+            if s is not None and key[1] == "warpdem":
+                s["nearest"] = not bool(comp.loc[m, "ok"])
     return {
         "sims": sims,
         "throw": records[0],
@@ -110,7 +132,9 @@ def step_verification(ctx, d, sims: dict) -> None:
                     s = sims[key].get(m)
                     row += (
                         [
-                            fmt(s["mean"], 4) + (f" +- {s['sd']:.2f}" if s["n"] > 1 else ""),
+                            fmt(s["mean"], 4)
+                            + (f" +- {s['sd']:.2f}" if s["n"] > 1 else "")
+                            + (" (nearest)" if s.get("nearest") else ""),
                             fmt(rel_error(s["mean"], phys), 3),
                             fmt(_heightmap(s), 4),
                         ]
@@ -129,7 +153,10 @@ def step_verification(ctx, d, sims: dict) -> None:
             notes=[
                 "warpdem sim: the silhouette angle, measured as the paper did; height map: the "
                 "independent 3-D check of warpdem.measure (mean over sectors or strips) - a large gap "
-                "flags an unreliable pile."
+                "flags an unreliable pile.",
+                "(nearest): the moisture's target angle is outside what warpdem's response surface "
+                "reaches in its design box; the run uses the box's nearest point, so its error shows "
+                "how far the calibrated box falls short.",
             ],
         )
         groups.append(

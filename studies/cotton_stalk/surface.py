@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from warpdem.doe import Factor, fit_response_surface, solve_target
+from warpdem.doe import Factor, fit_response_surface, nearest_reachable, solve_target
 from warpdem.errors import InputError
 from warpdem.report import Table, fmt
 from warpdem.report.doe import (
@@ -190,7 +190,13 @@ def _solve(surface, target: float, n_samples: int = 200) -> dict:
         sol = solve_target(surface, target, n_samples=n_samples, seed=0)
     except InputError as exc:
         lo, hi = getattr(exc, "low", math.nan), getattr(exc, "high", math.nan)
-        return {"ok": False, "why": f"unreachable (surface spans {lo:.2f}-{hi:.2f} deg in the box)"}
+        out = {"ok": False, "why": f"unreachable (surface spans {lo:.2f}-{hi:.2f} deg in the box)"}
+        # the best the box can do (its extreme on the target's side, nearest the centre): what the
+        # verification simulates, flagged, so that every moisture gets a measured error
+        near = nearest_reachable(surface, target, seed=0)
+        out["nearest"] = {f.name: float(near.chosen()[f.name]) for f in near.factors}
+        out["nearest_predicted"] = near.chosen_prediction
+        return out
     samples = sol.samples()
     out = {"ok": True, "n_samples": len(samples), "predicted": sol.chosen_prediction}
     for f in sol.factors:
@@ -311,6 +317,8 @@ def _compose(coef, surface, moistures) -> pd.DataFrame:
                 "target": target,
                 "ok": s["ok"],
                 **{c: s.get(c, math.nan) for c in surface.names},
+                "predicted": s.get("predicted", s.get("nearest_predicted", math.nan)),
+                **{f"{c}_nearest": (s.get("nearest") or {}).get(c, math.nan) for c in surface.names},
             }
         )
     return pd.DataFrame(rows)
@@ -382,7 +390,13 @@ def step_moisture_parameters(ctx, d, coef, bbd) -> dict:
         row.append(", ".join(f"{cp[c]:.4f}" for c in PAPER_SIGNIFICANT) if cp["ok"] else "unreachable")
         if comp_w is not None:
             cw = comp_w.loc[m]
-            row.append(", ".join(f"{c}={cw[c]:.4f}" for c in warp_s.names) if cw["ok"] else "unreachable")
+            row.append(
+                ", ".join(f"{c}={cw[c]:.4f}" for c in warp_s.names)
+                if cw["ok"]
+                else "unreachable; nearest: "
+                + ", ".join(f"{c}={cw[c + '_nearest']:.4f}" for c in warp_s.names)
+                + f" (predicts {cw['predicted']:.2f} deg)"
+            )
         rows.append(row)
     head = [
         "moisture %",

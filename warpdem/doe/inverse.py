@@ -26,6 +26,7 @@ __all__ = [
     "reachable_range",
     "sample_level_set",
     "solve_target",
+    "nearest_reachable",
     "moisture_to_parameters",
 ]
 
@@ -260,6 +261,63 @@ def solve_target(
         chosen_prediction=float(surface.predict(chosen)[0]),
         rule=rule,
         samples_coded=samples[:n_samples],
+        reachable=(lo, hi),
+    )
+
+
+def nearest_reachable(
+    surface: ResponseSurface,
+    target: float,
+    *,
+    reference: Sequence[float] | None = None,
+    seed: int = 0,
+) -> InverseSolution:
+    """The best the box can do for a target it cannot reach: the factor settings inside the design
+    box whose prediction is closest to ``target`` (the box's extreme of the response on the target's
+    side, as Design-Expert's numerical optimisation returns when a goal is unattainable), and among
+    those the one nearest to ``reference`` (coded; default the design centre). For a reachable
+    target this is :func:`solve_target`'s chosen solution. ``chosen_prediction`` says how far off the
+    target the point is; ``samples_coded`` is empty.
+    """
+    target = float(target)
+    if not np.isfinite(target):
+        raise InputError(f"target = {target!r} is not allowed: a finite number")
+    lo, hi = reachable_range(surface, seed=seed)
+    if lo - _TOL <= target <= hi + _TOL:
+        return solve_target(surface, target, reference=reference, seed=seed)
+    k = len(surface.factors)
+    ref = np.zeros(k) if reference is None else np.asarray(reference, dtype=float).ravel()
+    edge = hi if target > hi else lo
+    # the extreme value ``edge`` is a level set of its own (often a single corner or face point):
+    # nearest point to the reference on {f = edge}, accepted within a small response tolerance
+    sign = 1.0 if target > hi else -1.0
+    rng = np.random.default_rng(seed)
+    starts = np.vstack([np.clip(ref, -1, 1)[None, :], _corners(k), rng.uniform(-1, 1, (16, k))])
+    tol = 1e-6 * max(1.0, abs(edge))
+    best, best_key = None, (np.inf, np.inf)
+    for z0 in starts:
+        res = optimize.minimize(
+            lambda z: (-sign * float(surface.predict(z)[0]), -sign * surface.gradient(z)[0]),
+            z0,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=[(-1.0, 1.0)] * k,
+        )
+        z = np.clip(res.x, -1.0, 1.0)
+        gap = abs(float(surface.predict(z)[0]) - edge)
+        key = (0.0 if gap <= tol else gap, float(np.linalg.norm(z - ref)))
+        if key < best_key:
+            best, best_key = z, key
+    pred = float(surface.predict(best)[0])
+    side = "maximum" if sign > 0 else "minimum"
+    return InverseSolution(
+        target=target,
+        factors=surface.factors,
+        chosen_coded=best,
+        chosen_prediction=pred,
+        rule=f"target unreachable in the box: the box's {side} of the prediction ({pred:.6g}), the point "
+        "nearest to the design centre among those reaching it",
+        samples_coded=np.empty((0, k)),
         reachable=(lo, hi),
     )
 
