@@ -452,3 +452,48 @@ def test_budget_route_null_case_flags_nothing(tmp_path):
     s = _budget_story(tmp_path, "", ["cylinder_lift", "plate_draw"])
     assert s.diagnosis.verdict == "nothing_missing", s.diagnosis.to_dict()["candidates"][:2]
     assert s.added is None and s.after is None
+
+
+def test_conditions_enter_a_run_only_where_the_simulation_reads_them(tmp_path):
+    """The real procedures read the conditions only through property laws: the baseline at two
+    moistures is one run per seed; a contact effect resolved per moisture, or a property law, makes
+    them different runs; the effects and conditions are in the run's params (its key)."""
+    import pandas as pd
+
+    from warpdem.calib.diagnose import candidates_for
+    from warpdem.calib.spec import Evaluator
+
+    (tmp_path / "spec.toml").write_text("[model]\nseeds = 1\n[tests.cylinder_lift]\n[free]\nmu = 0.4\n")
+    spec = load_spec(tmp_path / "spec.toml")
+    rows = pd.DataFrame(
+        [
+            {
+                "test": "cylinder_lift",
+                "moisture": h,
+                "response": "angle_deg",
+                "n": 1,
+                "mean": 0,
+                "sd": 0,
+                "u": 1,
+            }
+            for h in (30.0, 50.0)
+        ]
+    )
+    ev = Evaluator(spec, rows, cache=tmp_path / "runs")
+
+    def keys(s):
+        return [per[0].key() for per in ev.run_specs(s, s.values())]
+
+    a, b = keys(spec)
+    assert a == b
+    lb = candidates_for(spec, rows, ["liquid_bridge"])[0]
+    s2 = spec.with_effect(lb.effect_spec(), [lb.free(1e-9)])
+    k = ev.run_specs(s2, s2.values())
+    assert k[0][0].key() != k[1][0].key()
+    assert k[0][0].params["effects"][0]["params"]["bridge_volume"] == pytest.approx(0.3e-9)
+    assert k[0][0].params["conditions"] == {}
+    from warpdem.calib.spec import EffectSpec
+
+    s3 = spec.with_effect(EffectSpec("moisture_restitution", {}))
+    k3 = ev.run_specs(s3, s3.values())
+    assert k3[0][0].params["conditions"] == {"moisture": 30.0} and k3[0][0].key() != k3[1][0].key()

@@ -45,6 +45,9 @@ RESULT_KEYS = {
     "environment",
     "warnings",
     "wall_seconds",
+    "cpu_seconds",
+    "effects",
+    "conditions",
     "files",
 }
 
@@ -143,6 +146,72 @@ def test_bad_parameters_are_refused_before_any_simulation(tmp_path):
     with pytest.raises(SceneError, match="params.density"):
         run_plate_draw({"density": -5}, fidelity="smoke", out_dir=tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+# -- effects and conditions (the procedures' hook) ------------------------------------------------ #
+
+
+def test_effects_go_on_the_scene_before_the_pieces_and_are_recorded():
+    """``effects=`` enables contact terms on the procedure's scene and applies property laws for the
+    ``conditions`` (here the density rising with moisture), before any body is added."""
+    from warpdem.procedures.settle import ProcedureRun
+
+    base = ProcedureRun("cylinder_lift", None, "smoke", 0, None)
+    run = ProcedureRun(
+        "cylinder_lift",
+        None,
+        "smoke",
+        0,
+        None,
+        effects=[
+            {"name": "liquid_bridge", "params": {"bridge_volume": 2e-9}},
+            ("moisture_density", {"swelling": 1.0}),
+        ],
+        conditions={"moisture": 40.0},
+    )
+    assert [e.name for e, _ in run.scene.effects] == ["liquid_bridge"]
+    assert run.scene.effects[0][1]["bridge_volume"] == pytest.approx(2e-9)
+    rho = {m.name: m.density for m in run.scene.materials}
+    rho0 = {m.name: m.density for m in base.scene.materials}
+    assert rho["stalk"] == pytest.approx(rho0["stalk"] * 1.4)
+    assert run.effects[1] == {"name": "moisture_density", "params": {"swelling": 1.0}, "kind": "property"}
+    assert run.conditions == {"moisture": 40.0}
+
+
+@pytest.mark.parametrize(
+    "effects, conditions, field",
+    [
+        ("liquid_bridge", None, "effects"),
+        ([{"name": "magic"}], None, "magic"),
+        ([{"name": "liquid_bridge", "params": {"volume": 1e-9}}], None, "volume"),
+        ([{"name": "liquid_bridge", "params": {"bridge_volume": "big"}}], None, "bridge_volume"),
+        (None, {"moisture": "wet"}, "conditions.moisture"),
+    ],
+)
+def test_bad_effects_or_conditions_are_refused_naming_them(effects, conditions, field):
+    from warpdem.procedures.settle import ProcedureRun
+
+    with pytest.raises(Exception, match=field) as exc:
+        ProcedureRun("cylinder_lift", None, "smoke", 0, None, effects=effects, conditions=conditions)
+    assert (
+        isinstance(exc.value, (SceneError, KeyError, ValueError)) or "InputError" in type(exc.value).__name__
+    )
+
+
+def test_runner_params_carry_effects_and_conditions_into_the_run_key():
+    """Through ``run_for_runner`` the effects and conditions are keys of the RunSpec's params, so
+    two runs that differ only in them are different cache entries."""
+    from warpdem.procedures.settle import split_runner_params
+    from warpdem.run import RunSpec
+
+    p = {"static_friction_stalk_stalk": 0.4}
+    lb = p | {
+        "effects": [{"name": "liquid_bridge", "params": {"bridge_volume": 2e-9}}],
+        "conditions": {"moisture": 40},
+    }
+    assert split_runner_params(lb) == (p, lb["effects"], lb["conditions"])
+    proc = "warpdem.procedures.cylinder_lift:run_for_runner"
+    assert RunSpec(proc, params=p).key() != RunSpec(proc, params=lb).key()
 
 
 # -- settling ------------------------------------------------------------------------------------ #

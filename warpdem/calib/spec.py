@@ -680,6 +680,9 @@ class Evaluator:
         self.cached = 0
         self.failed = 0
         """Runs that failed (their value is left out)."""
+        self.records: dict = {}
+        """Every run this evaluator asked for, by key, as first returned (``cached`` False: computed
+        by this evaluator)."""
         self.condition_columns = [
             c for c in self.summary.columns if c not in ("test", "response", "n", "mean", "sd", "u")
         ]
@@ -738,6 +741,8 @@ class Evaluator:
             flat, self.cache, executor=self.executor, workers=self.spec.workers, progress=self.progress
         )
         by_key = {r.spec.key(): r for r in records}
+        for k, r in by_key.items():
+            self.records.setdefault(k, r)
         # a run shared by several conditions (same simulation) counts once
         self.runs += len(by_key)
         self.cached += sum(bool(r.cached) for r in by_key.values())

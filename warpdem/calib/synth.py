@@ -34,8 +34,11 @@ from warpdem.errors import InputError
 __all__ = ["synth"]
 
 
-def synth(truth: ModelSpec, out: str | Path, *, cache=None, progress: bool = False) -> dict:
-    """Write synthetic measurements of ``truth`` to ``out``; returns a short summary (no truth)."""
+def synth(
+    truth: ModelSpec, out: str | Path, *, cache=None, progress: bool = False, records: dict | None = None
+) -> dict:
+    """Write synthetic measurements of ``truth`` to ``out``; returns a short summary (no truth).
+    ``records``: a dict that receives the runs (key -> record), e.g. for a study's inventory."""
     cfg = truth.extra.get("synth")
     name = truth._name()
     if not isinstance(cfg, dict):
@@ -83,6 +86,8 @@ def synth(truth: ModelSpec, out: str | Path, *, cache=None, progress: bool = Fal
     summary = pd.DataFrame(rows).assign(n=1, mean=np.nan, sd=np.nan, u=np.nan)
     ev = Evaluator(_with_seeds(truth, reps), summary, cache=cache, progress=progress)
     values = ev.values([Point(truth.values())])[0]  # [C, replicates]: one simulation each
+    if records is not None:
+        records.update(ev.records)
     rng = np.random.default_rng(int(cfg.get("seed", 0)))
     out_rows = []
     for j, row in summary.iterrows():

@@ -13,10 +13,18 @@ measured on this 2-core laptop, CPU, while other jobs shared it):
 =======  ========  ======================  =======  ====  ======================================
 preset   stalk G   pieces (cyl. / plate)   dt       reps  one run (cylinder / plate)
 =======  ========  ======================  =======  ====  ======================================
-smoke    1e6 Pa    200 / 500               115 us   1     10 s / 16 s
+smoke    3e6 Pa    200 / 500               83 us    1     see below
 quick    1e7 Pa    500 / 500               36.4 us  1     65-140 s / 60 s
 paper    0.69 GPa  500 / 500               4.38 us  5     10 min per replicate (cylinder)
 =======  ========  ======================  =======  ====  ======================================
+
+``smoke`` was G = 1e6 Pa at 20 % of the Rayleigh time (115 us; 10 s / 16 s a run): with
+liquid-bridge cohesion (bridge volume 3.1 mm^3, the hidden-effect study's truth at 52 %
+moisture) the fill stopped with "runaway overlap" (the softened pieces overlapped by more than
+25 % of r as they landed in the tube: 2 of 2 seeds). At G = 3e6 Pa the same fills run (2 of 2
+seeds, also at 1.6 mm^3), and 25 % of the Rayleigh time (EDEM practice: 10-40 %; above 25 % the
+engine warns) keeps the step at 83 us, 1.4x more steps than before. SMOKE_COST below holds the
+measured cost.
 
 At ``paper`` the settled fill (270 mm of pieces in the fill tube) still crept at about 1.6 mm/s
 at the 3 s fill cap (kinetic energy per clump 1.5 x the threshold: a SettleWarning, recorded).
@@ -173,13 +181,14 @@ class Fidelity:
 PRESETS: dict[str, Fidelity] = {
     "smoke": Fidelity(
         "smoke",
-        shear_modulus=1e6,
+        shear_modulus=3e6,
         clump_count=200,
         plate_clump_count=500,
         replicates=1,
         fill_cap=1.5,
         swap_cap=0.5,
         final_cap=1.0,
+        rayleigh_fraction=0.25,
     ),
     "quick": Fidelity("quick", shear_modulus=1e7, clump_count=500, plate_clump_count=500, replicates=1),
     "paper": Fidelity(

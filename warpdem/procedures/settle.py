@@ -309,6 +309,7 @@ class ProcedureRun:
 
         self.procedure = procedure
         self.wall0 = time.perf_counter()
+        self.cpu0 = time.process_time()
         self.fid = get_fidelity(fidelity)
         self.params = resolve_parameters(params)
         self.overrides = dict(params or {})
@@ -459,6 +460,8 @@ class ProcedureRun:
             "environment": environment(self.sim),
             "warnings": list(self.warnings),
             "wall_seconds": time.perf_counter() - self.wall0,
+            # the process's CPU time: what the run costs on a machine nobody else shares
+            "cpu_seconds": time.process_time() - self.cpu0,
             "simulated_seconds": self.sim.time,
         }
         out.update(extra)

@@ -1,0 +1,1 @@
+"""The hidden-effect study: compare -> diagnose -> add -> recalibrate on synthetic data (warpdem study)."""
