@@ -106,6 +106,23 @@ def fill_pairs(
                             th = old_roll[os + m]
                     pair_shear[slot] = s
                     pair_roll[slot] = th
+    # canonical order: the partners of i by increasing j (insertion sort, springs carried along), so
+    # that force sums do not depend on which grid cell a partner sat in when the list was built (a
+    # world of a batch, rebuilt when another world needs it, then sums as it does alone)
+    end = wp.min(o + k, capacity)
+    for a in range(o + 1, end):
+        ja = pair_j[a]
+        sa = pair_shear[a]
+        ta = pair_roll[a]
+        b = a - 1
+        while b >= o and pair_j[b] > ja:
+            pair_j[b + 1] = pair_j[b]
+            pair_shear[b + 1] = pair_shear[b]
+            pair_roll[b + 1] = pair_roll[b]
+            b -= 1
+        pair_j[b + 1] = ja
+        pair_shear[b + 1] = sa
+        pair_roll[b + 1] = ta
 
 
 class PairList:

@@ -54,6 +54,10 @@ class FrameRecorder:
 
     def __init__(self, sim):
         self.sim = sim
+        self.frames: dict[str, list] = {k: [] for k in FRAME_KEYS}
+        if hasattr(sim, "frame_state"):  # one world of a batch (warpdem.engine.batch.WorldSim)
+            self.static = sim.frame_static()
+            return
         m = sim.model
         self._spheres = m.sphere_user_order
         self.static = {
@@ -63,9 +67,13 @@ class FrameRecorder:
             "body_template": np.asarray(m.body_template).copy(),
             "wall_names": np.array(m.wall_names, dtype=str),
         }
-        self.frames: dict[str, list] = {k: [] for k in FRAME_KEYS}
 
     def record(self) -> None:
+        if hasattr(self.sim, "frame_state"):
+            self.frames["time"].append(self.sim.time)
+            for key, value in self.sim.frame_state().items():
+                self.frames[key].append(value)
+            return
         s, m, w = self.sim.state, self.sim.model, self.sim.model.wall_count
         self.frames["time"].append(self.sim.time)
         self.frames["sphere_pos"].append(s.sphere_pos.numpy()[self._spheres])

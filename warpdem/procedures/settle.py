@@ -365,8 +365,10 @@ class ProcedureRun:
         """Build the simulation on ``device``; records the first frame. Returns the Simulation."""
         from warpdem.engine import Simulation
         from warpdem.io.frames import FrameRecorder
+        from warpdem.procedures.batched import current_slot
 
-        self.sim = Simulation(self.scene, device=device)
+        slot = current_slot()  # inside warpdem.procedures.batched.run_batched: one world of a batch
+        self.sim = Simulation(self.scene, device=device) if slot is None else slot.start(self.scene, device)
         self.frames = FrameRecorder(self.sim)
         self.frames.record()
         self.radii = self.sim.sphere_radii()
@@ -458,6 +460,11 @@ class ProcedureRun:
             "pieces_per_template": getattr(self, "pieces_per_template", {}),
             "stages": [s.to_dict() for s in self.stages],
             "environment": environment(self.sim),
+            "batch": (
+                {"worlds": self.sim.model.batch_worlds, "world": self.sim.model.batch_world}
+                if hasattr(self.sim.model, "batch_worlds")
+                else None
+            ),
             "warnings": list(self.warnings),
             "wall_seconds": time.perf_counter() - self.wall0,
             # the process's CPU time: what the run costs on a machine nobody else shares

@@ -1,0 +1,61 @@
+"""Batched worlds running whole procedures (warpdem.procedures.batched): each world, with its own
+parameters, rest criterion and stage times, ends exactly where it ends alone (CPU)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from warpdem.io.frames import load_frames
+from warpdem.procedures import run_cylinder_lift
+from warpdem.procedures.batched import run_batched
+from warpdem.procedures.fidelity import PRESETS
+
+FID = replace(PRESETS["smoke"], name="smoke-60", clump_count=60)
+POINTS = [
+    {"static_friction_stalk_stalk": 0.3, "rolling_friction_stalk_stalk": 0.05},
+    {"static_friction_stalk_stalk": 0.5, "rolling_friction_stalk_stalk": 0.09},
+]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("batched")
+    jobs = [
+        {"params": p, "fidelity": FID, "seed": 3 + k, "out_dir": root / f"batch{k}", "device": "cpu"}
+        for k, p in enumerate(POINTS)
+    ]
+    batched = run_batched(run_cylinder_lift, jobs)
+    alone = [run_cylinder_lift(**{**j, "out_dir": root / f"alone{k}"}) for k, j in enumerate(jobs)]
+    return root, batched, alone
+
+
+def test_each_world_gives_what_it_gives_alone(runs):
+    root, batched, alone = runs
+    for k, (b, a) in enumerate(zip(batched, alone)):
+        assert not isinstance(b, BaseException), b
+        assert b.angle_deg == a.angle_deg and b.view_angles_deg == a.view_angles_deg
+        fb, fa = (
+            load_frames(root / f"batch{k}" / "frames.npz"),
+            load_frames(root / f"alone{k}" / "frames.npz"),
+        )
+        assert np.array_equal(fb["time"], fa["time"])  # same stage ends (rest criteria decided alike)
+        assert np.array_equal(fb["sphere_pos"], fa["sphere_pos"])
+        assert np.array_equal(fb["wall_pos"], fa["wall_pos"])
+        assert [s.end_time for s in b.stages] == [s.end_time for s in a.stages]
+    # the worlds differ (their parameters act), and the stages ended at different times
+    assert batched[0].angle_deg != batched[1].angle_deg
+
+
+def test_a_failing_world_fails_its_run_only_at_setup():
+    """A run whose parameters are refused before the batch is built ends with its own error; the
+    others still run."""
+    jobs = [
+        {"params": {"static_friction_stalk_stalk": -1.0}, "fidelity": FID, "seed": 1},
+        {"params": POINTS[0], "fidelity": FID, "seed": 1},
+    ]
+    out = run_batched(run_cylinder_lift, jobs)
+    assert isinstance(out[0], Exception) and "static_friction" in str(out[0])
+    assert not isinstance(out[1], BaseException) and 0 < out[1].angle_deg < 90
