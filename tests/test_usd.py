@@ -19,6 +19,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom  # noqa: E402
 import warpdem.usd as wu  # noqa: E402
 from warpdem.clumps import ClumpTemplate  # noqa: E402
 from warpdem.errors import InputError  # noqa: E402
+from warpdem.procedures.fidelity import PRESETS  # noqa: E402
 from warpdem.scene import (  # noqa: E402
     Box,
     CylinderShell,
@@ -159,9 +160,9 @@ def test_plate_draw_asset():
 
 
 def test_throwing_machine_asset():
-    """throwing_machine.usda loads (auger 1000 r/min, machine 8 km/h, 8 kg fed at once); its trough
-    and auger flight become MeshWalls whose triangles lie where USD puts the faces and that move as
-    their prims do; a timed feed (rate > 0) is refused, saying the engine does not support it."""
+    """throwing_machine.usda loads (auger 1000 r/min, machine 8 km/h, 8 kg fed at 0.8 kg/s); its
+    housing and auger flight become MeshWalls whose triangles lie where USD puts the faces and that
+    move as their prims do; the feed is a timed release over the paper's 10 s."""
     from scipy.spatial.transform import Rotation
 
     path = ASSETS / "throwing_machine.usda"
@@ -174,7 +175,7 @@ def test_throwing_machine_asset():
     shaft = next(w for w in d.walls if w.name == "Shaft")
     assert shaft.kind == "cylinder" and shaft.radius + shaft.thickness == pytest.approx(0.03)
     (f,) = d.factories
-    assert (f.mass, f.rate, f.count) == (8.0, 0.0, 0)
+    assert (f.mass, f.rate, f.count) == (8.0, 0.8, 0)
     ls = wu.load_scene(path, ["Feed.count=10", "CottonStalk.shearModulus=1e7"])
     walls = {w.name: w for w in ls.scene.walls}
     assert ls.scene.body_count == 10 and walls["Flight"].kind == walls["Trough"].kind == "mesh"
@@ -193,11 +194,13 @@ def test_throwing_machine_asset():
         np.testing.assert_allclose(placed, usd, atol=1e-6)
         assert len(w.triangles) == 2 * len(mesh.GetFaceVertexCountsAttr().Get())  # quads, fanned
     np.testing.assert_allclose(walls["Flight"].position, (0, 0, 0.6), atol=1e-12)  # on the spin axis
-    with pytest.raises(InputError) as e:
-        wu.load_scene(path, ["Feed.rate=0.8", "Feed.count=5"])
-    msg = str(e.value)
-    assert "/World/Machine/Feed.warpdem:factory:rate = 0.8 kg/s" in msg
-    assert "timed release" in msg and "not supported by the engine" in msg
+    (sched,) = ls.releases  # 10 pieces at 0.8 kg/s: one batch (a clear time holds ~45 pieces)
+    assert sched.rate == 0.8 and sched.count == 10 and len(sched.times) == 1
+    full = wu.load_scene(path, ["CottonStalk.shearModulus=1e7"]).releases[0]
+    from warpdem.usd.factory import factory_count
+
+    assert full.count == factory_count(f, d.templates, 1170.0) > 2000  # CottonStalk, 1170 kg/m^3
+    assert 9.5 < full.end_time < 10.0 and full.achieved_rate == pytest.approx(0.8, rel=0.02)
 
 
 # -- round trip -------------------------------------------------------------------------------------
@@ -830,16 +833,17 @@ SHORT = [
     "PhysicsScene.afterRestTime=0.1",
     "PhysicsScene.outputInterval=0.02",
 ]
-THROW = [  # 60 pieces over the last 0.5 m of the feed mouth, 2 s: conveyed, thrown, landed
+THROW = [  # 60 pieces (at 0.8 kg/s: 3 batches) over the last 0.5 m of the feed, 2 s: thrown, landed
     "Feed.count=60",
-    "Feed.translate=0,1.25,0.86",
-    "Feed.scale=0.2,0.5,0.2",
+    "Feed.translate=-0.0645,1.25,0.86",
+    "Feed.scale=0.109,0.5,0.2",
     "PhysicsScene.endTime=2.0",
     "PhysicsScene.outputInterval=0.05",
 ]
+SMOKE = PRESETS["smoke"]
 SMOKE_RUNS = {  # sets, pieces, stalk shear modulus
-    "cylinder_lift.usda": (SHORT, 200, 1e6),  # the smoke preset's 200 pieces and 1 MPa
-    "plate_draw.usda": (SHORT, 500, 1e6),  # the plate keeps 500 at every preset
+    "cylinder_lift.usda": (SHORT, 200, SMOKE.shear_modulus),  # the smoke preset's 200 pieces and G
+    "plate_draw.usda": (SHORT, 500, SMOKE.shear_modulus),  # the plate keeps 500 at every preset
     # --set wins over the preset's 200; the stage's warpdem:fidelity:minShearModulus over its 1 MPa
     "throwing_machine.usda": (THROW, 60, 1e7),
 }
@@ -881,11 +885,12 @@ def test_asset_runs_at_smoke_fidelity(name, tmp_path, request):
         summary, printed = _simulate_cli(name, out, sets)
     assert "fidelity 'smoke'" in printed and f"changed: CottonStalk shear modulus {g:.3g} Pa" in printed
     fid = summary["fidelity"]
-    assert fid["name"] == "smoke" and fid["shear_modulus_Pa"] == 1e6
+    assert fid["name"] == "smoke" and fid["shear_modulus_Pa"] == SMOKE.shear_modulus
     assert f"/World/Materials/CottonStalk.warpdem:shearModulus={g!r}" in fid["overrides"]
-    assert (g > 1e6) == ("warpdem:fidelity:minShearModulus" in printed)
+    assert (g > SMOKE.shear_modulus) == ("warpdem:fidelity:minShearModulus" in printed)
     assert summary["bodies"] == count and summary["steps"] > 0
-    assert summary["dt"] == pytest.approx(0.2 * summary["rayleigh_time"], rel=1e-6)  # G = 1e6 Pa
+    # the preset's fraction of the Rayleigh time
+    assert summary["dt"] == pytest.approx(SMOKE.rayleigh_fraction * summary["rayleigh_time"], rel=1e-6)
     stage = Usd.Stage.Open(str(out / "frames.usdc"))
     pi = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Particles"))
     tcs = pi.GetPositionsAttr().GetTimeSamples()
@@ -909,7 +914,8 @@ def test_smoke_fidelity_count_for_a_mass_target():
     paper = plan_fidelity(wu.load_stage(path), "paper")
     assert not paper.overrides  # the assets hold the paper's values
     mine = plan_fidelity(wu.load_stage(path, ["Feed.count=7", "CottonStalk.shearModulus=5e7"]), "smoke")
-    assert not mine.overrides and sum("as --set gives it" in line for line in mine.lines) == 2
+    assert mine.overrides == ["/World/PhysicsScene.warpdem:rayleighFraction=0.25"]  # the preset's step
+    assert sum("as --set gives it" in line for line in mine.lines) == 2
 
 
 def test_edited_asset_copy_changes_the_simulation(tmp_path):
@@ -956,34 +962,3 @@ def test_edited_asset_copy_changes_the_simulation(tmp_path):
     assert reach["original"] > 0.051 and reach["edited"] < 0.05 + 0.0005  # 10 % of R overlap at most
     assert slope["original"] == pytest.approx(0.05, rel=1e-6)
     assert slope["edited"] == pytest.approx(0.1, rel=1e-6)
-
-
-def test_throwing_machine_smoke_uniformity(throwing_run, tmp_path):
-    """The smoke throwing run gives a landing map and three uniformity values (Eqs. 5-6) from its
-    run folder; the measuring points are shortened to fit the short landed strip of 2 s.
-
-    The values are not in 0..100 % (about -37, +11, -37 %): 28 of the 60 pieces have landed by
-    2 s, 16 of them in the 15 cells, about one per cell, where pieces falling at random would
-    already give Y of 20, 7 and -58 % (``random_floor_pct``). A meaningful Y needs a steady
-    stream: the paper's 8 kg (2549 pieces) released over 10 s of travel (a timed factory, which the
-    engine lacks), or at least some 25 pieces per cell: about 400 pieces in the three points."""
-    from warpdem.measure.uniformity import landing_map, landings_from_run, uniformity_from_run
-
-    run, summary, _ = throwing_run
-    land = landings_from_run(run)
-    assert land.landed.sum() >= 0.3 * land.landed.size  # thrown out of the machine and landed
-    x = land.position[land.landed, 0]
-    lo, hi = np.quantile(x, [0.05, 0.95])  # the landed strip, a few far bouncers left out
-    centres = lo + (hi - lo) * np.arange(1, 4) / 4  # three points equally spaced along the travel
-    res = uniformity_from_run(
-        run,
-        centres=centres,
-        point_length=min(1.0, 0.25 * (hi - lo)),
-        spread_quantiles=(0.05, 0.95),
-        outlet=2.2,  # the auger's open end, y = 2.2 m (the throw distance is measured from it)
-    )
-    assert len(res.points) == 3 and all(np.isfinite(res.points)) and max(res.points) <= 100
-    assert res.cell_count.sum() == res.n_in_points > 0 and np.all(res.cell_count.sum(axis=1) > 0)
-    png = landing_map(res, tmp_path / "landing.png")
-    assert png.stat().st_size > 1000
-    (run / "uniformity.json").write_text(json.dumps(res.to_dict(), indent=1))

@@ -25,7 +25,14 @@ from warpdem.clumps import ClumpTemplate
 from warpdem.usd.export import new_stage, save_stage_atomically
 from warpdem.usd.stage import apply_api, author
 
-__all__ = ["write_stalks", "write_throwing_machine", "auger_flight_mesh", "trough_mesh", "STALK_LENGTHS"]
+__all__ = [
+    "write_stalks",
+    "write_throwing_machine",
+    "auger_flight_mesh",
+    "trough_mesh",
+    "housing_mesh",
+    "STALK_LENGTHS",
+]
 
 STALK_LENGTHS = (0.030, 0.035, 0.040, 0.045, 0.050)
 """The paper's cut lengths [m], 20 % each."""
@@ -148,6 +155,41 @@ def trough_mesh(
     return pts, np.full(len(idx), 4, dtype=np.int32), idx.ravel()
 
 
+def housing_mesh(
+    radius: float,
+    length: float,
+    cutouts=(),
+    arc_segments: int = 48,
+    station_step: float = 0.05,
+):
+    """A tube sheet of ``radius`` around +y (the auger housing), from y = 0 to ``length``, with
+    ``cutouts``: (y0, y1, phi0_deg, phi1_deg) windows whose faces are left out, the angle phi
+    measured in the x-z plane from +x towards +z (x = r cos phi, z = r sin phi). Cut boundaries
+    must fall on the ``arc_segments`` grid (360 / arc_segments deg) and are added as stations
+    along y. Returns (points, faceVertexCounts, faceVertexIndices)."""
+    step = 360.0 / arc_segments
+    for c in cutouts:
+        for a in c[2:]:
+            if abs(a / step - round(a / step)) > 1e-9:
+                raise ValueError(f"cutout angle {a} deg is not on the {step:g} deg grid")
+    ny = max(2, int(math.ceil(length / station_step)) + 1)
+    ys = np.unique(np.concatenate([np.linspace(0.0, length, ny), [c[i] for c in cutouts for i in (0, 1)]]))
+    ys = ys[(ys >= 0) & (ys <= length)]
+    phi = np.radians(step * np.arange(arc_segments))
+    pts = np.array([(radius * math.cos(p), y, radius * math.sin(p)) for y in ys for p in phi])
+    quads = []
+    for j in range(len(ys) - 1):
+        yc = 0.5 * (ys[j] + ys[j + 1])
+        for k in range(arc_segments):
+            ac = step * (k + 0.5)
+            if any(c[0] <= yc <= c[1] and c[2] <= ac <= c[3] for c in cutouts):
+                continue
+            a, b = j * arc_segments + k, j * arc_segments + (k + 1) % arc_segments
+            quads.append((a, a + arc_segments, b + arc_segments, b))
+    idx = np.asarray(quads, dtype=np.int32)
+    return pts, np.full(len(idx), 4, dtype=np.int32), idx.ravel()
+
+
 def _mesh(stage, path, pts, counts, idx, generator: dict, material):
     mesh = UsdGeom.Mesh.Define(stage, path)
     mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.asarray(pts, dtype=np.float32)))
@@ -184,36 +226,46 @@ _MACHINE_DOC = """Simplified side-throwing stalk machine (the paper's throwing t
 screw auger at 1000 r/min, forward speed 8 km/h, feed 8 kg over 10 s; EDEM model "simplified" from
 SolidWorks).
 The paper gives no dimensions; these follow ../shared/research/rigs.md section 6.2 (Chinese straw
-augers and returners):
+augers and returners), with the housing changed where rigid DEM pieces jammed (below):
   axes: x = travel (+x at 8 km/h = {speed:.4g} m/s, /World/Machine physics:velocity), y = auger axis
   (conveys +y), z = up; auger axis {axis_height:g} m above the ground.
   auger flight (Mesh, generated): OD {od:g} m, pitch {pitch:g} m, single start, {thick:g} m thick,
   flighted length {length:g} m, on a {shaft:g} m shaft (Cylinder, a solid rod); spins at
-  {rpm:g} r/min about +y (/World/Machine/Auger physics:angularVelocity, deg/s).
-  trough (Mesh, generated, open sheet): U-trough of inner radius {tr:g} m (15 mm radial clearance),
-  straight sides to axis + {tr:g} m, closed end plate at y = 0 (Cube), top cover over
-  y > {mouth:g} m (Cube); the feed mouth is the open top over 0 < y < {mouth:g} m (the full trough
-  width: simplified from 0.20 m); outlet window cut over the last pitch, {arc:g} deg of arc on the
-  rear-lower side, plus the open end at y = {length:g} m.
-  feed: a factory (Cube, {feed_h:g} m tall, from {feed_z0:g} m) over the mouth: {mass:g} kg of the five
-  stalk lengths (the paper's {rate:g} kg/s for {feed_time:g} s), random orientations, initial velocity
-  of the machine plus 1.5 m/s down. The engine cannot create clumps during a run, so the factory
-  places them all at t = 0 (warpdem:factory:rate = {release:g}); a timed release (rate > 0, the
-  paper's feed) is refused with a message. Fewer pieces: --set Feed.count=N (or --fidelity smoke).
+  {rpm:g} r/min about +y (/World/Machine/Auger physics:angularVelocity, deg/s): its rim runs up the
+  rear (-x) side, forwards over the crest and down the front (+x) side.
+  housing (/World/Machine/Trough, Mesh, generated, an open sheet): a tube of inner radius {tr:g} m
+  around the flight ({clear:g} mm radial clearance, less than a piece's 5 mm radius, so no piece lies
+  under the rim), open over its rear-upper quadrant (x < 0, z > axis) along the whole length, where
+  the feed chute stands on it (ChuteRear: a plate tangent to the tube at axis height, ChuteFront: a
+  plate on the tube's crest, both up to the top of the feed region, open at the outlet end); closed
+  end plate at y = 0 (Cube, tube and chute); outlet: a window cut over the last pitch, {arc:g} deg of
+  arc on the rear-lower side, plus the open end at y = {length:g} m.
+  Why this housing (the jams it removes, each found at smoke fidelity with the overlap guard of
+  0.25 R): (1) rigs.md's U-trough with 15 mm clearance let two pieces stack in the gap under the rim
+  (the rim pressed the upper one onto the lower at the trough bottom); (2) with 5 mm clearance, the
+  vertical front side of the U-trough meets the rim's circle in a thin wedge (8 deg half-angle, below
+  the stalk-steel friction angle of 24 deg) into which the rim drags pieces down: self-locking;
+  (3) a top cover over the conveying length made an edge across the flow where the flight pushed
+  pieces that stuck out of the mouth against the cover's edge. The tube with a clearance below the
+  piece radius and the quadrant open along the whole length has no converging gap: the rim only
+  slides past the edges of the opening (the front plate stands across the rim's path, not at a
+  grazing angle).
+  feed: a factory (Cube, {feed_h:g} m tall, from {feed_z0:g} m, inside the chute over the first {mouth:g} m):
+  {mass:g} kg of the five stalk lengths at warpdem:factory:rate = {release:g} kg/s (the paper's {rate:g} kg/s
+  for {feed_time:g} s), a timed release: batches a clear time apart (the time a batch needs to fall out
+  of the region), placed where the travelling region is at their release; random orientations,
+  initial velocity of the machine plus 1.5 m/s down. warpdem simulate --fidelity smoke feeds fewer
+  pieces (the preset's count) over the same 10 s: the rate scales with the count.
   fidelity: warpdem:fidelity:minShearModulus = {min_g:.3g} Pa on the PhysicsScene: a preset softens
-  the stalk no further (at 1e6 Pa, the smoke preset's, the first pieces the flight meets overlap it
-  by more than 0.25 R and the run stops). Soft stalks also jam: with the smoke preset's 200 pieces
-  at once, pieces squeezed between others that the flight pushes and the trough pass 0.25 R at
-  about 0.3 s at 1e7 and 1e8 Pa (at the paper's 0.69 GPa the first 0.6 s ran clean); 60 pieces
-  run at 1e7 Pa.
+  the stalk no further (at 1e6 Pa the pieces the flight meets overlap it by more than 0.25 R).
+  neighbour skin {skin:g} m (warpdem:neighborSkin): the pieces move fast and far apart, so a wide skin
+  rebuilds the contact list ~7x less often at a few more listed pairs (a cost setting, not physics).
   ground: Plane z = 0 (Soil), visual extent x in [-1, 26] m, y in [-1, {ground_y:g}] m.
   measuring strips (visual only): 1 m long in x at x = 6, 11, 16 m, each split into 5 cells across
   the spread (the paper's uniformity Y = 1 - s/mean).
-Run it (the trough and the flight are triangle-mesh walls; the auger turns about its axis while
-the machine carries it): warpdem simulate assets/throwing_machine.usda --fidelity smoke
---set Feed.count=60 --set PhysicsScene.endTime=2; measure: warpdem measure uniformity RUN (a short
-run lands on a strip shorter than the paper's three 1 m points: give uniformity_from_run centres
-and a point_length that fit it).
+Run it (the housing and the flight are triangle-mesh walls; the auger turns about its axis while
+the machine carries it): warpdem simulate assets/throwing_machine.usda --fidelity smoke --out RUN;
+measure: warpdem measure uniformity RUN --picture RUN/landing.png (or warpdem.procedures.throwing).
 Edit dimensions by regenerating:
     python -m warpdem.usd.assets throwing-machine assets/throwing_machine.usda --auger-diameter 0.25 ..."""
 
@@ -226,7 +278,7 @@ def write_throwing_machine(
     pitch: float = 0.20,
     flight_thickness: float = 0.004,
     auger_length: float = 2.2,
-    trough_radius: float = 0.14,
+    housing_radius: float = 0.129,
     axis_height: float = 0.60,
     mouth_length: float = 1.5,
     window_arc_deg: float = 90.0,
@@ -234,8 +286,9 @@ def write_throwing_machine(
     travel_speed: float = 8.0 / 3.6,
     feed_rate: float = 0.8,
     feed_time: float = 10.0,
-    release_rate: float = 0.0,
+    release_rate: float = 0.8,
     feed_height: float = 0.4,
+    neighbor_skin: float = 0.02,
     fidelity_min_shear_modulus: float = 1e7,
     end_time: float = 13.0,
     materials: str = "./materials.usda",
@@ -243,12 +296,14 @@ def write_throwing_machine(
 ) -> Path:
     """Write the simplified throwing machine (see the layer doc for what each part is).
     ``feed_rate`` x ``feed_time`` is the mass fed; ``release_rate`` is the factory's
-    ``warpdem:factory:rate`` (0: all at once, the only release the engine runs);
-    ``feed_height`` is the height of the factory region, from 20 mm above the trough's sides;
-    ``fidelity_min_shear_modulus`` [Pa] the softest stalk a fidelity preset may use here."""
+    ``warpdem:factory:rate`` [kg/s] (the paper's 0.8; 0: all at t = 0); ``mouth_length`` the length
+    of the feed region over the open quadrant from the closed end; ``feed_height`` the height of the
+    factory region, from 20 mm above the housing's crest; ``housing_radius`` the tube's inner radius
+    (the clearance is housing_radius - auger_diameter / 2); ``neighbor_skin`` [m] the contact list's
+    skin; ``fidelity_min_shear_modulus`` [Pa] the softest stalk a fidelity preset may use here."""
     mass = feed_rate * feed_time
     ground_y = auger_length + 6.0
-    feed_z0 = axis_height + trough_radius + 0.02
+    feed_z0 = axis_height + housing_radius + 0.02
     doc = _MACHINE_DOC.format(
         speed=travel_speed,
         axis_height=axis_height,
@@ -258,7 +313,7 @@ def write_throwing_machine(
         length=auger_length,
         shaft=shaft_diameter,
         rpm=rpm,
-        tr=trough_radius,
+        tr=housing_radius,
         mouth=mouth_length,
         arc=window_arc_deg,
         rate=feed_rate,
@@ -266,6 +321,8 @@ def write_throwing_machine(
         mass=mass,
         ground_y=ground_y,
         release=release_rate,
+        clear=(housing_radius - 0.5 * auger_diameter) * 1e3,
+        skin=neighbor_skin,
         min_g=fidelity_min_shear_modulus,
         feed_h=feed_height,
         feed_z0=feed_z0,
@@ -279,6 +336,7 @@ def write_throwing_machine(
     author(prim, "warpdem:endTime", float(end_time))
     author(prim, "warpdem:outputInterval", 0.05)
     author(prim, "warpdem:pairCombineMode", "none")
+    author(prim, "warpdem:neighborSkin", float(neighbor_skin))
     author(prim, "warpdem:fidelity:minShearModulus", float(fidelity_min_shear_modulus))
     mats = stage.DefinePrim("/World/Materials", "Scope")
     mats.GetReferences().AddReference(materials, "/Materials")
@@ -298,10 +356,14 @@ def write_throwing_machine(
     rb.CreateKinematicEnabledAttr(True)
     rb.CreateVelocityAttr(Gf.Vec3f(float(travel_speed), 0.0, 0.0))
     apply_api(mp, "WarpDemMotionAPI")
-    # trough (machine frame: the auger axis is the line x = 0, z = axis_height)
-    pts, counts, idx = trough_mesh(
-        trough_radius, trough_radius, auger_length, auger_length - pitch, window_arc_deg
-    )
+    # housing (machine frame: the auger axis is the line x = 0, z = axis_height): a tube around the
+    # flight, open over its rear-upper quadrant along the whole length (the feed chute above it), with
+    # the outlet window in its rear-lower quadrant over the last pitch; angles from +x towards +z
+    cutouts = [
+        (0.0, auger_length, 90.0, 180.0),
+        (auger_length - pitch, auger_length, 180.0, 180.0 + window_arc_deg),
+    ]
+    pts, counts, idx = housing_mesh(housing_radius, auger_length, cutouts)
     pts[:, 2] += axis_height
     _mesh(
         stage,
@@ -310,30 +372,39 @@ def write_throwing_machine(
         counts,
         idx,
         {
-            "function": "warpdem.usd.assets.trough_mesh",
-            "radius": trough_radius,
-            "side_height": trough_radius,
+            "function": "warpdem.usd.assets.housing_mesh",
+            "radius": housing_radius,
             "length": auger_length,
-            "window_start": auger_length - pitch,
-            "window_arc_deg": window_arc_deg,
+            "top_opening_y0_y1_phi0_phi1_deg": Vt.DoubleArray(list(map(float, cutouts[0]))),
+            "window_y0_y1_phi0_phi1_deg": Vt.DoubleArray(list(map(float, cutouts[1]))),
         },
         steel,
     )
     t = 0.005
-    top = axis_height + trough_radius
+    top = axis_height + housing_radius
+    chute_top = feed_z0 + feed_height
+    # closed end (y = 0): the tube's end and the chute's
     _box(
         stage,
         "/World/Machine/EndPlate",
-        (0.0, -0.5 * t, axis_height),
-        (trough_radius, 0.5 * t, trough_radius),
+        (-0.5 * t, -0.5 * t, 0.5 * (axis_height - housing_radius + chute_top)),
+        (housing_radius + 0.5 * t, 0.5 * t, 0.5 * (chute_top - axis_height + housing_radius)),
         steel,
     )
-    cover_len = auger_length - mouth_length
+    # the chute over the open quadrant, along the whole auger and open at its outlet end: a rear
+    # plate tangent to the tube at axis height, a front plate standing on the tube's crest (x = 0)
     _box(
         stage,
-        "/World/Machine/Cover",
-        (0.0, mouth_length + 0.5 * cover_len, top + 0.5 * t),
-        (trough_radius, 0.5 * cover_len, 0.5 * t),
+        "/World/Machine/ChuteRear",
+        (-housing_radius - 0.5 * t, 0.5 * auger_length, 0.5 * (axis_height + chute_top)),
+        (0.5 * t, 0.5 * auger_length, 0.5 * (chute_top - axis_height)),
+        steel,
+    )
+    _box(
+        stage,
+        "/World/Machine/ChuteFront",
+        (0.5 * t, 0.5 * auger_length, 0.5 * (top + chute_top)),
+        (0.5 * t, 0.5 * auger_length, 0.5 * (chute_top - top)),
         steel,
     )
     auger = UsdGeom.Xform.Define(stage, "/World/Machine/Auger")
@@ -369,11 +440,12 @@ def write_throwing_machine(
     shaft.AddTranslateOp().Set(Gf.Vec3d(0.0, 0.5 * auger_length, 0.0))
     UsdPhysics.CollisionAPI.Apply(shaft.GetPrim())
     _bind(shaft.GetPrim(), steel)
+    feed_half_x = 0.5 * housing_radius - t  # inside the chute, 5 mm from either plate
     feed = _box(
         stage,
         "/World/Machine/Feed",
-        (0.0, 0.5 * mouth_length, feed_z0 + 0.5 * feed_height),
-        (0.1, 0.5 * mouth_length, 0.5 * feed_height),
+        (-0.5 * housing_radius, 0.5 * mouth_length, feed_z0 + 0.5 * feed_height),
+        (feed_half_x, 0.5 * mouth_length, 0.5 * feed_height),
         collide=False,
     )
     fp = feed.GetPrim()

@@ -1,10 +1,10 @@
 """Fidelity presets applied to a USD scene (``warpdem simulate --fidelity smoke|quick|paper``).
 
 The presets are those of the test procedures (:mod:`warpdem.procedures.fidelity`); on a stage they
-change two things, as ``--set`` overrides in the session layer (the file is not touched):
+change three things, as ``--set`` overrides in the session layer (the file is not touched):
 
 * **shear modulus of the particles' materials** (the materials of the factories and of the
-  PointInstancer bodies): lowered to the preset's value where the stage's is higher (smoke 1e6 Pa,
+  PointInstancer bodies): lowered to the preset's value where the stage's is higher (smoke 3e6 Pa,
   quick 1e7 Pa; paper 0.69 GPa, the paper's, leaves the assets as they are), but not below the
   stage's ``warpdem:fidelity:minShearModulus`` (on the PhysicsScene; the throwing machine sets
   1e7 Pa: at 1e6 Pa the pieces that the auger flight and the ground meet at a few m/s overlap
@@ -15,7 +15,14 @@ change two things, as ``--set`` overrides in the session layer (the file is not 
   cylinder-lifting test), each factory creates at most that many pieces; for a plate-drawing rig
   (every wall that waits for rest is a Cube) the preset's plate count applies (500 at every preset,
   so nothing changes). A factory with a mass target (the throwing machine's 8 kg) gets the count
-  instead. quick and paper keep the stage's counts.
+  instead. quick and paper keep the stage's counts. A timed factory (``warpdem:factory:rate`` > 0)
+  whose count is capped gets its rate scaled by the same factor, so the fewer pieces are fed over
+  the same time (the throwing machine's 10 s, spread along the whole travel).
+* **time step**: the preset's fraction of the Rayleigh time (smoke 25 %, quick and paper 20 %) as
+  the PhysicsScene's ``warpdem:rayleighFraction``, unless the stage fixes ``warpdem:timeStep``.
+
+Every change and every kept item is one line of :attr:`FidelityPlan.lines` (``warpdem simulate``
+prints them and records them in run.json).
 
 Replicates (the preset's ``replicates``) belong to the procedures; a simulate run is one replicate.
 An explicit ``--set`` of the same attribute wins: the preset leaves it alone and says so.
@@ -106,6 +113,7 @@ def plan_fidelity(desc, fidelity) -> FidelityPlan:
             f"({g_old / g_new:.3g}x softer: time step {(g_old / g_new) ** 0.5:.3g}x longer{why}) "
             f"[{path}.{attr} = {value:.6g}]"
         )
+    _time_step(plan, desc, fid, user)
     cap = fid.plate_clump_count if _is_plate_rig(desc) else fid.clump_count
     rig = "the preset's plate-drawing count" if _is_plate_rig(desc) else "the preset's count per test"
     density = {m.name: m.density for m in desc.materials}
@@ -122,8 +130,46 @@ def plan_fidelity(desc, fidelity) -> FidelityPlan:
                 {"prim": f.path, "attribute": "warpdem:factory:count", "old_pieces": n, "new_pieces": cap}
             )
             plan.lines.append(f"  changed: {f.path} {cap} pieces ({rig}) instead of {target}")
+            if f.rate > 0:
+                _scale_rate(plan, f, n, cap, user)
     plan.lines.append(
         f"  kept: geometry, templates, motions, contact model, wall materials and the procedure's "
         f"rest rule; one run (the preset's {fid.replicates} replicate(s) are for the procedures)"
     )
     return plan
+
+
+def _time_step(plan: FidelityPlan, desc, fid: Fidelity, user: set) -> None:
+    """The preset's fraction of the Rayleigh time (where the stage does not fix the time step)."""
+    sp, attr = desc.physics_scene_path, "warpdem:rayleighFraction"
+    old, new = float(desc.settings.rayleigh_fraction), float(fid.rayleigh_fraction)
+    if not sp or desc.settings.dt is not None:
+        why = "no PhysicsScene" if not sp else f"the stage fixes warpdem:timeStep = {desc.settings.dt:g} s"
+        plan.lines.append(f"  kept: the time step ({why})")
+    elif (sp, attr) in user:
+        plan.lines.append(f"  kept: {sp}.{attr} = {old:g} as --set gives it")
+    elif abs(old - new) <= 1e-12:
+        plan.lines.append(f"  kept: time step {old:.0%} of the Rayleigh time")
+    else:
+        plan.overrides.append(f"{sp}.{attr}={new!r}")
+        plan.changes.append({"prim": sp, "attribute": attr, "old": old, "new": new})
+        plan.lines.append(
+            f"  changed: time step {new:.0%} of the Rayleigh time instead of {old:.0%} (the preset's) "
+            f"[{sp}.{attr} = {new:g}]"
+        )
+
+
+def _scale_rate(plan: FidelityPlan, f, n_old: int, n_new: int, user: set) -> None:
+    """A timed factory with fewer pieces feeds as long as before: its rate scales with the count."""
+    if (f.path, "warpdem:factory:rate") in user:
+        plan.lines.append(f"  kept: {f.path} rate {f.rate:g} kg/s as --set gives it")
+        return
+    rate = f.rate * n_new / n_old
+    plan.overrides.append(f"{f.path}.warpdem:factory:rate={rate!r}")
+    plan.changes.append(
+        {"prim": f.path, "attribute": "warpdem:factory:rate", "old_rate_kg_s": f.rate, "new_rate_kg_s": rate}
+    )
+    plan.lines.append(
+        f"  changed: {f.path} rate {rate:.4g} kg/s instead of {f.rate:g} kg/s (x {n_new}/{n_old}: the "
+        "fewer pieces are fed over the same time, so they still spread along the whole travel)"
+    )

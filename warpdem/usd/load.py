@@ -169,6 +169,8 @@ class StageDescription:
     procedure: Procedure
     fidelity_min_shear_modulus: float = 0.0
     """Softest particle shear modulus a fidelity preset may use [Pa] (0: no limit)."""
+    physics_scene_path: str = ""
+    """Path of the PhysicsScene prim ("" when the stage has none)."""
     materials: list = field(default_factory=list)
     material_paths: list = field(default_factory=list)
     material_modulus_attr: dict = field(default_factory=dict)
@@ -194,19 +196,21 @@ class StageDescription:
     overrides: list = field(default_factory=list)
 
     def unsupported(self) -> list[str]:
-        """What the engine cannot run yet, one line each."""
+        """What the engine cannot run, one line each (a timed release from a rotating region or
+        from one that moves only after rest; :mod:`warpdem.usd.factory`)."""
         out = []
         for f in self.factories:
-            if f.rate > 0:
+            timed = f.rate > 0
+            if timed and f.rotating:
                 out.append(
-                    f"{f.path}.warpdem:factory:rate = {f.rate:g} kg/s: timed release (a factory creating "
-                    "clumps during the run) is not supported by the engine; set it to 0 to create every "
-                    "clump at t = 0 in the factory region (--set "
-                    f"{f.path}.rate=0)"
+                    f"{f.path}.warpdem:factory:rate = {f.rate:g} kg/s: a timed release needs a region that "
+                    f"does not rotate ({f.rotating} turns it); set the rate to 0 (--set {f.path}.rate=0) "
+                    "or move the factory out of the rotating prim"
                 )
-            if f.start_time > 0:
+            if (timed or f.start_time > 0) and f.translation is not None and f.motion_trigger != "time":
                 out.append(
-                    f"{f.path}.warpdem:factory:startTime = {f.start_time:g} s: only 0 is supported yet"
+                    f"{f.path}.warpdem:factory:startTime/rate: a delayed or timed release needs a region "
+                    "whose motion runs on simulated time (the prims above it wait for rest)"
                 )
         return out
 
@@ -220,6 +224,8 @@ class LoadedScene:
     description: StageDescription
     output_interval: float
     notes: list
+    releases: list = field(default_factory=list)
+    """:class:`~warpdem.usd.factory.ReleaseSchedule` of each factory, in stage order."""
 
 
 # -- pieces ------------------------------------------------------------------------------------------
@@ -759,6 +765,7 @@ def load_stage(path, overrides=()) -> StageDescription:
         procedure=_procedure(rd, sp),
         notes=notes,
         overrides=applied,
+        physics_scene_path=str(sp.GetPath()) if sp is not None else "",
     )
     mats = _materials(rd, desc)
     _pairs(rd, desc, mats)
@@ -803,12 +810,14 @@ def _interaction(desc: StageDescription, a: str, b: str) -> dict:
 
 def load_scene(path, overrides=(), *, seed: int | None = None) -> LoadedScene:
     """Read the stage at ``path`` and build the Scene it describes (bodies of the PointInstancers
-    and of the factories, placed now). Raises InputError for anything the engine cannot run yet
-    (timed factories: ``warpdem:factory:rate`` > 0 or a ``startTime`` > 0), listing every such prim."""
+    and of the factories, placed now; a timed factory's pieces parked until their release time,
+    :mod:`warpdem.usd.factory`). Raises InputError for anything the engine cannot run (a timed
+    release from a rotating region, ...), listing every such prim, and for a factory whose region
+    cannot take its pieces (a rate above the highest feasible one)."""
     desc = load_stage(path, overrides)
     bad = desc.unsupported()
     if bad:
-        raise InputError(f"{desc.file}: the engine cannot run this scene yet:\n  " + "\n  ".join(bad))
+        raise InputError(f"{desc.file}: the engine cannot run this scene:\n  " + "\n  ".join(bad))
     run_seed = desc.seed if seed is None else int(seed)
     scene = Scene(gravity=desc.gravity, settings=desc.settings, seed=run_seed)
     for m in desc.materials:
@@ -828,18 +837,34 @@ def load_scene(path, overrides=(), *, seed: int | None = None) -> LoadedScene:
             b["angular_velocity"][k],
         )
     notes = list(desc.notes)
+    releases = []
     for f in desc.factories:
         density = scene.materials[scene.material_index(f.material)].density
         try:
-            placed = place_factory(f, desc.templates, density, run_seed)
+            placed = place_factory(f, desc.templates, density, run_seed, gravity=desc.gravity)
         except SceneError as exc:
-            raise InputError(f"{desc.file}: {f.path}: {exc}") from None
-        scene.add_bodies(
-            placed["template"], placed["position"], f.material, placed["orientation"], placed["velocity"]
-        )
+            where = "" if str(exc).startswith(f.path) else f"{f.path}: "
+            raise InputError(f"{desc.file}: {where}{exc}") from None
+        for k in range(len(placed["template"])):
+            scene.add_body(
+                int(placed["template"][k]),
+                placed["position"][k],
+                f.material,
+                placed["orientation"][k],
+                placed["velocity"][k],
+                release_time=float(placed["release_time"][k]),
+            )
         if f.count == 0:
             notes.append(
                 f"{f.path}: {factory_count(f, desc.templates, density)} clumps for a {f.mass:g} kg target"
+            )
+        sched = placed["schedule"]
+        releases.append(sched)
+        if f.rate > 0 or f.start_time > 0:
+            notes.append(sched.describe())
+            notes.append(
+                f"{f.path}: release schedule (t [s] x pieces): "
+                + ", ".join(f"{t:.4g} x {n}" for t, n in zip(sched.times, sched.counts))
             )
     if scene.body_count == 0:
         raise InputError(
@@ -860,4 +885,4 @@ def load_scene(path, overrides=(), *, seed: int | None = None) -> LoadedScene:
                 if key not in desc.pairs or field_name not in desc.pairs[key]:
                     attr = f"{attr} (combined from {_MAT_ATTRS.get(field_name, field_name)})"
                 raise InputError(f"{desc.file}: {where}: {attr} = {exc.value!r}: {exc.allowed}") from None
-    return LoadedScene(scene, desc.procedure, desc, desc.output_interval, notes)
+    return LoadedScene(scene, desc.procedure, desc, desc.output_interval, notes, releases)

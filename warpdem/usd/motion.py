@@ -31,7 +31,7 @@ from pxr import Gf, Usd, UsdGeom, UsdPhysics
 from warpdem.scene import Motion, Segments
 from warpdem.usd.stage import StageReader
 
-__all__ = ["wall_motion", "shift_motion"]
+__all__ = ["wall_motion", "shift_motion", "region_motion"]
 
 _ROTATE_OPS = {
     UsdGeom.XformOp.TypeRotateX,
@@ -265,6 +265,26 @@ def wall_motion(rd: StageReader, prim, origin: np.ndarray) -> tuple[Motion, str]
         angle, axis = r.angle, tuple(float(x) for x in r.axis)
     translation = _sum([m.translation for m in movers if m.translation is not None])
     return Motion(translation=translation, angle=angle, axis=axis), triggers[0]
+
+
+def region_motion(rd: StageReader, prim) -> tuple[Segments | None, str, str]:
+    """How a factory region moves with the prims above it (and itself): (the summed translation of
+    its origin [m] as Segments, or None; the path of a prim that rotates it, or ""; the trigger).
+    Unlike :func:`wall_motion` this does not refuse a rotation: a factory region is not a wall, and
+    only a timed release needs to know where the region is later (the caller refuses a rotating
+    region there)."""
+    chain = []
+    p = prim
+    while p and not p.IsPseudoRoot():
+        chain.append(p)
+        p = p.GetParent()
+    movers = [m for m in (_mover(rd, q) for q in reversed(chain)) if m is not None]
+    if not movers:
+        return None, "", "time"
+    rotating = next((str(m.prim.GetPath()) for m in movers if m.angle is not None), "")
+    triggers = sorted({m.trigger for m in movers})
+    trigger = triggers[0] if len(triggers) == 1 else "mixed"
+    return _sum([m.translation for m in movers if m.translation is not None]), rotating, trigger
 
 
 def shift_motion(motion: Motion, dt: float) -> Motion:
