@@ -59,3 +59,20 @@ def test_a_failing_world_fails_its_run_only_at_setup():
     out = run_batched(run_cylinder_lift, jobs)
     assert isinstance(out[0], Exception) and "static_friction" in str(out[0])
     assert not isinstance(out[1], BaseException) and 0 < out[1].angle_deg < 90
+
+
+def test_runs_with_different_time_steps_go_into_separate_batches(tmp_path):
+    """A density change changes the Rayleigh time step: those runs are batched apart, and each
+    still gives what it gives alone."""
+    jobs = [
+        {"params": {"density": d}, "fidelity": FID, "seed": 5, "out_dir": tmp_path / f"b{k}"}
+        for k, d in enumerate((1000.0, 1200.0, 1000.0))
+    ]
+    batched = run_batched(run_cylinder_lift, jobs)
+    for k, job in enumerate(jobs):
+        alone = run_cylinder_lift(**{**job, "out_dir": None})
+        assert batched[k].angle_deg == alone.angle_deg
+    import json
+
+    batch = [json.loads((tmp_path / f"b{k}" / "result.json").read_text())["batch"] for k in range(3)]
+    assert batch == [{"worlds": 2, "world": 0}, {"worlds": 1, "world": 0}, {"worlds": 2, "world": 1}]

@@ -43,9 +43,22 @@ def combine_scenes(scenes: list[Scene], spacing: float | None = None) -> tuple[S
             raise SceneError(
                 f"world[{k}].effects", [e.name for e, _ in s.effects], "must equal world 0's effects"
             )
+    from warpdem.engine.builder import scene_time_step
+
+    dts = [scene_time_step(s) for s in scenes]
+    for k, dt in enumerate(dts[1:], start=1):
+        if dt != dts[0]:
+            raise SceneError(
+                f"world[{k}] time step",
+                dt,
+                f"must equal world 0's {dts[0]!r} s (one kernel sequence; group worlds by time step, "
+                "warpdem.procedures.batched.group_by_time_step)",
+            )
     spacing = 0.0 if spacing is None else float(spacing)
     out = Scene(gravity=first.gravity, settings=copy.deepcopy(first.settings), seed=first.seed)
     out.effects = list(first.effects)
+    if out.settings.dt is None:  # the worlds' own time step, whatever the union of materials gives
+        out.settings.dt = dts[0]
     ranges = []
     for k, s in enumerate(scenes):
         name = {m.name: f"w{k}:{m.name}" for m in s.materials}

@@ -29,7 +29,7 @@ from warpdem.materials import (
 )
 from warpdem.scene import Scene
 
-__all__ = ["build", "upload_walls", "TimeStepWarning"]
+__all__ = ["build", "upload_walls", "scene_time_step", "scene_rayleigh_time", "TimeStepWarning"]
 
 
 class TimeStepWarning(UserWarning):
@@ -196,6 +196,29 @@ def upload_walls(model: Model, scene: Scene) -> None:
     model.wall_names = [w.name or f"{w.kind}{k}" for k, w in enumerate(scene.walls)]
 
 
+def scene_rayleigh_time(scene: Scene) -> float:
+    """Rayleigh time T_R [s] of the scene: the smallest over the (template, material) pairs of its
+    bodies, each for its smallest sphere (:func:`warpdem.materials.rayleigh_time_step`); inf for a
+    scene without bodies."""
+    t_r = math.inf
+    for t, m in set(zip(scene.body_template.tolist(), scene.body_material.tolist())):
+        mat = scene.materials[m]
+        t_r = min(
+            t_r,
+            rayleigh_time_step(
+                float(np.min(scene.templates[t].radii)), mat.density, mat.shear_modulus, mat.poisson
+            ),
+        )
+    return t_r
+
+
+def scene_time_step(scene: Scene) -> float:
+    """The time step [s] :func:`build` gives ``scene``: ``settings.dt``, or ``rayleigh_fraction`` x
+    T_R (:func:`scene_rayleigh_time`)."""
+    st = scene.settings
+    return float(st.dt) if st.dt is not None else st.rayleigh_fraction * scene_rayleigh_time(scene)
+
+
 def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
     """Validate ``scene`` and finalise it on ``device``; returns (model, state)."""
     scene.validate()
@@ -258,15 +281,7 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
     ns = len(sphere_radius)
 
     # -- time step --------------------------------------------------------------------------
-    t_r = math.inf
-    for (t, m), _ in cache.items():
-        mat = scene.materials[m]
-        t_r = min(
-            t_r,
-            rayleigh_time_step(
-                float(np.min(scene.templates[t].radii)), mat.density, mat.shear_modulus, mat.poisson
-            ),
-        )
+    t_r = scene_rayleigh_time(scene)
     v_exp = _expected_speed(scene, body_pos)
     t_h = math.inf
     for (t, m), (mp, _) in cache.items():

@@ -12,8 +12,8 @@ its own world, so the order in which the threads are scheduled cannot change a n
 every run gives, bit for bit, what it gives alone (``tests/test_batched_procedures.py``); on a GPU,
 where atomic sums are unordered, runs agree within the seed-to-seed scatter.
 
-The worlds must share one time step (one kernel sequence): :func:`group_by_time_step` splits a
-list of runs into batches that can be packed.
+The worlds of one batch share one time step (one kernel sequence): runs whose time steps differ
+(a design that varies the density) go into one batch per time step (:func:`group_by_time_step`).
 """
 
 from __future__ import annotations
@@ -49,7 +49,8 @@ class _Lockstep:
         self.host = threading.Lock()  # one run's host code at a time
         self.scenes: dict[int, object] = {}
         self.device = None
-        self.batch = None
+        self.batches: list = []
+        self._world: dict[int, tuple[int, int]] = {}
         self.views: dict[int, object] = {}
         self.waiting_start: set[int] = set()
         self.pending: dict[int, int] = {}
@@ -89,8 +90,9 @@ class _Lockstep:
 
     def finish(self, k: int) -> None:
         with self.cond:
-            if self.batch is not None and k in self.views:
-                self.batch.park_world(self._world[k])
+            if k in self._world:
+                b, w = self._world[k]
+                self.batches[b].park_world(w)
             self.finished.add(k)
             self.running.discard(k)
             self.pending.pop(k, None)
@@ -98,23 +100,33 @@ class _Lockstep:
             self.cond.notify_all()
 
     # -- the coordinator (main thread) -----------------------------------------------------------
-    def loop(self) -> None:
+    def _build(self) -> None:
+        """One batch per time step among the runs waiting to start (called holding ``cond``)."""
         from warpdem.engine.batch import BatchedSimulation
+        from warpdem.engine.builder import scene_time_step
 
+        ks = sorted(self.waiting_start)
+        for group in group_by_time_step([scene_time_step(self.scenes[k]) for k in ks]):
+            members = [ks[i] for i in group]
+            batch = BatchedSimulation([self.scenes[k] for k in members], device=self.device)
+            for w, k in enumerate(members):
+                self._world[k] = (len(self.batches), w)
+            self.batches.append(batch)
+        for k, (b, w) in self._world.items():
+            self.views[k] = self.batches[b].world(w, self._step_request)
+
+    def loop(self) -> None:
         while True:
             with self.cond:
                 while self.running:
                     self.cond.wait()
-                if self.batch is None and self.waiting_start:
-                    ks = sorted(self.waiting_start)
+                if not self.batches and self.waiting_start:
                     try:
-                        self.batch = BatchedSimulation([self.scenes[k] for k in ks], device=self.device)
+                        self._build()
                     except BaseException as exc:  # noqa: BLE001 - handed to every run
                         self.failure = exc
                         self.cond.notify_all()
                         return
-                    self._world = {k: w for w, k in enumerate(ks)}
-                    self.views = {k: self.batch.world(w, self._step_request) for k, w in self._world.items()}
                     self.running |= self.waiting_start
                     self.waiting_start.clear()
                     self.cond.notify_all()
@@ -124,8 +136,10 @@ class _Lockstep:
                         return
                     continue
                 n = min(self.pending.values())
+                live = sorted({self._world[k][0] for k in self.pending})
             try:
-                self.batch.step(n)
+                for b in live:
+                    self.batches[b].step(n)
             except BaseException as exc:  # noqa: BLE001 - a guard of one world stops the batch
                 with self.cond:
                     self.failure = exc
@@ -139,9 +153,9 @@ class _Lockstep:
                         self.running.add(k)
                 self.cond.notify_all()
 
-    def _step_request(self, world: int, n: int) -> None:
-        k = next(k for k, w in self._world.items() if w == world)
-        self.step(k, n)
+    def _step_request(self, _world: int, n: int) -> None:
+        # a WorldSim steps from its own run's thread: the thread's slot names the run
+        self.step(_local.slot.k, n)
 
 
 def run_batched(procedure: Callable, jobs: list[dict]) -> list:
@@ -149,9 +163,10 @@ def run_batched(procedure: Callable, jobs: list[dict]) -> list:
     (an exception instance for a run that raised). ``procedure``: a procedure function that builds
     its simulation through :class:`~warpdem.procedures.settle.ProcedureRun` (the cylinder-lifting
     and plate-drawing tests); each job its keyword arguments (``params``, ``fidelity``, ``seed``,
-    ``out_dir``, ``device``, ``effects``, ``conditions``). The jobs must share a time step
-    (:func:`group_by_time_step`). A runaway guard in any world stops the whole batch: every run
-    then ends with that error (run them separately to isolate it)."""
+    ``out_dir``, ``device``, ``effects``, ``conditions``). Runs with different time steps go into
+    separate batches (:func:`group_by_time_step`), advanced side by side. A runaway guard in any
+    world stops the whole batch: every run then ends with that error (run them separately to
+    isolate it)."""
     n = len(jobs)
     if n == 0:
         return []
