@@ -10,9 +10,10 @@ writes its attributes (it reads the schema file itself, and records applied sche
 metadata) and warns once, but ``prim.HasAPI("WarpDem...")`` answers False in that process.
 
 * :func:`load_stage` reads a stage into a :class:`StageDescription` (plain dataclasses: what the
-  file says, including what the engine cannot run yet: timed factories, ``warpdem:factory:rate`` > 0);
-  :func:`load_scene` turns it into a :class:`~warpdem.scene.Scene` (and the test procedure) or
-  raises :class:`~warpdem.errors.InputError` naming the file, prim, attribute and value.
+  file says); :func:`load_scene` turns it into a :class:`~warpdem.scene.Scene` (and the test
+  procedure; a timed factory, ``warpdem:factory:rate`` > 0, releases its pieces in batches that are
+  parked until then, :mod:`warpdem.usd.factory`) or raises :class:`~warpdem.errors.InputError`
+  naming the file, prim, attribute and value.
 * :func:`export_scene` writes a Scene as a stage that :func:`load_scene` reads back;
   :func:`write_frames_usd` writes a run's frames as a PointInstancer animation;
   :func:`read_frames_usd` reads such a file back.

@@ -1,6 +1,6 @@
 """Stage -> scene. :func:`load_stage` reads what a stage describes into plain dataclasses
 (:class:`StageDescription`); :func:`load_scene` turns that into a :class:`~warpdem.scene.Scene`
-plus the test :class:`Procedure`, or refuses what the engine cannot run yet.
+plus the test :class:`Procedure`, or refuses what the engine cannot run.
 
 What a stage holds, and where warpdem looks (schema: ``warpdem/usd/schema/generatedSchema.usda``):
 
