@@ -279,6 +279,32 @@ class Wall:
         """A length scale for sizing the contact grid [m]."""
         return 0.0
 
+    def extreme_points(self) -> np.ndarray | None:
+        """Points of the wall's local frame whose convex hull holds its solid [m], shape [P, 3]
+        (None: unbounded, a Plane)."""
+        return None
+
+    def spin_radius(self) -> float:
+        """Largest distance of the wall's solid from the line its motion turns it about [m] (along
+        ``motion.axis`` through the wall's origin, orientation at t = 0): the lever arm of its
+        fastest surface speed, max angular speed x spin_radius (a spinning auger flight: its outer
+        radius, not its length). 0 for a wall that does not turn; :meth:`size` for an unbounded
+        wall (a Plane)."""
+        if self.motion.angle is None:
+            return 0.0
+        pts = self.extreme_points()
+        if pts is None:
+            return float(self.size())
+        q = np.asarray(self.orientation, dtype=np.float64)
+        u, w = q[:3], q[3]
+        p = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
+        t = 2.0 * np.cross(u, p)
+        world = p + w * t + np.cross(u, t)  # the orientation applied
+        a = np.asarray(self.motion.axis, dtype=np.float64)
+        a = a / np.linalg.norm(a)
+        radial = world - np.outer(world @ a, a)
+        return float(np.max(np.linalg.norm(radial, axis=1), initial=0.0))
+
 
 @dataclass
 class Plane(Wall):
@@ -329,6 +355,14 @@ class CylinderShell(Wall):
     def size(self):
         return 2 * (self.radius + self.thickness) + self.height
 
+    def extreme_points(self):
+        # the outer rims, on polygons that circumscribe them (so the hull holds the circles)
+        n = 256
+        phi = 2 * math.pi * np.arange(n) / n
+        r = (self.radius + self.thickness) / math.cos(math.pi / n)
+        ring = np.stack([r * np.cos(phi), r * np.sin(phi), np.zeros(n)], axis=1)
+        return np.concatenate([ring, ring + np.array([0.0, 0.0, self.height])])
+
 
 @dataclass
 class Box(Wall):
@@ -351,6 +385,10 @@ class Box(Wall):
 
     def size(self):
         return 2 * float(max(self.half_extents))
+
+    def extreme_points(self):
+        h = np.asarray(self.half_extents, dtype=np.float64)
+        return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
 
 
 @dataclass
@@ -411,6 +449,9 @@ class MeshWall(Wall):
 
     def size(self):
         return float(np.ptp(np.asarray(self.vertices), axis=0).max())
+
+    def extreme_points(self):
+        return np.asarray(self.vertices, dtype=np.float64)
 
 
 @dataclass

@@ -1,0 +1,397 @@
+"""The rate-fed factory and the throwing machine: timed releases follow the rate and never place a
+piece on an earlier one, infeasible rates are refused naming the highest feasible one, a spinning
+wall's speed bound uses its radius about the axis, and the machine runs at smoke fidelity from the
+feed to a landing map and three uniformity values."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pxr")
+
+import warpdem.usd as wu  # noqa: E402
+from warpdem.clumps import mass_properties  # noqa: E402
+from warpdem.errors import InputError  # noqa: E402
+from warpdem.scene import Box, CylinderShell, MeshWall, Motion, Plane  # noqa: E402
+from warpdem.usd.factory import clumps_in_box  # noqa: E402
+
+ASSETS = Path(__file__).resolve().parents[1] / "assets"
+MACHINE = ASSETS / "throwing_machine.usda"
+G = 9.81
+
+
+def _stage(tmp_path, body: str) -> Path:
+    """A stage with the standard materials and stalk templates (referenced) and ``body`` under /World."""
+    for name in ("materials.usda", "stalks.usda"):
+        if not (tmp_path / name).exists():
+            shutil.copy(ASSETS / name, tmp_path / name)
+    text = f"""#usda 1.0
+(
+    metersPerUnit = 1
+    upAxis = "Z"
+    kilogramsPerUnit = 1
+    timeCodesPerSecond = 100
+)
+def Xform "World"
+{{
+    def Scope "Materials" (prepend references = @./materials.usda@</Materials>)
+    {{
+    }}
+    def PointInstancer "Stalks" (prepend references = @./stalks.usda@</Stalks>)
+    {{
+    }}
+    def PhysicsScene "PhysicsScene" (prepend apiSchemas = ["WarpDemSceneAPI"])
+    {{
+        double warpdem:endTime = 0.5
+    }}
+{body}
+}}
+"""
+    path = tmp_path / f"s{len(list(tmp_path.glob('s*.usda')))}.usda"
+    path.write_text(text)
+    return path
+
+
+def _factory(count=40, rate=0.05, velocity="(0, 0, -1)", size=0.2, start=0.0, z=1.0, extra="") -> str:
+    return f"""
+    def Cube "Factory" (prepend apiSchemas = ["WarpDemFactoryAPI", "MaterialBindingAPI"])
+    {{
+        double size = {size}
+        double3 xformOp:translate = (0, 0, {z})
+        uniform token[] xformOpOrder = ["xformOp:translate"]
+        int warpdem:factory:count = {count}
+        double warpdem:factory:rate = {rate}
+        double warpdem:factory:startTime = {start}
+        vector3f warpdem:factory:velocity = {velocity}
+        rel warpdem:factory:templates = [
+            </World/Stalks/Prototypes/stalk_30mm>, </World/Stalks/Prototypes/stalk_50mm>]
+        rel material:binding:physics = </World/Materials/CottonStalk>
+{extra}
+    }}
+"""
+
+
+def _sphere_centres(scene, k: int, shift=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    from scipy.spatial.transform import Rotation
+
+    tpl = scene.templates[int(scene.body_template[k])]
+    c = Rotation.from_quat(scene.body_orientation[k]).apply(np.array(tpl.offsets)) + scene.body_position[k]
+    c = c + np.asarray(shift)
+    return c, np.asarray(tpl.radii)
+
+
+def _min_gap_at_releases(scene) -> float:
+    """Smallest sphere-sphere gap [m] between a piece at its release and every piece released
+    before it, those flying freely (their velocity and gravity) since their own release."""
+    rt = scene.body_release_time
+    vel, g = scene.body_velocity, np.asarray(scene.gravity)
+    worst = math.inf
+    for t in np.unique(rt):
+        new = np.flatnonzero(rt == t)
+        old = np.flatnonzero(rt < t)
+        a = [_sphere_centres(scene, k) for k in new]
+        for j in old:
+            s = t - rt[j]
+            cj, rj = _sphere_centres(scene, j, vel[j] * s + 0.5 * g * s * s)
+            for ci, ri in a:
+                d = np.linalg.norm(ci[:, None] - cj[None], axis=2) - ri[:, None] - rj[None]
+                worst = min(worst, float(d.min()))
+    return worst
+
+
+# -- timed release ---------------------------------------------------------------------------------
+def test_timed_release_follows_the_rate(tmp_path):
+    """A rate-fed box factory: the released mass follows the rate to within one batch, batches are
+    the region's clear time apart (the analytic free fall through its 0.2 m height at 1 m/s down),
+    and no piece is placed on an earlier one at its release."""
+    rate = 0.05
+    ls = wu.load_scene(_stage(tmp_path, _factory(count=40, rate=rate)))
+    scene, (sched,) = ls.scene, ls.releases
+    rt = scene.body_release_time
+    assert scene.body_count == sched.count == 40 and len(sched.times) > 3
+    clear = (-1.0 + math.sqrt(1.0 + 2 * G * 0.2)) / G  # 1 t + g t^2 / 2 = 0.2 m
+    assert sched.clear_time == pytest.approx(clear, rel=1e-6)
+    assert np.all(np.diff(sched.times) >= clear * 1.01)
+    np.testing.assert_array_equal(np.unique(rt), sched.times)
+    np.testing.assert_array_equal([np.sum(rt == t) for t in sched.times], sched.counts)
+    masses = np.array(
+        [mass_properties(scene.templates[int(k)], 1170.0).mass for k in scene.body_template]
+    )  # CottonStalk's density
+    np.testing.assert_allclose([masses[rt == t].sum() for t in sched.times], sched.masses, rtol=1e-9)
+    m_mean = sched.mean_piece_mass
+    assert m_mean == pytest.approx(0.5 * masses.min() + 0.5 * masses.max(), rel=1e-9)  # two lengths, 50/50
+    # count released by each batch (inclusive) vs the pieces due by then at rate / mean mass
+    due = (sched.times - sched.start_time) * rate / m_mean
+    released = np.cumsum(sched.counts)
+    assert np.all(released >= due) and np.all(released - due <= np.max(sched.counts) + 1e-9)
+    span = sched.times[-1] - sched.times[0]
+    assert span == pytest.approx((40 - np.max(sched.counts[-1:])) * m_mean / rate, abs=sched.interval)
+    assert _min_gap_at_releases(scene) >= -1e-9
+    # positions inside the region, pieces parked until their release
+    z = scene.body_position[:, 2]
+    assert np.all((z > 0.9) & (z < 1.1))
+    d = sched.to_dict()
+    assert d["pieces"] == 40 and len(d["batches"]) == len(sched.times)
+    assert any("timed release at 0.05 kg/s" in n for n in ls.notes)
+    assert any(n.startswith("/World/Factory: release schedule") for n in ls.notes)
+
+
+def test_timed_release_in_a_moving_region(tmp_path):
+    """Under a prim moving at 2 m/s, each batch is placed where the region is at its release; the
+    clear time is that of the velocity relative to the region (the region's own speed does not
+    carry the pieces out of it)."""
+    body = (
+        """
+    def Xform "Cart" (prepend apiSchemas = ["PhysicsRigidBodyAPI"])
+    {
+        bool physics:kinematicEnabled = 1
+        vector3f physics:velocity = (2, 0, 0)
+"""
+        + _factory(count=30, rate=0.05, velocity="(2, 0, -1)")
+        + """
+    }
+"""
+    )
+    ls = wu.load_scene(_stage(tmp_path, body))
+    (sched,) = ls.releases
+    clear = (-1.0 + math.sqrt(1.0 + 2 * G * 0.2)) / G
+    assert sched.clear_time == pytest.approx(clear, rel=1e-6)
+    rt, x = ls.scene.body_release_time, ls.scene.body_position[:, 0]
+    for t in sched.times:
+        sel = rt == t
+        assert np.all(np.abs(x[sel] - 2.0 * t) <= 0.1 + 1e-9)  # inside the region, moved with it
+    assert sched.times[-1] > 0.5 and _min_gap_at_releases(ls.scene) >= -1e-9
+
+
+def test_rate_zero_is_all_at_once_as_before(tmp_path):
+    """rate = 0 keeps the old placement (one batch, the factory's own seed) at t = 0; a start time
+    > 0 releases that one batch then."""
+    from warpdem.usd.factory import _seed
+
+    ls = wu.load_scene(_stage(tmp_path, _factory(count=12, rate=0)))
+    assert np.all(ls.scene.body_release_time == 0.0) and len(ls.releases[0].times) == 1
+    (f,) = ls.description.factories
+    local = [ls.scene.templates[t] for t in f.templates]
+    seed = _seed(ls.scene.seed, f.seed)
+    kinds, pos, _ = clumps_in_box(local, 12, f.half_extents, seed=seed, weights=f.weights)
+    np.testing.assert_allclose(ls.scene.body_position, pos + np.asarray(f.position), atol=1e-12)
+    later = wu.load_scene(_stage(tmp_path, _factory(count=12, rate=0, start=0.3)))
+    assert np.all(later.scene.body_release_time == 0.3)
+
+
+def test_infeasible_rate_is_refused_with_the_highest_feasible_rate(tmp_path):
+    """A rate needing more pieces per clear time than the region takes is refused naming prim,
+    attribute, value and the highest feasible rate; a rate below that one loads."""
+    with pytest.raises(InputError) as e:
+        wu.load_scene(_stage(tmp_path, _factory(count=400, rate=50.0, size=0.1)))
+    msg = str(e.value)
+    assert "/World/Factory.warpdem:factory:rate = 50.0 is not allowed" in msg
+    best = float(msg.split("the highest feasible rate is about ")[1].split(" kg/s")[0])
+    assert 0 < best < 50
+    ls = wu.load_scene(_stage(tmp_path, _factory(count=400, rate=0.8 * best, size=0.1)))
+    assert ls.scene.body_count == 400 and _min_gap_at_releases(ls.scene) >= -1e-9
+
+
+def test_timed_release_refusals(tmp_path):
+    """Pieces that never leave the region (no velocity, no gravity) and a rotating region are
+    refused for a timed release, naming the prim and attribute."""
+    still = _stage(tmp_path, _factory(velocity="(0, 0, 0)"))
+    with pytest.raises(InputError, match=r"/World/Factory\.warpdem:factory:rate = 0\.05.*never leave"):
+        wu.load_scene(still, ["PhysicsScene.gravityMagnitude=0"])
+    body = (
+        """
+    def Xform "Drum" (prepend apiSchemas = ["PhysicsRigidBodyAPI"])
+    {
+        bool physics:kinematicEnabled = 1
+        vector3f physics:angularVelocity = (0, 0, 90)
+"""
+        + _factory()
+        + """
+    }
+"""
+    )
+    with pytest.raises(InputError, match=r"/World/Drum/Factory\.warpdem:factory:rate = 0\.05 kg/s.*rotate"):
+        wu.load_scene(_stage(tmp_path, body))
+
+
+def test_parked_pieces_wait_for_their_release(tmp_path):
+    """In the engine, a rate-fed factory's pieces stay where they were placed until their batch's
+    release time, then fall (checked on the frames of a short run)."""
+    from warpdem.commands.simulate import simulate
+    from warpdem.io.frames import load_frames
+
+    path = _stage(tmp_path, _factory(count=20, rate=0.04, z=0.5))
+    summary = simulate(
+        path,
+        ["CottonStalk.shearModulus=1e7", "PhysicsScene.outputInterval=0.02"],
+        out=tmp_path / "run",
+        formats=("npz",),
+    )
+    f = load_frames(tmp_path / "run")
+    rt = wu.load_scene(path, ["CottonStalk.shearModulus=1e7"]).scene.body_release_time
+    z0 = f["body_pos"][0, :, 2]
+    moved = np.abs(f["body_pos"][:, :, 2] - z0) > 1e-9
+    t = f["time"][:, None]
+    assert not np.any(moved & (t < rt[None] - 1e-9))  # nobody moves before its release
+    late = (t > rt[None] + 0.05) & (t <= rt[None] + 0.2)
+    assert np.all(moved[late])  # ... and everybody falls after it
+    assert len(np.unique(rt)) > 2 and summary["bodies"] == 20
+    assert any("release schedule" in n for n in summary["notes"])
+
+
+# -- fidelity ---------------------------------------------------------------------------------------
+def test_smoke_scales_the_rate_with_the_count():
+    """At smoke the machine's 8 kg at 0.8 kg/s become fewer pieces fed over the same 10 s: the
+    rate scales with the count, and the plan says so."""
+    from warpdem.usd.fidelity import plan_fidelity
+
+    desc = wu.load_stage(MACHINE)
+    (f,) = desc.factories
+    assert (f.mass, f.rate) == (8.0, 0.8)
+    plan = plan_fidelity(desc, "smoke")
+    cap = next(c["new_pieces"] for c in plan.changes if c["attribute"] == "warpdem:factory:count")
+    n = next(c["old_pieces"] for c in plan.changes if c["attribute"] == "warpdem:factory:count")
+    rate = next(c["new_rate_kg_s"] for c in plan.changes if c["attribute"] == "warpdem:factory:rate")
+    assert rate == pytest.approx(0.8 * cap / n, rel=1e-12)
+    assert any("changed: /World/Machine/Feed rate" in line for line in plan.lines)
+    ls = wu.load_scene(MACHINE, plan.overrides)
+    (sched,) = ls.releases
+    assert sched.count == cap and 9.0 < sched.end_time <= 10.0  # the feed still lasts ~10 s
+    mine = plan_fidelity(wu.load_stage(MACHINE, ["Feed.rate=0.3"]), "smoke")
+    assert any("kept: /World/Machine/Feed rate 0.3 kg/s as --set gives it" in line for line in mine.lines)
+
+
+# -- wall speed of a spinning mesh ---------------------------------------------------------------------
+def test_spin_radius_is_the_radius_about_the_axis():
+    """The auger flight spins about its axis: its lever arm is its outer radius (0.125 m), not its
+    2.2 m length; boxes and tubes give the farthest corner/rim from the axis; still walls 0."""
+    desc = wu.load_stage(MACHINE)
+    flight = next(w for w in desc.walls if w.name == "Flight")
+    assert flight.size() == pytest.approx(2.2, rel=1e-3)
+    assert flight.spin_radius() == pytest.approx(0.125, rel=1e-4)
+    trough = next(w for w in desc.walls if w.name == "Trough")
+    assert trough.spin_radius() == 0.0  # it only travels
+    spin = Motion.constant(angular_speed=3.0, axis=(0, 0, 1))
+    box = Box("steel", half_extents=(0.3, 0.1, 2.0), motion=spin)
+    assert box.spin_radius() == pytest.approx(math.hypot(0.3, 0.1), rel=1e-12)
+    tilted = Box(
+        "steel",
+        half_extents=(0.3, 0.1, 2.0),
+        orientation=(math.sin(math.pi / 4), 0, 0, math.cos(math.pi / 4)),
+        motion=spin,
+    )  # its long side now along -y
+    assert tilted.spin_radius() == pytest.approx(math.hypot(0.3, 2.0), rel=1e-12)
+    tube = CylinderShell("steel", radius=0.06, thickness=0.003, height=0.24, motion=spin)
+    assert tube.spin_radius() == pytest.approx(0.063, rel=1e-3)
+    tri = MeshWall("steel", vertices=[[1, 0, 0], [0, 2, 0], [0, 0, 5]], triangles=[[0, 1, 2]], motion=spin)
+    assert tri.spin_radius() == pytest.approx(2.0)
+    assert Plane("steel", motion=spin).spin_radius() == 0.0  # unbounded: its size() (0)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="warpdem/engine/builder.py _expected_speed still uses ang * Wall.size(); the fix (engine "
+    "owner): ang * w.spin_radius()",
+)
+def test_expected_wall_speed_of_the_spinning_flight():
+    """The time-step check's fastest wall speed for the machine is the flight's tip speed plus the
+    travel (about 13.1 + 2.2 m/s), not 1000 r/min x the flight's 2.2 m length (230 m/s)."""
+    from warpdem.engine.builder import _expected_speed
+
+    ls = wu.load_scene(MACHINE, ["Feed.count=5", "CottonStalk.shearModulus=1e7"])
+    v = _expected_speed(ls.scene, ls.scene.body_position)
+    assert v < 20.0
+
+
+# -- the machine at smoke fidelity ------------------------------------------------------------------
+FAST = [  # 60 pieces fed over the first 2 s of travel (30 pieces/s, 1.5x smoke's 200 in 10 s),
+    # 3.5 s in all: released, conveyed, thrown out of the outlet, landed
+    "Feed.count=60",
+    f"Feed.rate={0.8 * 60 / 2549 * 10 / 2!r}",
+    "PhysicsScene.endTime=3.5",
+    "PhysicsScene.outputInterval=0.05",
+]
+
+
+@pytest.fixture(scope="module")
+def fast_run(tmp_path_factory):
+    from warpdem.commands.simulate import simulate
+
+    out = tmp_path_factory.mktemp("throw_fast")
+    summary = simulate(MACHINE, FAST, out=out, formats=("npz",), fidelity="smoke")
+    return out, summary
+
+
+def test_machine_fast_feeds_throws_and_lands(fast_run):
+    """CI-size machine run (the whole machine, 60 pieces, 3.5 s): pieces stay parked until their
+    batch's release, pass through the auger and leave at its outlet end (they land beyond y = 2.2 m,
+    the auger's end, not under the feed), most have landed by the end, and the run records its
+    release schedule."""
+    from warpdem.io.frames import load_frames
+    from warpdem.measure.uniformity import landings_from_run
+
+    out, summary = fast_run
+    assert summary["bodies"] == 60
+    assert any("/World/Machine/Feed: timed release" in n for n in summary["notes"])
+    sched = next(n for n in summary["notes"] if "release schedule" in n)
+    times = [float(b.split(" x ")[0]) for b in sched.split(": ", 2)[2].split(", ")]
+    assert times[0] == 0.0 and 1.5 < times[-1] < 2.0 and np.all(np.diff(times) > 0.17)
+    f = load_frames(out)
+    pos, t = f["body_pos"], f["time"]
+    ls = wu.load_scene(MACHINE, summary["fidelity"]["overrides"] + FAST)
+    rt = ls.scene.body_release_time
+    np.testing.assert_allclose(np.unique(rt), times, rtol=1e-3)
+    parked = t[:, None] < rt[None] - 1e-9
+    moved = np.linalg.norm(pos - pos[0][None], axis=2) > 1e-9
+    assert parked.any() and not np.any(moved & parked)
+    land = landings_from_run(out)
+    assert land.landed.sum() >= 0.6 * 60
+    y = land.position[land.landed, 1]
+    assert np.mean(y > 2.2) >= 0.9  # thrown out past the auger's end
+    x = land.position[land.landed, 0]
+    assert np.ptp(x) > 2.0  # spread along the travel (the machine moves 2.2 m/s)
+
+
+def test_machine_fast_landing_map_and_uniformity(fast_run, tmp_path):
+    """The landing of the CI-size run gives a map and three Y values (Eqs. 5-6) on points laid over
+    its short landed strip; with ~40 landed pieces a point holds about 10, so Y is bounded by the
+    counting noise (random floor): Y is only required to lie in (0, 100) where that floor is above
+    50 %, and to be at most 100 always."""
+    from warpdem.measure.uniformity import landing_map, landings_from_run, uniformity_from_run
+
+    out, _ = fast_run
+    land = landings_from_run(out)
+    x = land.position[land.landed, 0]
+    lo, hi = np.quantile(x, [0.025, 0.975])
+    res = uniformity_from_run(
+        out, centres=lo + (hi - lo) * np.arange(1, 4) / 4, point_length=0.25 * (hi - lo), outlet=2.2
+    )
+    assert len(res.points) == 3 and all(np.isfinite(res.points)) and max(res.points) <= 100
+    assert np.all(res.cell_count.sum(axis=1) > 0) and res.n_landed == land.landed.sum()
+    for y, floor in zip(res.points, res.random_floor_pct):
+        if floor > 50:
+            assert 0 < y < 100
+    png = landing_map(res, tmp_path / "landing.png")
+    assert png.stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_machine_smoke_full_uniformity(tmp_path):
+    """The whole smoke run (the preset's 200 pieces fed over 10 s, 13 s, ~3 min on 2 shared cores)
+    through warpdem.procedures.throwing: every piece lands, and the three measuring points (each
+    expected to hold ~40 pieces) give Y in (0, 100) %."""
+    from warpdem.procedures.throwing import run_throwing
+
+    r = run_throwing(fidelity="smoke", out_dir=tmp_path / "run")
+    assert r["bodies"] == 200 and r["landed"] >= 190
+    (rel,) = r["release"]
+    assert 9.0 < rel["batches"][-1][0] <= 10.0
+    assert len(r["uniformity_pct"]) == 3 and all(0 < y < 100 for y in r["uniformity_pct"])
+    assert Path(r["picture"]).stat().st_size > 1000
+    assert json.loads((tmp_path / "run" / "result.json").read_text())["uniformity_pct"] == r["uniformity_pct"]
