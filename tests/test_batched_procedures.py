@@ -76,3 +76,26 @@ def test_runs_with_different_time_steps_go_into_separate_batches(tmp_path):
 
     batch = [json.loads((tmp_path / f"b{k}" / "result.json").read_text())["batch"] for k in range(3)]
     assert batch == [{"worlds": 2, "world": 0}, {"worlds": 1, "world": 0}, {"worlds": 2, "world": 1}]
+
+
+@pytest.mark.slow
+def test_batched_executor_gives_the_local_pool_results(tmp_path):
+    """run_all(executor="batched") — the GPU path's runner, here on the CPU — stores, run by run,
+    the results a pool of separate processes gives."""
+    from warpdem.run import RunSpec, run_all
+
+    specs = [
+        RunSpec(
+            "warpdem.procedures.cylinder_lift:run_for_runner",
+            params=dict(p),
+            seed=11,
+            fidelity="smoke",
+        )
+        for p in POINTS
+    ]
+    batched = run_all(specs, tmp_path / "batched", executor="batched", progress=False)
+    local = run_all(specs, tmp_path / "local", executor="local", workers=2, progress=False)
+    for b, a in zip(batched, local):
+        assert b.ok and a.ok
+        assert b.result["angle_deg"] == a.result["angle_deg"]
+        assert b.result["batch"] == {"worlds": 2, "world": specs.index(b.spec)} and a.result["batch"] is None

@@ -344,6 +344,24 @@ def test_local_pool_gives_the_same_results_as_serial(tmp_path):
     assert all((r.run_dir / "value.txt").read_text() == repr(r.result["value"]) for r in local)
 
 
+def test_batched_executor_gives_the_serial_results(tmp_path):
+    """The batched executor (the GPU path: the queue in one process, runs as worlds of one model)
+    stores each run's own result and files, keeps a failing run's error to itself, and a second call
+    recomputes nothing. (Procedures that build no ProcedureRun simply run in turn: this checks the
+    plumbing; tests/test_batched_procedures.py checks the worlds.)"""
+    specs = specs_for("compute", [3, 1, 4], scale=2.5)
+    serial = run_all(specs, tmp_path / "serial", executor="serial", progress=False)
+    batched = run_all(specs, tmp_path / "batched", executor="batched", progress=False)
+    assert [r.result for r in batched] == [r.result for r in serial]
+    assert all((r.run_dir / "value.txt").read_text() == repr(r.result["value"]) for r in batched)
+    again = run_all(specs, tmp_path / "batched", executor="batched", progress=False)
+    assert all(r.cached for r in again)
+    recs = run_all(
+        specs_for("flaky", range(3), fail_seeds=[1]), tmp_path / "f", executor="batched", progress=False
+    )
+    assert [r.status for r in recs] == ["done", "failed", "done"] and "NaN" in recs[1].message
+
+
 def test_worker_crash_fails_only_its_run(tmp_path):
     """A dying worker process fails only its own run; the runs in flight with it are redone."""
     specs = specs_for("crash", range(4), crash_seeds=[1], sleep=0.2)

@@ -7,6 +7,10 @@ pool or on Dask, and return one :class:`RunRecord` per spec in the input order.
   ``LocalCluster`` of single-threaded worker processes. A worker runs the procedure in a local
   temporary folder and sends the files back, so it needs no file system shared with the cache.
 - ``serial``: in this process (debugging, tests).
+- ``batched`` (default when every run is on a CUDA device): the queued runs in one worker process
+  as the worlds of one batched model per time step (:mod:`warpdem.procedures.batched`), so that a
+  whole design advances in one launch sequence; on the CPU it gives what ``local`` gives, bit for
+  bit, in one process.
 
 The executor changes where a run happens, never what it computes: seeds come from the specs and
 the runner adds no randomness. A finished run is never recomputed; an interrupted batch
@@ -55,7 +59,9 @@ __all__ = [
     "resolve_procedure",
 ]
 
-EXECUTORS = ("local", "serial", "dask")
+EXECUTORS = ("local", "serial", "dask", "batched")
+BATCH_WORLDS = 64
+"""Most runs the ``batched`` executor packs into one model (``workers`` overrides it)."""
 POLL_S = 0.5
 """How often the driver looks at its runs when none finishes [s]."""
 BUSY_RECHECK_S = 2.0
@@ -242,6 +248,88 @@ class _LocalBackend:
         self.pool.shutdown(wait=False, cancel_futures=True)
 
 
+def execute_batched(jobs: list[tuple]) -> list[dict[str, Any]]:
+    """:func:`execute` for several runs at once, as the worlds of one batched model per time step
+    (:func:`warpdem.procedures.batched.run_batched`): ``jobs`` are :func:`execute`'s positional
+    arguments per run; returns one outcome per job. A run whose procedure does not build its
+    simulation through :class:`~warpdem.procedures.settle.ProcedureRun` runs on its own, in turn."""
+    from warpdem.procedures.batched import run_batched
+
+    keys = ("procedure", "params", "fidelity", "seed", "out_dir", "device")
+    t0 = time.time()
+    outcomes = run_batched(execute, [dict(zip(keys, job)) for job in jobs])
+    for out in outcomes:
+        if isinstance(out, BaseException):  # execute() never raises but for KeyboardInterrupt
+            raise out
+        out["batched"] = {"runs": len(jobs), "started": t0}
+    return outcomes
+
+
+class _BatchedBackend:
+    """All runs of the queue in one worker process as batched worlds (the GPU path: a whole design
+    advances in one launch sequence). Runs submitted while a batch computes form the next one."""
+
+    def __init__(self, max_batch: int):
+        self.max_batch = max_batch
+        self.name = f"batched (one process, up to {max_batch} worlds per batch)"
+        self.pool = self._new_pool()
+        self._unsent: list[tuple[cf.Future, RunSpec, Path]] = []
+
+    def _new_pool(self) -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+
+    def capacity(self) -> int:
+        return self.max_batch
+
+    def submit(self, spec: RunSpec, staging: Path) -> cf.Future:
+        fut: cf.Future = cf.Future()
+        self._unsent.append((fut, spec, staging))
+        return fut
+
+    def _send(self) -> None:
+        if not self._unsent:
+            return
+        group, self._unsent = self._unsent, []
+        jobs = [(s.procedure, s.params, s.fidelity, s.seed, str(st), s.device) for _, s, st in group]
+        whole = self.pool.submit(execute_batched, jobs)
+
+        def deliver(done: cf.Future, group=group) -> None:
+            try:
+                outcomes = done.result()
+            except BaseException as exc:  # noqa: BLE001 - the worker died: every run of the batch
+                for fut, _, _ in group:
+                    fut.set_exception(exc)
+                return
+            for (fut, _, _), out in zip(group, outcomes, strict=True):
+                fut.set_result(out)
+
+        whole.add_done_callback(deliver)
+
+    def wait(self, handles: list, timeout: float, *, every: bool = False) -> list:
+        self._send()
+        mode = cf.ALL_COMPLETED if every else cf.FIRST_COMPLETED
+        done, _ = cf.wait(handles, timeout=timeout, return_when=mode)
+        return list(done)
+
+    def outcome(self, handle: cf.Future, staging: Path) -> dict:
+        try:
+            return handle.result()
+        except BrokenProcessPool as exc:
+            raise _WorkerDied(str(exc)) from exc
+
+    def restart(self) -> None:
+        self.close(cancel=True)
+        self.pool = self._new_pool()
+
+    def close(self, *, cancel: bool = False) -> None:
+        if not cancel:
+            self.pool.shutdown(wait=True)
+            return
+        for proc in list((getattr(self.pool, "_processes", None) or {}).values()):
+            proc.terminate()
+        self.pool.shutdown(wait=False, cancel_futures=True)
+
+
 class _DaskBackend:
     def __init__(self, workers: int | None, scheduler: str | None):
         try:
@@ -327,6 +415,8 @@ def _backend(executor: str, workers: int | None, scheduler: str | None, n_runs: 
         return _SerialBackend()
     if executor == "local":
         return _LocalBackend(max(1, min(workers or os.cpu_count() or 1, n_runs)))
+    if executor == "batched":
+        return _BatchedBackend(max(1, min(workers or BATCH_WORLDS, n_runs)))
     return _DaskBackend(workers, scheduler)
 
 
@@ -526,7 +616,8 @@ def run_all(
         if not isinstance(spec, RunSpec):
             raise InputError(f"specs[{i}] = {spec!r} is not allowed: expected a RunSpec")
     if executor is None:
-        executor = "dask" if scheduler else "local"
+        on_gpu = bool(specs) and all(str(s.device).startswith("cuda") for s in specs)
+        executor = "dask" if scheduler else ("batched" if on_gpu else "local")
     if executor not in EXECUTORS:
         raise InputError(f"executor = {executor!r} is not allowed: expected one of {EXECUTORS}")
     if scheduler and executor != "dask":
