@@ -69,7 +69,7 @@ class StudyContext:
         fidelity: str,
         out: Path,
         device: str = "cpu",
-        executor: str = "local",
+        executor: str | None = None,
         workers: int | None = None,
         scheduler: str | None = None,
         from_paper: bool = False,
@@ -83,7 +83,10 @@ class StudyContext:
         self.figures_dir = self.out / "figures"
         self.cache_dir = self.out / "cache"
         self.device = device
-        self.executor = executor
+        # default: a local process pool on a CPU; on a GPU the whole queue as batched worlds
+        self.executor = executor or (
+            "dask" if scheduler else ("batched" if str(device).startswith("cuda") else "local")
+        )
         self.workers = workers
         self.scheduler = scheduler
         self.from_paper = from_paper

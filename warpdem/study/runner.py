@@ -155,7 +155,7 @@ def run_study(
     fidelity: str | None = None,
     out=None,
     workers: int | None = None,
-    executor: str = "local",
+    executor: str | None = None,
     scheduler: str | None = None,
     device: str = "cpu",
     from_paper: bool = False,
@@ -166,7 +166,8 @@ def run_study(
 
     ``fidelity``: one of the study's (default its ``default_fidelity``). ``out``: the output
     folder (default :func:`default_out`); the run cache is ``out/cache``. ``executor``,
-    ``workers``, ``scheduler``: as :func:`warpdem.run.run_all`. ``from_paper``: the statistics on
+    ``workers``, ``scheduler``: as :func:`warpdem.run.run_all` (default: a local process pool on a
+    CPU, the ``batched`` executor on a CUDA device). ``from_paper``: the statistics on
     the paper's own numbers only (no simulation). ``max_runs``: compute at most this many new
     runs, then stop (status ``"stopped"``; the next call goes on from the cache). An interrupt
     (Ctrl-C) writes the partial report and ``summary.json`` (status ``"interrupted"``) and is
