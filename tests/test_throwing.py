@@ -294,11 +294,6 @@ def test_spin_radius_is_the_radius_about_the_axis():
     assert Plane("steel", motion=spin).spin_radius() == 0.0  # unbounded: its size() (0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="warpdem/engine/builder.py _expected_speed still uses ang * Wall.size(); the fix (engine "
-    "owner): ang * w.spin_radius()",
-)
 def test_expected_wall_speed_of_the_spinning_flight():
     """The time-step check's fastest wall speed for the machine is the flight's tip speed plus the
     travel (about 13.1 + 2.2 m/s), not 1000 r/min x the flight's 2.2 m length (230 m/s)."""
@@ -342,6 +337,10 @@ def test_machine_fast_feeds_throws_and_lands(fast_run):
     sched = next(n for n in summary["notes"] if "release schedule" in n)
     times = [float(b.split(" x ")[0]) for b in sched.split(": ", 2)[2].split(", ")]
     assert times[0] == 0.0 and 1.5 < times[-1] < 2.0 and np.all(np.diff(times) > 0.17)
+    import json
+
+    recorded = json.loads((out / "run.json").read_text())["releases"]  # the structured schedule too
+    assert len(recorded) == 1 and recorded[0]["pieces"] == 60 and recorded[0]["factory"].endswith("Feed")
     f = load_frames(out)
     pos, t = f["body_pos"], f["time"]
     ls = wu.load_scene(MACHINE, summary["fidelity"]["overrides"] + FAST)

@@ -237,6 +237,7 @@ def simulate(
         "sphere_steps_per_s": sim.model.sphere_count * sim.solver.steps / max(t_done - t_run, 1e-9),
         "outputs": outputs,
         "notes": notes,
+        "releases": [r.to_dict() for r in getattr(loaded, "releases", [])],
     }
     _write_json(out / "run.json", summary)
     summary["outputs"]["run"] = str(out / "run.json")

@@ -89,12 +89,14 @@ def _angular_momentum(quat: np.ndarray, inertia: np.ndarray, omega: np.ndarray) 
 
 
 def _expected_speed(scene: Scene, body_pos: np.ndarray) -> float:
-    """Fastest impact speed to expect [m/s]: initial speeds, wall speeds (v + omega x size) and the
-    free-fall speed over the height of the scene."""
+    """Fastest impact speed to expect [m/s]: initial speeds, wall speeds (v + omega x the wall's
+    lever arm about its spin axis, :meth:`~warpdem.scene.Wall.spin_radius`: a spinning auger flight
+    moves at its tip speed, not at omega x its length) and the free-fall speed over the height of
+    the scene."""
     v = float(np.max(np.linalg.norm(scene.body_velocity, axis=1), initial=0.0))
     for w in scene.walls:
         lin, ang = w.motion.max_speed_factor
-        v = max(v, lin + ang * max(w.size(), 0.0))
+        v = max(v, lin + ang * max(w.spin_radius(), 0.0))
     g = float(np.linalg.norm(scene.gravity))
     if g > 0 and len(body_pos) > 1:
         up = -np.asarray(scene.gravity) / g
