@@ -278,7 +278,7 @@ class WorldSim:
         self.model = _WorldModel(batch, k)
         self._stepper = stepper or (lambda _k, n: batch.step(n))
         self.history = []
-        self.solver = SimpleNamespace(diagnostics=self.diagnostics)
+        self.solver = SimpleNamespace(diagnostics=self.diagnostics, step=self.step)
         users = batch.world_bodies[k]
         sb = batch.sim.sphere_bodies()
         self._spheres = np.nonzero((sb >= users.start) & (sb < users.stop))[0]
@@ -300,19 +300,10 @@ class WorldSim:
         return self.batch.world_diagnostics(self.k)
 
     def run(self, duration: float | None = None, callback=None, interval: int | None = None) -> None:
-        """As :meth:`warpdem.engine.Simulation.run`, for this world."""
-        duration = self.scene.settings.end_time if duration is None else float(duration)
-        n_total = int(round(duration / self.dt))
-        interval = int(interval or self.scene.settings.diagnostics_interval)
-        done = 0
-        while done < n_total:
-            k = min(interval, n_total - done)
-            self.step(k)
-            done += k
-            diag = self.diagnostics()
-            self.history.append(diag)
-            if callback is not None and callback(self, diag):
-                break
+        """As :meth:`warpdem.engine.Simulation.run` (the same loop), for this world."""
+        from warpdem.engine.solver import Simulation
+
+        Simulation.run(self, duration, callback, interval)
 
     # -- walls -----------------------------------------------------------------------------------
     def update_wall(self, index: int, wall) -> None:

@@ -265,18 +265,15 @@ def execute_batched(jobs: list[tuple]) -> list[dict[str, Any]]:
     return outcomes
 
 
-class _BatchedBackend:
+class _BatchedBackend(_LocalBackend):
     """All runs of the queue in one worker process as batched worlds (the GPU path: a whole design
     advances in one launch sequence). Runs submitted while a batch computes form the next one."""
 
     def __init__(self, max_batch: int):
+        super().__init__(1)
         self.max_batch = max_batch
         self.name = f"batched (one process, up to {max_batch} worlds per batch)"
-        self.pool = self._new_pool()
         self._unsent: list[tuple[cf.Future, RunSpec, Path]] = []
-
-    def _new_pool(self) -> cf.ProcessPoolExecutor:
-        return cf.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
 
     def capacity(self) -> int:
         return self.max_batch
@@ -307,27 +304,7 @@ class _BatchedBackend:
 
     def wait(self, handles: list, timeout: float, *, every: bool = False) -> list:
         self._send()
-        mode = cf.ALL_COMPLETED if every else cf.FIRST_COMPLETED
-        done, _ = cf.wait(handles, timeout=timeout, return_when=mode)
-        return list(done)
-
-    def outcome(self, handle: cf.Future, staging: Path) -> dict:
-        try:
-            return handle.result()
-        except BrokenProcessPool as exc:
-            raise _WorkerDied(str(exc)) from exc
-
-    def restart(self) -> None:
-        self.close(cancel=True)
-        self.pool = self._new_pool()
-
-    def close(self, *, cancel: bool = False) -> None:
-        if not cancel:
-            self.pool.shutdown(wait=True)
-            return
-        for proc in list((getattr(self.pool, "_processes", None) or {}).values()):
-            proc.terminate()
-        self.pool.shutdown(wait=False, cancel_futures=True)
+        return super().wait(handles, timeout, every=every)
 
 
 class _DaskBackend:
