@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Every GPU check of warpdem in one call (for a machine with a CUDA device; about 10 minutes):
+#   bash studies/benchmarks/gpu_session.sh [OUT]
+# 1. the CUDA tests (verification on the GPU, batched worlds vs separate runs),
+# 2. warpdem bench on cuda (stalk pile, sphere piles),
+# 3. the benchmark study's scaling series on cuda up to 1e7 spheres (no LIGGGHTS: it is a CPU code),
+# 4. the paper's whole Box-Behnken design at paper fidelity as one batched run, with its wall time.
+# Everything lands in OUT (default out/gpu_session); nvidia-smi is recorded first.
+set -uo pipefail
+cd "$(dirname "$0")/../.."
+OUT=${1:-out/gpu_session}
+mkdir -p "$OUT"
+nvidia-smi > "$OUT/nvidia-smi.txt" 2>&1 || true
+python -m pytest -q tests/test_cuda.py 2>&1 | tee "$OUT/test_cuda.txt"
+warpdem verify --device cuda 2>&1 | tail -3 | tee "$OUT/verify.txt"
+warpdem bench --device cuda --json > "$OUT/bench.json" 2> "$OUT/bench.err"; tail -c 2000 "$OUT/bench.json"
+python studies/benchmarks/benchmark.py --no-liggghts --device cuda --out "$OUT/benchmark" 2>&1 | tail -25
+python studies/benchmarks/bbd_batched.py --fidelity paper --device cuda --check-separate 2 \
+    --out "$OUT/bbd_paper" 2>&1 | tail -25
