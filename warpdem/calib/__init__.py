@@ -12,6 +12,7 @@ from warpdem.calib.compare import Comparison, compare
 from warpdem.calib.diagnose import CANDIDATE_FORMS, Candidate, Diagnosis, candidates_for, diagnose
 from warpdem.calib.measurements import Measurements, load_measurements, summarize, write_measurements
 from warpdem.calib.spec import EffectSpec, Evaluator, Free, ModelSpec, Point, load_spec, run_condition
+from warpdem.calib.story import Story, design_calibrate, design_diagnose, run_story, secant_refit
 from warpdem.calib.synth import synth
 
 __all__ = [
@@ -37,4 +38,9 @@ __all__ = [
     "candidates_for",
     "diagnose",
     "synth",
+    "Story",
+    "run_story",
+    "design_calibrate",
+    "design_diagnose",
+    "secant_refit",
 ]

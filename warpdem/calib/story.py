@@ -107,6 +107,7 @@ def fit_surrogate(names, X: np.ndarray, Y: np.ndarray, x0: np.ndarray) -> Surrog
     D = np.column_stack([np.ones(N), X - x0])
     a, B = np.zeros(C), np.zeros((C, p))
     ss, dof = 0.0, 0
+    seen = []
     for c in range(C):
         ok = np.isfinite(Y[:, c])
         if ok.sum() < p + 1:
@@ -114,6 +115,10 @@ def fit_surrogate(names, X: np.ndarray, Y: np.ndarray, x0: np.ndarray) -> Surrog
             continue
         coef, *_ = np.linalg.lstsq(D[ok], Y[ok, c], rcond=None)
         a[c], B[c] = coef[0], coef[1:]
+        # conditions that share their runs (the baseline at five moistures) count once
+        if any(np.array_equal(Y[:, c], Y[:, k], equal_nan=True) for k in seen):
+            continue
+        seen.append(c)
         e = Y[ok, c] - D[ok] @ coef
         ss += float(e @ e)
         dof += int(ok.sum()) - p - 1
@@ -314,8 +319,10 @@ def design_diagnose(
     p = len(names_free)
     dof = nC - p
     chi2_now = _chi2(y, eta0, sigma)
-    chi2_ref = rows[0]["chi2_base"] if rows else chi2_now
-    verdict, group = decide(rows, chi2_ref, dof, alpha=alpha, collinear=collinear, cos=cos)
+    # "nothing missing" is judged on the real chi^2 at the calibrated point (the baseline is
+    # calibrated already; the surrogate's linearised refit of theta alone would claim what no
+    # simulation showed)
+    verdict, group = decide(rows, chi2_now, dof, alpha=alpha, collinear=collinear, cos=cos)
     separating = []
     if verdict == "indistinguishable" and separate:
         h = {k: abs(spec.free[k].fd_step()) for k in names_free}

@@ -23,6 +23,13 @@ where), 2 bad input, 130 interrupted (Ctrl-C; the partial report is written).
   report {markdown, html}, steps [{step, seconds, ...key numbers}], results (the chain's key
   numbers, by step), checks [{name, ok, detail}], runs {total, computed, cached, failed},
   wall_s, environment
+
+studies/hidden_effect (compare -> diagnose -> add -> recalibrate on synthetic data) puts under
+results: verdict, group, candidates [{effect, score, p, q, delta_chi2, delta_aic, delta_bic,
+cv_rmse, fitted, fitted_sd, fitted_ci, parameter_range, plausible, admissible, refit}] best first,
+separating_tests, added, rmse_before, rmse_after, rmse_ratio, chi2_dof_before, chi2_dof_after,
+failing_before, failing_after, baseline_values, values_after, waterfall, story_runs,
+story_seconds, cpu_seconds_per_run.
 """
 
 
@@ -35,7 +42,7 @@ def register(subparsers) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("dir", metavar="DIR", help="study folder (e.g. studies/cotton_stalk)")
+    p.add_argument("dir", metavar="DIR", help="study folder (studies/cotton_stalk, studies/hidden_effect)")
     p.add_argument(
         "--fidelity",
         default=None,
