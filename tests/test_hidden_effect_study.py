@@ -93,6 +93,13 @@ def test_study_wiring_on_the_standin(tmp_path, capsys):
     ):
         assert (out / "figures" / fig).is_file(), fig
     assert summary["runs"]["computed"] > 0 and summary["runs"]["failed"] == 0
+    # a second invocation takes every run from the cache and says the same
+    rc = main(
+        ["study", str(root), "--fidelity", "smoke", "--json", "--executor", "serial", "--out", str(out)]
+    )
+    again = json.loads(capsys.readouterr().out)
+    assert rc == 0 and again["runs"]["computed"] == 0 and again["runs"]["cached"] == summary["runs"]["total"]
+    assert again["results"]["rmse_after"] == pytest.approx(res["rmse_after"])
 
 
 # --- the real DEM at smoke (slow: see the module docstring) --------------------------------------
