@@ -363,6 +363,64 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
             return
         for w in range(wall_count):
             h0 = i * slots_total + wall_slot_start[w]
+            kind = wall_kind[w]
+            if kind != WALL_MESH:
+                # an analytic wall: one contact with its closest point (signed distance); the
+                # common case, a sphere beyond reach, costs the distance and one history read
+                wq = wall_quat[w]
+                wx = wall_pos[w]
+                n_out, d_wall, c_wall = wall_closest(kind, wall_params[w], wp.quat_rotate_inv(wq, x - wx))
+                if r - d_wall <= -reach:
+                    # out of reach: the contact (if any) is over, forget its springs
+                    if wp.length_sq(wall_shear[h0]) > 0.0:
+                        wall_shear[h0] = wp.vec3(0.0)
+                    if rolling_model == ROLL_EPSD:
+                        wall_roll[h0] = wp.vec3(0.0)
+                    continue
+                ka = sphere_material[i] * material_count + wall_material[w]
+                if pair_e_eff[ka] <= 0.0:  # no interaction with this wall (another batched world)
+                    continue
+                one_contact(
+                    i,
+                    b,
+                    w,
+                    h0,
+                    ka,
+                    x,
+                    r,
+                    -wp.quat_rotate(wq, n_out),
+                    d_wall,
+                    reach,
+                    body_mass,
+                    pair_e_eff,
+                    pair_g_eff,
+                    pair_beta,
+                    pair_mu,
+                    pair_mu_r,
+                    pair_eta_r,
+                    rolling_model,
+                    clip,
+                    max_overlap_fraction,
+                    dt,
+                    effect_params,
+                    body_pos,
+                    body_vel,
+                    body_omega,
+                    wx,
+                    wall_vel,
+                    wall_omega,
+                    step,
+                    wall_shear,
+                    wall_roll,
+                    body_force,
+                    body_torque,
+                    body_roll,
+                    wall_force,
+                    wall_torque,
+                    error,
+                    error_step,
+                )
+                continue
             k = sphere_material[i] * material_count + wall_material[w]
             if pair_e_eff[k] <= 0.0:  # no interaction with this wall (another batched world)
                 continue
