@@ -7,6 +7,10 @@ than ``skin`` [m]; it stays valid until some sphere has moved more than skin/2 s
 rolling springs of surviving pairs over to the new list. The list has a fixed capacity; a full list
 sets a device flag that the solver turns into a :class:`~warpdem.errors.SimulationError`.
 
+One counting pass queries the grid and keeps each sphere's first SCRATCH partners; the filling
+pass copies them into the list at the scanned offsets (a sphere with more partners is queried
+again). A single-world scene uses the plain grid; batched worlds partition it by world.
+
 Grid: cell edge = 2 r_max + skin (a query of radius r_i + r_max + skin then visits at most 3^3
 cells); the number of cells per axis comes from the extent of the spheres at build time (the grid
 wraps around beyond it, so spheres that later leave that box are still found, only with more
@@ -21,81 +25,105 @@ import numpy as np
 import warp as wp
 
 
-@wp.kernel
-def count_pairs(
-    grid: wp.uint64,
-    sphere_pos: wp.array(dtype=wp.vec3),
-    sphere_radius: wp.array(dtype=float),
-    sphere_body: wp.array(dtype=wp.int32),
-    sphere_world: wp.array(dtype=wp.int32),
-    r_max: float,
-    skin: float,
-    counts: wp.array(dtype=wp.int32),
-):
-    i = wp.tid()
-    xi = sphere_pos[i]
-    ri = sphere_radius[i]
-    bi = sphere_body[i]
-    c = int(0)
-    query = wp.hash_grid_query(grid, xi, ri + r_max + skin, sphere_world[i])
-    for j in query:
-        if j > i and sphere_body[j] != bi:
-            if wp.length(sphere_pos[j] - xi) < ri + sphere_radius[j] + skin:
-                c += 1
-    counts[i] = c
+SCRATCH = 16
+"""Candidates per sphere kept by the counting pass (``BroadPhase.scratch``), so that the filling pass
+copies them instead of querying the grid again; a sphere with more falls back to a second query."""
 
 
-@wp.kernel
-def fill_pairs(
-    grid: wp.uint64,
-    sphere_pos: wp.array(dtype=wp.vec3),
-    sphere_radius: wp.array(dtype=float),
-    sphere_body: wp.array(dtype=wp.int32),
-    sphere_world: wp.array(dtype=wp.int32),
-    r_max: float,
-    skin: float,
-    counts: wp.array(dtype=wp.int32),
-    offsets: wp.array(dtype=wp.int32),
-    capacity: int,
-    # previous list (history source):
-    old_start: wp.array(dtype=wp.int32),
-    old_count: wp.array(dtype=wp.int32),
-    old_j: wp.array(dtype=wp.int32),
-    old_shear: wp.array(dtype=wp.vec3),
-    old_roll: wp.array(dtype=wp.vec3),
-    # new list:
-    pair_i: wp.array(dtype=wp.int32),
-    pair_j: wp.array(dtype=wp.int32),
-    pair_shear: wp.array(dtype=wp.vec3),
-    pair_roll: wp.array(dtype=wp.vec3),
-    sphere_pair_start: wp.array(dtype=wp.int32),
-    sphere_pair_count: wp.array(dtype=wp.int32),
-    pair_count: wp.array(dtype=wp.int32),
-    overflow: wp.array(dtype=wp.int32),
-):
-    i = wp.tid()
-    xi = sphere_pos[i]
-    ri = sphere_radius[i]
-    bi = sphere_body[i]
-    o = offsets[i]
-    n_i = counts[i]
-    sphere_pair_start[i] = o
-    sphere_pair_count[i] = n_i
-    if i == sphere_pos.shape[0] - 1:
-        total = o + n_i
-        pair_count[0] = wp.min(total, capacity)
-        if total > capacity:
-            overflow[0] = total
-    os = old_start[i]
-    oc = old_count[i]
-    k = int(0)
-    query = wp.hash_grid_query(grid, xi, ri + r_max + skin, sphere_world[i])
-    for j in query:
-        if j > i and sphere_body[j] != bi:
-            if wp.length(sphere_pos[j] - xi) < ri + sphere_radius[j] + skin:
+@wp.func
+def within(d: wp.vec3, reach: float):
+    """|d| < reach, compared squared (no square root per candidate)."""
+    return wp.dot(d, d) < reach * reach
+
+
+def make_broadphase_kernels(groups: bool):
+    """(count, fill) kernels; ``groups``: the grid is partitioned by world (batched worlds) and the
+    query is filtered by the sphere's world, else one world and the plain (cheaper) query."""
+
+    @wp.func
+    def query_at(grid: wp.uint64, x: wp.vec3, radius: float, world: int):
+        if wp.static(groups):
+            return wp.hash_grid_query(grid, x, radius, world)
+        else:
+            return wp.hash_grid_query(grid, x, radius)
+
+    def count_pairs(
+        grid: wp.uint64,
+        sphere_pos: wp.array(dtype=wp.vec3),
+        sphere_radius: wp.array(dtype=float),
+        sphere_body: wp.array(dtype=wp.int32),
+        sphere_world: wp.array(dtype=wp.int32),
+        r_max: float,
+        skin: float,
+        counts: wp.array(dtype=wp.int32),
+        scratch: wp.array(dtype=wp.int32),
+    ):
+        """counts[i] = number of pairs (i, j > i) within the skin; the first SCRATCH of them in
+        scratch[i * SCRATCH ...] (in query order)."""
+        i = wp.tid()
+        xi = sphere_pos[i]
+        ri = sphere_radius[i]
+        bi = sphere_body[i]
+        c = int(0)
+        base = i * SCRATCH
+        query = query_at(grid, xi, ri + r_max + skin, sphere_world[i])
+        for j in query:
+            if j > i and sphere_body[j] != bi:
+                if within(sphere_pos[j] - xi, ri + sphere_radius[j] + skin):
+                    if c < SCRATCH:
+                        scratch[base + c] = j
+                    c += 1
+        counts[i] = c
+
+    def fill_pairs(
+        grid: wp.uint64,
+        sphere_pos: wp.array(dtype=wp.vec3),
+        sphere_radius: wp.array(dtype=float),
+        sphere_body: wp.array(dtype=wp.int32),
+        sphere_world: wp.array(dtype=wp.int32),
+        r_max: float,
+        skin: float,
+        counts: wp.array(dtype=wp.int32),
+        scratch: wp.array(dtype=wp.int32),
+        offsets: wp.array(dtype=wp.int32),
+        capacity: int,
+        # previous list (history source):
+        old_start: wp.array(dtype=wp.int32),
+        old_count: wp.array(dtype=wp.int32),
+        old_j: wp.array(dtype=wp.int32),
+        old_shear: wp.array(dtype=wp.vec3),
+        old_roll: wp.array(dtype=wp.vec3),
+        # new list:
+        pair_i: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        pair_shear: wp.array(dtype=wp.vec3),
+        pair_roll: wp.array(dtype=wp.vec3),
+        sphere_pair_start: wp.array(dtype=wp.int32),
+        sphere_pair_count: wp.array(dtype=wp.int32),
+        pair_count: wp.array(dtype=wp.int32),
+        overflow: wp.array(dtype=wp.int32),
+    ):
+        """Write sphere i's pairs at offsets[i] (the same pairs, in the same order, as count_pairs
+        found), each with the springs it had in the previous list (0 for a new pair)."""
+        i = wp.tid()
+        o = offsets[i]
+        n_i = counts[i]
+        sphere_pair_start[i] = o
+        sphere_pair_count[i] = n_i
+        if i == sphere_pos.shape[0] - 1:
+            total = o + n_i
+            pair_count[0] = wp.min(total, capacity)
+            if total > capacity:
+                overflow[0] = total
+        if n_i == 0:
+            return
+        os = old_start[i]
+        oc = old_count[i]
+        if n_i <= SCRATCH:
+            for k in range(n_i):
                 slot = o + k
-                k += 1
                 if slot < capacity:
+                    j = scratch[i * SCRATCH + k]
                     pair_i[slot] = i
                     pair_j[slot] = j
                     s = wp.vec3(0.0)
@@ -106,6 +134,34 @@ def fill_pairs(
                             th = old_roll[os + m]
                     pair_shear[slot] = s
                     pair_roll[slot] = th
+            return
+        # more candidates than the scratch holds: query again
+        xi = sphere_pos[i]
+        ri = sphere_radius[i]
+        bi = sphere_body[i]
+        k = int(0)
+        query = query_at(grid, xi, ri + r_max + skin, sphere_world[i])
+        for j in query:
+            if j > i and sphere_body[j] != bi:
+                if within(sphere_pos[j] - xi, ri + sphere_radius[j] + skin):
+                    slot = o + k
+                    k += 1
+                    if slot < capacity:
+                        pair_i[slot] = i
+                        pair_j[slot] = j
+                        s = wp.vec3(0.0)
+                        th = wp.vec3(0.0)
+                        for m in range(oc):
+                            if old_j[os + m] == j:
+                                s = old_shear[os + m]
+                                th = old_roll[os + m]
+                        pair_shear[slot] = s
+                        pair_roll[slot] = th
+
+    return wp.kernel(module="unique")(count_pairs), wp.kernel(module="unique")(fill_pairs)
+
+
+KERNELS = {g: make_broadphase_kernels(g) for g in (False, True)}
 
 
 class PairList:
@@ -130,7 +186,13 @@ class BroadPhase:
     """Hash grid + double-buffered persistent pair list."""
 
     def __init__(
-        self, sphere_pos_host: np.ndarray, radius_host: np.ndarray, skin: float, capacity: int, device
+        self,
+        sphere_pos_host: np.ndarray,
+        radius_host: np.ndarray,
+        skin: float,
+        capacity: int,
+        device,
+        groups: bool = True,
     ):
         self.device = device
         self.skin = float(skin)
@@ -145,8 +207,12 @@ class BroadPhase:
             dims[np.argmax(dims)] = max(1, math.ceil(dims.max() / 2))
         self.dims = tuple(int(d) for d in dims)
         self.grid = wp.HashGrid(*self.dims, device=device)
-        self.grid.reserve(n, with_groups=True)
+        self.grid.reserve(n, with_groups=groups)
+        self.groups = bool(groups)
+        """The grid is partitioned by world (batched worlds); else one world, plain queries."""
         self.counts = wp.zeros(n, dtype=wp.int32, device=device)
+        self.scratch = wp.zeros(max(n * SCRATCH, 1), dtype=wp.int32, device=device)
+        """The first SCRATCH pair partners of each sphere found by the counting pass, shape [n * SCRATCH]."""
         self.offsets = wp.zeros(n, dtype=wp.int32, device=device)
         self.lists = [PairList(self.capacity, n, device), PairList(self.capacity, n, device)]
         self.current = 0
@@ -163,7 +229,11 @@ class BroadPhase:
     def rebuild(self, sphere_pos, sphere_radius, sphere_body, sphere_world) -> None:
         """Rebuild the list around the current positions, carrying the history of surviving pairs."""
         n = sphere_pos.shape[0]
-        self.grid.build(sphere_pos, self.cell, groups=sphere_world)
+        count_pairs, fill_pairs = KERNELS[self.groups]
+        if self.groups:
+            self.grid.build(sphere_pos, self.cell, groups=sphere_world)
+        else:
+            self.grid.build(sphere_pos, self.cell)
         wp.launch(
             count_pairs,
             dim=n,
@@ -177,6 +247,7 @@ class BroadPhase:
                 self.r_max,
                 self.skin,
                 self.counts,
+                self.scratch,
             ],
         )
         wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
@@ -194,6 +265,7 @@ class BroadPhase:
                 self.r_max,
                 self.skin,
                 self.counts,
+                self.scratch,
                 self.offsets,
                 self.capacity,
                 old.sphere_start,

@@ -91,12 +91,14 @@ class Solver:
         )
         # the list keeps pairs within skin + reach (cohesive effects act across a gap); it is
         # rebuilt when a sphere moved skin/2
+        worlds = model.sphere_world.numpy()
         self.broadphase = BroadPhase(
             state.sphere_pos.numpy(),
             model.sphere_radius.numpy(),
             model.skin + model.contact_reach,
             model.contact_capacity,
             d,
+            groups=bool(len(worlds) and worlds.min() != worlds.max()),
         )
         self._launches = [self._record(0), self._record(1)]
         self._move_walls()
