@@ -10,9 +10,10 @@ Each case is timed twice, one after the other (the run simply continues):
 
 1. **loop**: ``Solver.step(n)`` as the engine runs it -> sphere-steps/s (wall time), and the
    process CPU time of the same steps (less sensitive to other processes on a shared machine);
-2. **parts**: the same step sequence with a ``perf_counter`` around each part (rebuild of the
-   contact list, zeroing of the accumulators, each recorded launch), so the parts add up to a little
-   more than the loop (a timer costs ~0.1 us). Rebuilds are amortised over the steps (µs per step)
+2. **parts**: the same step sequence with a CPU-time timer (``process_time``) around each part
+   (rebuild of the contact list, zeroing of the accumulators, each recorded launch), so the parts add
+   up to a little more than the loop's CPU time (a timer costs ~0.3 us); CPU time rather than wall
+   time, so that other processes on a shared machine inflate the parts less. Rebuilds are amortised over the steps (µs per step)
    and also reported as a count and a cost per rebuild.
 
 CPU launches are synchronous, so a timer around a launch measures the kernel itself plus the launch
@@ -57,8 +58,8 @@ def settled(case: str):
 
 
 def timed_steps(solver, n: int) -> dict:
-    """``n`` steps of ``solver`` with a timer around each part; seconds per part (summed)."""
-    pc = time.perf_counter
+    """``n`` steps of ``solver`` with a timer around each part; CPU seconds per part (summed)."""
+    pc = time.process_time
     t = {}
     rebuilds = 0
     rebuild_flag = solver.rebuild_flag.numpy()
@@ -75,10 +76,7 @@ def timed_steps(solver, n: int) -> dict:
         t1 = pc()
         add("rebuild", t1 - t0)
         rec = solver._launches[solver.broadphase.current]
-        zero = getattr(solver, "_zero_accumulators", None)
-        if zero is not None:
-            zero(rec)
-        else:
+        if "zero" not in rec:  # engines before the fused zeroing launch
             s = solver.state
             for a in (s.body_force, s.body_torque, s.body_roll, s.wall_force, s.wall_torque):
                 a.zero_()
@@ -91,7 +89,7 @@ def timed_steps(solver, n: int) -> dict:
             if name == "pairs":
                 if not solver._pair_dim:
                     continue
-                cmd.set_dim(solver._pair_dim)
+                cmd.set_dim(getattr(solver, "_pair_threads", solver._pair_dim))
             cmd.launch()
             add(name, pc() - ta)
         solver.steps += 1

@@ -216,103 +216,105 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
         body_roll: wp.array(dtype=float),
         error: wp.array(dtype=wp.int32),
         error_step: wp.array(dtype=wp.int64),
+        chunk: int,
     ):
-        p = wp.tid()
-        if p >= pair_count[0]:
-            return
-        i = pair_i[p]
-        j = pair_j[p]
-        xi = sphere_pos[i]
-        xj = sphere_pos[j]
-        ri = sphere_radius[i]
-        rj = sphere_radius[j]
-        d = xj - xi
-        dist = wp.length(d)
-        delta = ri + rj - dist
-        if delta <= 0.0 or dist <= 0.0:
-            # a pair within the skin but apart: forget its springs (write only if needed: most stay 0)
-            if wp.length_sq(pair_shear[p]) > 0.0:
-                pair_shear[p] = wp.vec3(0.0)
-            if rolling_model == ROLL_EPSD:
-                pair_roll[p] = wp.vec3(0.0)
-            if delta <= -reach or dist <= 0.0:
-                return
-        k = sphere_material[i] * material_count + sphere_material[j]
-        if pair_e_eff[k] <= 0.0:  # materials without an interaction (separate batched worlds)
-            return
-        n = d / dist
-        bi = sphere_body[i]
-        bj = sphere_body[j]
-        if body_release[bi] > step[0] or body_release[bj] > step[0]:  # a parked body (not yet fed)
-            return
-        if delta > max_overlap_fraction * wp.min(ri, rj):
-            report_error(error, error_step, step, ERR_OVERLAP, bi)
-        x_c = xi + n * (ri - 0.5 * delta)
-        arm_i = x_c - body_pos[bi]
-        arm_j = x_c - body_pos[bj]
-        wi = body_omega[bi]
-        wj = body_omega[bj]
-        v_rel = (body_vel[bi] + wp.cross(wi, arm_i)) - (body_vel[bj] + wp.cross(wj, arm_j))
-        mi = body_mass[bi]
-        mj = body_mass[bj]
-        m_eff = mi * mj / (mi + mj)
-        r_eff = ri * rj / (ri + rj)
-        f = -extra_normal(delta, r_eff, pair_e_eff[k], wp.dot(v_rel, n), effect_params) * n
-        if delta > 0.0:
-            f_hm, s, f_n = hertz_mindlin(
-                n,
-                delta,
-                v_rel,
-                pair_shear[p],
-                r_eff,
-                m_eff,
-                pair_e_eff[k],
-                pair_g_eff[k],
-                pair_beta[k],
-                pair_mu[k],
-                dt,
-                clip,
-            )
-            pair_shear[p] = s
-            f = f + f_hm
-            ti = wp.cross(arm_i, f)
-            tj = wp.cross(arm_j, -f)
-            mu_r = pair_mu_r[k]
-            if rolling_model == ROLL_STANDARD and mu_r > 0.0:
-                fr = mu_r * f_n
-                wp.atomic_add(body_roll, bi, fr * wp.length(arm_i))
-                wp.atomic_add(body_roll, bj, fr * wp.length(arm_j))
-            elif rolling_model == ROLL_CDT and mu_r > 0.0:
-                m = cdt_torque(n, f_n, wi - wj, r_eff, mu_r)
-                ti = ti + m
-                tj = tj - m
-            elif rolling_model == ROLL_EPSD and mu_r > 0.0:
-                la = wp.length(arm_i)
-                lb = wp.length(arm_j)
-                inertia_r = 1.0 / (1.0 / (1.4 * mi * la * la) + 1.0 / (1.4 * mj * lb * lb))
-                m, th = epsd_torque(
+        # thread t handles pairs [t * chunk, (t + 1) * chunk): chunk = 1 on a GPU, large on the
+        # CPU, where one thread runs the launch and a loop is cheaper than a thread per pair
+        t = wp.tid()
+        for p in range(t * chunk, wp.min(t * chunk + chunk, pair_count[0])):
+            i = pair_i[p]
+            j = pair_j[p]
+            xi = sphere_pos[i]
+            xj = sphere_pos[j]
+            ri = sphere_radius[i]
+            rj = sphere_radius[j]
+            d = xj - xi
+            dist = wp.length(d)
+            delta = ri + rj - dist
+            if delta <= 0.0 or dist <= 0.0:
+                # a pair within the skin but apart: forget its springs (write only if needed: most stay 0)
+                if wp.length_sq(pair_shear[p]) > 0.0:
+                    pair_shear[p] = wp.vec3(0.0)
+                if rolling_model == ROLL_EPSD:
+                    pair_roll[p] = wp.vec3(0.0)
+                if delta <= -reach or dist <= 0.0:
+                    continue
+            k = sphere_material[i] * material_count + sphere_material[j]
+            if pair_e_eff[k] <= 0.0:  # materials without an interaction (separate batched worlds)
+                continue
+            n = d / dist
+            bi = sphere_body[i]
+            bj = sphere_body[j]
+            if body_release[bi] > step[0] or body_release[bj] > step[0]:  # a parked body (not yet fed)
+                continue
+            if delta > max_overlap_fraction * wp.min(ri, rj):
+                report_error(error, error_step, step, ERR_OVERLAP, bi)
+            x_c = xi + n * (ri - 0.5 * delta)
+            arm_i = x_c - body_pos[bi]
+            arm_j = x_c - body_pos[bj]
+            wi = body_omega[bi]
+            wj = body_omega[bj]
+            v_rel = (body_vel[bi] + wp.cross(wi, arm_i)) - (body_vel[bj] + wp.cross(wj, arm_j))
+            mi = body_mass[bi]
+            mj = body_mass[bj]
+            m_eff = mi * mj / (mi + mj)
+            r_eff = ri * rj / (ri + rj)
+            f = -extra_normal(delta, r_eff, pair_e_eff[k], wp.dot(v_rel, n), effect_params) * n
+            if delta > 0.0:
+                f_hm, s, f_n = hertz_mindlin(
                     n,
                     delta,
-                    f_n,
-                    wi - wj,
-                    pair_roll[p],
+                    v_rel,
+                    pair_shear[p],
                     r_eff,
+                    m_eff,
                     pair_e_eff[k],
-                    mu_r,
-                    pair_eta_r[k],
-                    inertia_r,
+                    pair_g_eff[k],
+                    pair_beta[k],
+                    pair_mu[k],
                     dt,
+                    clip,
                 )
-                pair_roll[p] = th
-                ti = ti + m
-                tj = tj - m
-            wp.atomic_add(body_torque, bi, ti)
-            wp.atomic_add(body_torque, bj, tj)
-        else:
-            wp.atomic_add(body_torque, bi, wp.cross(arm_i, f))
-            wp.atomic_add(body_torque, bj, wp.cross(arm_j, -f))
-        wp.atomic_add(body_force, bi, f)
-        wp.atomic_add(body_force, bj, -f)
+                pair_shear[p] = s
+                f = f + f_hm
+                ti = wp.cross(arm_i, f)
+                tj = wp.cross(arm_j, -f)
+                mu_r = pair_mu_r[k]
+                if rolling_model == ROLL_STANDARD and mu_r > 0.0:
+                    fr = mu_r * f_n
+                    wp.atomic_add(body_roll, bi, fr * wp.length(arm_i))
+                    wp.atomic_add(body_roll, bj, fr * wp.length(arm_j))
+                elif rolling_model == ROLL_CDT and mu_r > 0.0:
+                    m = cdt_torque(n, f_n, wi - wj, r_eff, mu_r)
+                    ti = ti + m
+                    tj = tj - m
+                elif rolling_model == ROLL_EPSD and mu_r > 0.0:
+                    la = wp.length(arm_i)
+                    lb = wp.length(arm_j)
+                    inertia_r = 1.0 / (1.0 / (1.4 * mi * la * la) + 1.0 / (1.4 * mj * lb * lb))
+                    m, th = epsd_torque(
+                        n,
+                        delta,
+                        f_n,
+                        wi - wj,
+                        pair_roll[p],
+                        r_eff,
+                        pair_e_eff[k],
+                        mu_r,
+                        pair_eta_r[k],
+                        inertia_r,
+                        dt,
+                    )
+                    pair_roll[p] = th
+                    ti = ti + m
+                    tj = tj - m
+                wp.atomic_add(body_torque, bi, ti)
+                wp.atomic_add(body_torque, bj, tj)
+            else:
+                wp.atomic_add(body_torque, bi, wp.cross(arm_i, f))
+                wp.atomic_add(body_torque, bj, wp.cross(arm_j, -f))
+            wp.atomic_add(body_force, bi, f)
+            wp.atomic_add(body_force, bj, -f)
 
     return wp.kernel(module="unique")(pair_forces) if unique else wp.kernel(pair_forces)
 

@@ -83,55 +83,58 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
         rebuild: wp.array(dtype=wp.int32),
         error: wp.array(dtype=wp.int32),
         error_step: wp.array(dtype=wp.int64),
+        chunk: int,
     ):
-        b = wp.tid()
-        if body_release[b] > step[0]:  # parked until its release step
-            return
-        m = body_mass[b]
-        v0 = body_vel[b]
-        v = v0 + ((body_force[b] + extra_body(v0, m, body_radius[b], effect_params)) / m + gravity) * dt
-        x = body_pos[b] + v * dt
-        q = body_quat[b]
-        w0 = body_omega[b]
-        inv_i = body_inv_inertia[b]
-        L = body_angmom[b] + body_torque[b] * dt
-        roll = body_roll[b]
-        w0l = wp.length(w0)
-        # isotropic bodies (single spheres): omega = L / I in every frame, the rotation is exact
-        iso = inv_i[0] == inv_i[1] and inv_i[1] == inv_i[2]
-        if roll > 0.0 and w0l > 0.0:
-            u = w0 / w0l
-            mob = inv_i[0]
-            w1 = inv_i[0] * L
-            if not iso:
-                w1 = omega_from_l(q, inv_i, L)
-                ub = wp.quat_rotate_inv(q, u)
-                mob = wp.dot(ub, wp.cw_mul(inv_i, ub))
-            along = wp.dot(w1, u)
-            if along > 0.0:
-                L = L - wp.min(roll * dt, along / mob) * u
-        w_new = inv_i[0] * L
-        q_new = q
-        if iso:
-            q_new = rotate_exp(q, w_new, dt)
-        else:
-            q_half = rotate_exp(q, omega_from_l(q, inv_i, L), 0.5 * dt)
-            q_new = rotate_exp(q, omega_from_l(q_half, inv_i, L), dt)
-            w_new = omega_from_l(q_new, inv_i, L)
-        if not (is_finite3(x) and is_finite3(v) and is_finite3(w_new)):
-            report_error(error, error_step, step, ERR_NAN, b)
-            return
-        body_pos[b] = x
-        body_vel[b] = v
-        body_quat[b] = q_new
-        body_omega[b] = w_new
-        body_angmom[b] = L
-        for s in range(body_sphere_start[b], body_sphere_start[b + 1]):
-            p = x + wp.quat_rotate(q_new, sphere_local[s])
-            sphere_pos[s] = p
-            d = p - sphere_ref[s]
-            if wp.dot(d, d) > half_skin_sq:
-                rebuild[0] = 1
+        # thread t handles bodies [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)
+        t = wp.tid()
+        for b in range(t * chunk, wp.min(t * chunk + chunk, body_pos.shape[0])):
+            if body_release[b] > step[0]:  # parked until its release step
+                continue
+            m = body_mass[b]
+            v0 = body_vel[b]
+            v = v0 + ((body_force[b] + extra_body(v0, m, body_radius[b], effect_params)) / m + gravity) * dt
+            x = body_pos[b] + v * dt
+            q = body_quat[b]
+            w0 = body_omega[b]
+            inv_i = body_inv_inertia[b]
+            L = body_angmom[b] + body_torque[b] * dt
+            roll = body_roll[b]
+            w0l = wp.length(w0)
+            # isotropic bodies (single spheres): omega = L / I in every frame, the rotation is exact
+            iso = inv_i[0] == inv_i[1] and inv_i[1] == inv_i[2]
+            if roll > 0.0 and w0l > 0.0:
+                u = w0 / w0l
+                mob = inv_i[0]
+                w1 = inv_i[0] * L
+                if not iso:
+                    w1 = omega_from_l(q, inv_i, L)
+                    ub = wp.quat_rotate_inv(q, u)
+                    mob = wp.dot(ub, wp.cw_mul(inv_i, ub))
+                along = wp.dot(w1, u)
+                if along > 0.0:
+                    L = L - wp.min(roll * dt, along / mob) * u
+            w_new = inv_i[0] * L
+            q_new = q
+            if iso:
+                q_new = rotate_exp(q, w_new, dt)
+            else:
+                q_half = rotate_exp(q, omega_from_l(q, inv_i, L), 0.5 * dt)
+                q_new = rotate_exp(q, omega_from_l(q_half, inv_i, L), dt)
+                w_new = omega_from_l(q_new, inv_i, L)
+            if not (is_finite3(x) and is_finite3(v) and is_finite3(w_new)):
+                report_error(error, error_step, step, ERR_NAN, b)
+                continue
+            body_pos[b] = x
+            body_vel[b] = v
+            body_quat[b] = q_new
+            body_omega[b] = w_new
+            body_angmom[b] = L
+            for s in range(body_sphere_start[b], body_sphere_start[b + 1]):
+                p = x + wp.quat_rotate(q_new, sphere_local[s])
+                sphere_pos[s] = p
+                d = p - sphere_ref[s]
+                if wp.dot(d, d) > half_skin_sq:
+                    rebuild[0] = 1
 
     return wp.kernel(module="unique")(integrate_bodies) if unique else wp.kernel(integrate_bodies)
 
@@ -150,6 +153,28 @@ def place_spheres(
     s = wp.tid()
     b = sphere_body[s]
     sphere_pos[s] = body_pos[b] + wp.quat_rotate(body_quat[b], sphere_local[s])
+
+
+@wp.kernel
+def zero_accumulators(
+    body_force: wp.array(dtype=wp.vec3),
+    body_torque: wp.array(dtype=wp.vec3),
+    body_roll: wp.array(dtype=float),
+    wall_force: wp.array(dtype=wp.vec3),
+    wall_torque: wp.array(dtype=wp.vec3),
+    chunk: int,
+):
+    """Zero the per-step sums (body force, torque, rolling-torque magnitude; wall force, torque)
+    before the contact kernels add to them: one launch instead of five memsets; thread t clears
+    entries [t * chunk, (t + 1) * chunk)."""
+    t = wp.tid()
+    for k in range(t * chunk, wp.min(t * chunk + chunk, body_force.shape[0])):
+        body_force[k] = wp.vec3(0.0)
+        body_torque[k] = wp.vec3(0.0)
+        body_roll[k] = 0.0
+    for k in range(t * chunk, wp.min(t * chunk + chunk, wall_force.shape[0])):
+        wall_force[k] = wp.vec3(0.0)
+        wall_torque[k] = wp.vec3(0.0)
 
 
 @wp.kernel

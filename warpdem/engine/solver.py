@@ -19,6 +19,7 @@ from warpdem.engine.builder import build
 from warpdem.engine.contact import ERR_NAN, ERR_OVERLAP
 from warpdem.engine.integrate import (
     advance_clock,
+    zero_accumulators,
     count_pair_contacts,
     kinetic_energy,
     place_spheres,
@@ -31,6 +32,10 @@ from warpdem.scene import Scene
 __all__ = ["Solver", "Simulation", "Diagnostics", "default_device", "set_default_device"]
 
 _DEFAULT_DEVICE = "cpu"
+
+CPU_CHUNK = 256
+"""Pairs, spheres or bodies per kernel thread on the CPU (1 on a GPU): the CPU runs a launch's
+threads one after the other, and a loop inside a thread is cheaper than a thread per item."""
 
 
 def set_default_device(device: str) -> None:
@@ -83,6 +88,7 @@ class Solver:
         self._ncontact = wp.zeros(1, dtype=wp.int32, device=d)
         self.steps = 0
         self._pair_dim = 0
+        self.chunk = CPU_CHUNK if wp.get_device(model.device).is_cpu else 1
         wp.launch(
             place_spheres,
             dim=m.sphere_count,
@@ -130,6 +136,11 @@ class Solver:
             )
         # exact launch size on the CPU (the read is free there); the capacity elsewhere
         self._pair_dim = int(bp.pair_count.numpy()[0]) if wp.get_device(m.device).is_cpu else bp.capacity
+        self._pair_threads = self._threads(self._pair_dim)
+
+    def _threads(self, n: int) -> int:
+        """Threads of a launch over ``n`` items, ``self.chunk`` items per thread."""
+        return -(-int(n) // self.chunk)
 
     def _check(self):
         err = self.error.numpy()
@@ -165,9 +176,16 @@ class Solver:
         pl = self.broadphase.lists[which]
         rec = {}
         pair_kernel, wall_kernel, integrate_kernel = m.kernels
+        rec["zero"] = wp.launch(
+            zero_accumulators,
+            dim=max(self._threads(max(m.body_count, m.wall_count)), 1),
+            device=d,
+            record_cmd=True,
+            inputs=[s.body_force, s.body_torque, s.body_roll, s.wall_force, s.wall_torque, self.chunk],
+        )
         rec["pairs"] = wp.launch(
             pair_kernel,
-            dim=max(self.broadphase.capacity, 1),
+            dim=max(self._threads(self.broadphase.capacity), 1),
             device=d,
             record_cmd=True,
             inputs=[
@@ -204,12 +222,13 @@ class Solver:
                 s.body_roll,
                 self.error,
                 self.error_step,
+                self.chunk,
             ],
         )
         if m.wall_count:
             rec["walls"] = wp.launch(
                 wall_kernel,
-                dim=m.sphere_count,
+                dim=self._threads(m.sphere_count),
                 device=d,
                 record_cmd=True,
                 inputs=[
@@ -257,6 +276,7 @@ class Solver:
                     s.wall_torque,
                     self.error,
                     self.error_step,
+                    self.chunk,
                 ],
             )
             rec["kinematics"] = wp.launch(
@@ -285,7 +305,7 @@ class Solver:
             )
         rec["integrate"] = wp.launch(
             integrate_kernel,
-            dim=m.body_count,
+            dim=max(self._threads(m.body_count), 1),
             device=d,
             record_cmd=True,
             inputs=[
@@ -314,6 +334,7 @@ class Solver:
                 self.rebuild_flag,
                 self.error,
                 self.error_step,
+                self.chunk,
             ],
         )
         rec["clock"] = wp.launch(advance_clock, dim=1, device=d, record_cmd=True, inputs=[s.step])
@@ -321,8 +342,6 @@ class Solver:
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps."""
-        s = self.state
-        accumulators = (s.body_force, s.body_torque, s.body_roll, s.wall_force, s.wall_torque)
         rebuild_flag = self.rebuild_flag.numpy()  # on the CPU a view of the flag itself
         error = self.error.numpy()
         on_cpu = wp.get_device(self.model.device).is_cpu
@@ -332,10 +351,9 @@ class Solver:
             if rebuild_flag[0]:
                 self._rebuild()
             rec = self._launches[self.broadphase.current]
-            for a in accumulators:
-                a.zero_()
+            rec["zero"].launch()
             if self._pair_dim:
-                rec["pairs"].set_dim(self._pair_dim)
+                rec["pairs"].set_dim(self._pair_threads)
                 rec["pairs"].launch()
             if "walls" in rec:
                 rec["walls"].launch()

@@ -354,217 +354,220 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
         wall_torque: wp.array(dtype=wp.vec3),
         error: wp.array(dtype=wp.int32),
         error_step: wp.array(dtype=wp.int64),
+        chunk: int,
     ):
-        i = wp.tid()
-        x = sphere_pos[i]
-        r = sphere_radius[i]
-        b = sphere_body[i]
-        if body_release[b] > step[0]:  # parked (not yet fed)
-            return
-        for w in range(wall_count):
-            h0 = i * slots_total + wall_slot_start[w]
-            kind = wall_kind[w]
-            if kind != WALL_MESH:
-                # an analytic wall: one contact with its closest point (signed distance); the
-                # common case, a sphere beyond reach, costs the distance and one history read
+        # thread t handles spheres [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)
+        t = wp.tid()
+        for i in range(t * chunk, wp.min(t * chunk + chunk, sphere_pos.shape[0])):
+            x = sphere_pos[i]
+            r = sphere_radius[i]
+            b = sphere_body[i]
+            if body_release[b] > step[0]:  # parked (not yet fed)
+                continue
+            for w in range(wall_count):
+                h0 = i * slots_total + wall_slot_start[w]
+                kind = wall_kind[w]
+                if kind != WALL_MESH:
+                    # an analytic wall: one contact with its closest point (signed distance); the
+                    # common case, a sphere beyond reach, costs the distance and one history read
+                    wq = wall_quat[w]
+                    wx = wall_pos[w]
+                    n_out, d_wall, c_wall = wall_closest(kind, wall_params[w], wp.quat_rotate_inv(wq, x - wx))
+                    if r - d_wall <= -reach:
+                        # out of reach: the contact (if any) is over, forget its springs
+                        if wp.length_sq(wall_shear[h0]) > 0.0:
+                            wall_shear[h0] = wp.vec3(0.0)
+                        if rolling_model == ROLL_EPSD:
+                            wall_roll[h0] = wp.vec3(0.0)
+                        continue
+                    ka = sphere_material[i] * material_count + wall_material[w]
+                    if pair_e_eff[ka] <= 0.0:  # no interaction with this wall (another batched world)
+                        continue
+                    one_contact(
+                        i,
+                        b,
+                        w,
+                        h0,
+                        ka,
+                        x,
+                        r,
+                        -wp.quat_rotate(wq, n_out),
+                        d_wall,
+                        reach,
+                        body_mass,
+                        pair_e_eff,
+                        pair_g_eff,
+                        pair_beta,
+                        pair_mu,
+                        pair_mu_r,
+                        pair_eta_r,
+                        rolling_model,
+                        clip,
+                        max_overlap_fraction,
+                        dt,
+                        effect_params,
+                        body_pos,
+                        body_vel,
+                        body_omega,
+                        wx,
+                        wall_vel,
+                        wall_omega,
+                        step,
+                        wall_shear,
+                        wall_roll,
+                        body_force,
+                        body_torque,
+                        body_roll,
+                        wall_force,
+                        wall_torque,
+                        error,
+                        error_step,
+                    )
+                    continue
+                k = sphere_material[i] * material_count + wall_material[w]
+                if pair_e_eff[k] <= 0.0:  # no interaction with this wall (another batched world)
+                    continue
                 wq = wall_quat[w]
                 wx = wall_pos[w]
-                n_out, d_wall, c_wall = wall_closest(kind, wall_params[w], wp.quat_rotate_inv(wq, x - wx))
-                if r - d_wall <= -reach:
-                    # out of reach: the contact (if any) is over, forget its springs
-                    if wp.length_sq(wall_shear[h0]) > 0.0:
-                        wall_shear[h0] = wp.vec3(0.0)
-                    if rolling_model == ROLL_EPSD:
-                        wall_roll[h0] = wp.vec3(0.0)
-                    continue
-                ka = sphere_material[i] * material_count + wall_material[w]
-                if pair_e_eff[ka] <= 0.0:  # no interaction with this wall (another batched world)
-                    continue
-                one_contact(
-                    i,
-                    b,
-                    w,
-                    h0,
-                    ka,
-                    x,
-                    r,
-                    -wp.quat_rotate(wq, n_out),
-                    d_wall,
-                    reach,
-                    body_mass,
-                    pair_e_eff,
-                    pair_g_eff,
-                    pair_beta,
-                    pair_mu,
-                    pair_mu_r,
-                    pair_eta_r,
-                    rolling_model,
-                    clip,
-                    max_overlap_fraction,
-                    dt,
-                    effect_params,
-                    body_pos,
-                    body_vel,
-                    body_omega,
-                    wx,
-                    wall_vel,
-                    wall_omega,
-                    step,
-                    wall_shear,
-                    wall_roll,
-                    body_force,
-                    body_torque,
-                    body_roll,
-                    wall_force,
-                    wall_torque,
-                    error,
-                    error_step,
-                )
-                continue
-            k = sphere_material[i] * material_count + wall_material[w]
-            if pair_e_eff[k] <= 0.0:  # no interaction with this wall (another batched world)
-                continue
-            wq = wall_quat[w]
-            wx = wall_pos[w]
-            pl = wp.quat_rotate_inv(wq, x - wx)
-            is_mesh = wall_kind[w] == WALL_MESH
-            mid = wall_mesh[w]
-            reach_r = r + reach
-            ext = wp.vec3(reach_r)
-            p0 = wp.vec3(0.0)
-            p1 = wp.vec3(0.0)
-            p2 = wp.vec3(0.0)
-            p3 = wp.vec3(0.0)
-            n0 = wp.vec3(0.0)
-            n1 = wp.vec3(0.0)
-            n2 = wp.vec3(0.0)
-            n3 = wp.vec3(0.0)
-            count = int(0)
-            d_analytic = float(0.0)
-            if not is_mesh:
-                # an analytic wall: one contact with its closest point (signed distance)
-                n_out, d_analytic, c = wall_closest(wall_kind[w], wall_params[w], pl)
-                p0 = c
-                n0 = n_out
-                count = 1
-            for rnd in range(2):
+                pl = wp.quat_rotate_inv(wq, x - wx)
+                is_mesh = wall_kind[w] == WALL_MESH
+                mid = wall_mesh[w]
+                reach_r = r + reach
+                ext = wp.vec3(reach_r)
+                p0 = wp.vec3(0.0)
+                p1 = wp.vec3(0.0)
+                p2 = wp.vec3(0.0)
+                p3 = wp.vec3(0.0)
+                n0 = wp.vec3(0.0)
+                n1 = wp.vec3(0.0)
+                n2 = wp.vec3(0.0)
+                n3 = wp.vec3(0.0)
+                count = int(0)
+                d_analytic = float(0.0)
                 if not is_mesh:
-                    break
-                # triangle mesh: collect the distinct contacts (local frame), faces first
-                query = wp.mesh_query_aabb(mid, pl - ext, pl + ext)
-                for f in query:
-                    a = wp.mesh_get_point(mid, f * 3 + 0)
-                    bb = wp.mesh_get_point(mid, f * 3 + 1)
-                    cc = wp.mesh_get_point(mid, f * 3 + 2)
-                    cp, region = closest_on_triangle(pl, a, bb, cc)
-                    if region != rnd:
-                        continue
-                    d = pl - cp
-                    dist = wp.length(d)
-                    if dist >= reach_r or dist <= 0.0 or count >= MESH_SLOTS:
-                        continue
-                    nn = d / dist
-                    keep = bool(True)
-                    for j in range(count):
-                        pj = pick4(j, p0, p1, p2, p3)
-                        nj = pick4(j, n0, n1, n2, n3)
-                        if wp.length(cp - pj) < 1e-6 * r:
-                            keep = False  # the same point reached through a neighbouring triangle
-                        if (
-                            rnd == 1
-                            and wp.abs(wp.dot(cp - pj, nj)) < 1e-6 * r + 1e-9
-                            and wp.dot(nn, nj) > 0.0
-                        ):
-                            keep = False  # an edge of a face already in contact (same flat surface)
-                        if (
-                            rnd == 0
-                            and wp.dot(nn, nj) > 0.9999
-                            and wp.abs(wp.dot(cp - pj, nj)) < 1e-6 * r + 1e-9
-                        ):
-                            keep = False  # coplanar faces
-                    if keep:
-                        if count == 0:
-                            p0 = cp
-                            n0 = nn
-                        elif count == 1:
-                            p1 = cp
-                            n1 = nn
-                        elif count == 2:
-                            p2 = cp
-                            n2 = nn
-                        else:
-                            p3 = cp
-                            n3 = nn
-                        count += 1
-            used = int(0)
-            for j in range(count):
-                nl = pick4(j, n0, n1, n2, n3)
-                pj = pick4(j, p0, p1, p2, p3)
-                n_world = -wp.quat_rotate(wq, nl)
-                dist = d_analytic
-                # history slot: the one that held this contact last step (same normal), else a free one
-                slot = int(-1)
-                if not is_mesh:
-                    slot = 0
-                else:
-                    dist = wp.length(pl - pj)
+                    # an analytic wall: one contact with its closest point (signed distance)
+                    n_out, d_analytic, c = wall_closest(wall_kind[w], wall_params[w], pl)
+                    p0 = c
+                    n0 = n_out
+                    count = 1
+                for rnd in range(2):
+                    if not is_mesh:
+                        break
+                    # triangle mesh: collect the distinct contacts (local frame), faces first
+                    query = wp.mesh_query_aabb(mid, pl - ext, pl + ext)
+                    for f in query:
+                        a = wp.mesh_get_point(mid, f * 3 + 0)
+                        bb = wp.mesh_get_point(mid, f * 3 + 1)
+                        cc = wp.mesh_get_point(mid, f * 3 + 2)
+                        cp, region = closest_on_triangle(pl, a, bb, cc)
+                        if region != rnd:
+                            continue
+                        d = pl - cp
+                        dist = wp.length(d)
+                        if dist >= reach_r or dist <= 0.0 or count >= MESH_SLOTS:
+                            continue
+                        nn = d / dist
+                        keep = bool(True)
+                        for j in range(count):
+                            pj = pick4(j, p0, p1, p2, p3)
+                            nj = pick4(j, n0, n1, n2, n3)
+                            if wp.length(cp - pj) < 1e-6 * r:
+                                keep = False  # the same point reached through a neighbouring triangle
+                            if (
+                                rnd == 1
+                                and wp.abs(wp.dot(cp - pj, nj)) < 1e-6 * r + 1e-9
+                                and wp.dot(nn, nj) > 0.0
+                            ):
+                                keep = False  # an edge of a face already in contact (same flat surface)
+                            if (
+                                rnd == 0
+                                and wp.dot(nn, nj) > 0.9999
+                                and wp.abs(wp.dot(cp - pj, nj)) < 1e-6 * r + 1e-9
+                            ):
+                                keep = False  # coplanar faces
+                        if keep:
+                            if count == 0:
+                                p0 = cp
+                                n0 = nn
+                            elif count == 1:
+                                p1 = cp
+                                n1 = nn
+                            elif count == 2:
+                                p2 = cp
+                                n2 = nn
+                            else:
+                                p3 = cp
+                                n3 = nn
+                            count += 1
+                used = int(0)
+                for j in range(count):
+                    nl = pick4(j, n0, n1, n2, n3)
+                    pj = pick4(j, p0, p1, p2, p3)
+                    n_world = -wp.quat_rotate(wq, nl)
+                    dist = d_analytic
+                    # history slot: the one that held this contact last step (same normal), else a free one
+                    slot = int(-1)
+                    if not is_mesh:
+                        slot = 0
+                    else:
+                        dist = wp.length(pl - pj)
+                    for q in range(MESH_SLOTS):
+                        if slot < 0 and (used & (1 << q)) == 0 and wp.dot(wall_slot_normal[h0 + q], nl) > 0.9:
+                            slot = q
+                    for q in range(MESH_SLOTS):
+                        if slot < 0 and (used & (1 << q)) == 0 and wp.length_sq(wall_slot_normal[h0 + q]) == 0.0:
+                            slot = q
+                    for q in range(MESH_SLOTS):
+                        if slot < 0 and (used & (1 << q)) == 0:
+                            slot = q
+                    used = used | (1 << slot)
+                    if is_mesh:
+                        wall_slot_normal[h0 + slot] = nl
+                    one_contact(
+                        i,
+                        b,
+                        w,
+                        h0 + slot,
+                        k,
+                        x,
+                        r,
+                        n_world,
+                        dist,
+                        reach,
+                        body_mass,
+                        pair_e_eff,
+                        pair_g_eff,
+                        pair_beta,
+                        pair_mu,
+                        pair_mu_r,
+                        pair_eta_r,
+                        rolling_model,
+                        clip,
+                        max_overlap_fraction,
+                        dt,
+                        effect_params,
+                        body_pos,
+                        body_vel,
+                        body_omega,
+                        wx,
+                        wall_vel,
+                        wall_omega,
+                        step,
+                        wall_shear,
+                        wall_roll,
+                        body_force,
+                        body_torque,
+                        body_roll,
+                        wall_force,
+                        wall_torque,
+                        error,
+                        error_step,
+                    )
                 for q in range(MESH_SLOTS):
-                    if slot < 0 and (used & (1 << q)) == 0 and wp.dot(wall_slot_normal[h0 + q], nl) > 0.9:
-                        slot = q
-                for q in range(MESH_SLOTS):
-                    if slot < 0 and (used & (1 << q)) == 0 and wp.length_sq(wall_slot_normal[h0 + q]) == 0.0:
-                        slot = q
-                for q in range(MESH_SLOTS):
-                    if slot < 0 and (used & (1 << q)) == 0:
-                        slot = q
-                used = used | (1 << slot)
-                if is_mesh:
-                    wall_slot_normal[h0 + slot] = nl
-                one_contact(
-                    i,
-                    b,
-                    w,
-                    h0 + slot,
-                    k,
-                    x,
-                    r,
-                    n_world,
-                    dist,
-                    reach,
-                    body_mass,
-                    pair_e_eff,
-                    pair_g_eff,
-                    pair_beta,
-                    pair_mu,
-                    pair_mu_r,
-                    pair_eta_r,
-                    rolling_model,
-                    clip,
-                    max_overlap_fraction,
-                    dt,
-                    effect_params,
-                    body_pos,
-                    body_vel,
-                    body_omega,
-                    wx,
-                    wall_vel,
-                    wall_omega,
-                    step,
-                    wall_shear,
-                    wall_roll,
-                    body_force,
-                    body_torque,
-                    body_roll,
-                    wall_force,
-                    wall_torque,
-                    error,
-                    error_step,
-                )
-            for q in range(MESH_SLOTS):
-                if is_mesh and (used & (1 << q)) == 0 and wp.length_sq(wall_slot_normal[h0 + q]) > 0.0:
-                    wall_slot_normal[h0 + q] = wp.vec3(0.0)
-                    wall_shear[h0 + q] = wp.vec3(0.0)
-                    wall_roll[h0 + q] = wp.vec3(0.0)
+                    if is_mesh and (used & (1 << q)) == 0 and wp.length_sq(wall_slot_normal[h0 + q]) > 0.0:
+                        wall_slot_normal[h0 + q] = wp.vec3(0.0)
+                        wall_shear[h0 + q] = wp.vec3(0.0)
+                        wall_roll[h0 + q] = wp.vec3(0.0)
 
     return wp.kernel(module="unique")(wall_forces) if unique else wp.kernel(wall_forces)
 
