@@ -38,9 +38,14 @@ def omega_from_l(q: wp.quat, inv_inertia: wp.vec3, L: wp.vec3):
     return wp.quat_rotate(q, wp.cw_mul(inv_inertia, lb))
 
 
+FLT_MAX = wp.constant(3.4028234663852886e38)
+
+
 @wp.func
 def is_finite3(v: wp.vec3):
-    return wp.isfinite(v[0]) and wp.isfinite(v[1]) and wp.isfinite(v[2])
+    """All components finite: |x| <= FLT_MAX is false exactly for NaN and +-inf (a comparison, where
+    wp.isfinite is a library call with a float -> double conversion on the CPU)."""
+    return wp.abs(v[0]) <= FLT_MAX and wp.abs(v[1]) <= FLT_MAX and wp.abs(v[2]) <= FLT_MAX
 
 
 @wp.func

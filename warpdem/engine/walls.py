@@ -137,6 +137,23 @@ def wall_closest(kind: int, prm: wp.vec4, p: wp.vec3):
     return box_closest(p, wp.vec3(prm[0], prm[1], prm[2]))
 
 
+@wp.func
+def cylinder_far(p: wp.vec3, prm: wp.vec4, reach_r: float):
+    """True if point p (local frame) is certainly farther than reach_r from the solid annulus
+    a <= rho <= b, 0 <= z <= h (inside the bore, outside the shell, above or below it), with a
+    margin far above float rounding, so that it never rejects what wall_closest would keep; no
+    square root. Points it does not reject go through wall_closest."""
+    rho_sq = p[0] * p[0] + p[1] * p[1]
+    inner = prm[0] - reach_r
+    outer = prm[1] + reach_r
+    m = 1.0e-6 * reach_r
+    if inner > 0.0 and rho_sq < inner * inner * (1.0 - 1.0e-5):
+        return True
+    if rho_sq > outer * outer * (1.0 + 1.0e-5):
+        return True
+    return p[2] > prm[2] + reach_r + m or p[2] < -reach_r - m
+
+
 WALL_MESH = wp.constant(3)
 MESH_SLOTS = wp.constant(4)
 """Contacts (and history slots) one sphere may have with one triangle-mesh wall."""
@@ -372,8 +389,16 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                     # common case, a sphere beyond reach, costs the distance and one history read
                     wq = wall_quat[w]
                     wx = wall_pos[w]
-                    n_out, d_wall, c_wall = wall_closest(kind, wall_params[w], wp.quat_rotate_inv(wq, x - wx))
-                    if r - d_wall <= -reach:
+                    prm = wall_params[w]
+                    pl = wp.quat_rotate_inv(wq, x - wx)
+                    far = bool(False)
+                    if kind == WALL_CYLINDER:
+                        far = cylinder_far(pl, prm, r + reach)
+                    d_wall = float(0.0)
+                    n_out = wp.vec3(0.0)
+                    if not far:
+                        n_out, d_wall, c_wall = wall_closest(kind, prm, pl)
+                    if far or r - d_wall <= -reach:
                         # out of reach: the contact (if any) is over, forget its springs
                         if wp.length_sq(wall_shear[h0]) > 0.0:
                             wall_shear[h0] = wp.vec3(0.0)
