@@ -57,34 +57,23 @@ def make_broadphase_kernels(groups: bool):
         skin: float,
         counts: wp.array(dtype=wp.int32),
         scratch: wp.array(dtype=wp.int32),
-        touching: wp.array(dtype=wp.int32),
     ):
-        """counts[i] = number of pairs (i, j > i) within the skin; if they fit, scratch[i * SCRATCH
-        ...] lists the touching ones first, then the others from the end of the slot (so that in
-        the pair list a sphere's touching pairs come first: the pair kernel's contact test then
-        changes its outcome about once per sphere instead of at random from pair to pair)."""
+        """counts[i] = number of pairs (i, j > i) within the skin; the first SCRATCH of them in
+        scratch[i * SCRATCH ...] (in query order)."""
         i = wp.tid()
         xi = sphere_pos[i]
         ri = sphere_radius[i]
         bi = sphere_body[i]
         c = int(0)
-        front = int(0)
         base = i * SCRATCH
         query = query_at(grid, xi, ri + r_max + skin, sphere_world[i])
         for j in query:
             if j > i and sphere_body[j] != bi:
-                d = sphere_pos[j] - xi
-                rr = ri + sphere_radius[j]
-                if within(d, rr + skin):
+                if within(sphere_pos[j] - xi, ri + sphere_radius[j] + skin):
                     if c < SCRATCH:
-                        if within(d, rr):
-                            scratch[base + front] = j
-                            front += 1
-                        else:
-                            scratch[base + SCRATCH - 1 - (c - front)] = j
+                        scratch[base + c] = j
                     c += 1
         counts[i] = c
-        touching[i] = front
 
     def fill_pairs(
         grid: wp.uint64,
@@ -96,7 +85,6 @@ def make_broadphase_kernels(groups: bool):
         skin: float,
         counts: wp.array(dtype=wp.int32),
         scratch: wp.array(dtype=wp.int32),
-        touching: wp.array(dtype=wp.int32),
         offsets: wp.array(dtype=wp.int32),
         capacity: int,
         # previous list (history source):
@@ -132,15 +120,10 @@ def make_broadphase_kernels(groups: bool):
         os = old_start[i]
         oc = old_count[i]
         if n_i <= SCRATCH:
-            front = touching[i]
             for k in range(n_i):
                 slot = o + k
                 if slot < capacity:
-                    # touching partners (from the front of the slot), then the others (from its end)
-                    q = k
-                    if k >= front:
-                        q = SCRATCH - 1 - (k - front)
-                    j = scratch[i * SCRATCH + q]
+                    j = scratch[i * SCRATCH + k]
                     pair_i[slot] = i
                     pair_j[slot] = j
                     s = wp.vec3(0.0)
@@ -229,9 +212,7 @@ class BroadPhase:
         """The grid is partitioned by world (batched worlds); else one world, plain queries."""
         self.counts = wp.zeros(n, dtype=wp.int32, device=device)
         self.scratch = wp.zeros(max(n * SCRATCH, 1), dtype=wp.int32, device=device)
-        """The pair partners of each sphere found by the counting pass (if at most SCRATCH), shape [n * SCRATCH]."""
-        self.touching = wp.zeros(n, dtype=wp.int32, device=device)
-        """How many of them touch at build time (listed first), shape [n]."""
+        """The first SCRATCH pair partners of each sphere found by the counting pass, shape [n * SCRATCH]."""
         self.offsets = wp.zeros(n, dtype=wp.int32, device=device)
         self.lists = [PairList(self.capacity, n, device), PairList(self.capacity, n, device)]
         self.current = 0
@@ -267,7 +248,6 @@ class BroadPhase:
                 self.skin,
                 self.counts,
                 self.scratch,
-                self.touching,
             ],
         )
         wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
@@ -286,7 +266,6 @@ class BroadPhase:
                 self.skin,
                 self.counts,
                 self.scratch,
-                self.touching,
                 self.offsets,
                 self.capacity,
                 old.sphere_start,
