@@ -24,6 +24,9 @@ import math
 import numpy as np
 import warp as wp
 
+# forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
+wp.set_module_options({"enable_backward": False})
+
 
 SCRATCH = 16
 """Candidates per sphere kept by the counting pass (``BroadPhase.scratch``), so that the filling pass
@@ -158,7 +161,7 @@ def make_broadphase_kernels(groups: bool):
                         pair_shear[slot] = s
                         pair_roll[slot] = th
 
-    return wp.kernel(module="unique")(count_pairs), wp.kernel(module="unique")(fill_pairs)
+    return wp.kernel(module="unique", enable_backward=False)(count_pairs), wp.kernel(module="unique", enable_backward=False)(fill_pairs)
 
 
 KERNELS = {g: make_broadphase_kernels(g) for g in (False, True)}

@@ -44,6 +44,9 @@ from __future__ import annotations
 
 import warp as wp
 
+# forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
+wp.set_module_options({"enable_backward": False})
+
 ROLL_NONE = wp.constant(0)
 ROLL_STANDARD = wp.constant(1)
 ROLL_EPSD = wp.constant(2)
@@ -316,7 +319,7 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
             wp.atomic_add(body_force, bi, f)
             wp.atomic_add(body_force, bj, -f)
 
-    return wp.kernel(module="unique")(pair_forces) if unique else wp.kernel(pair_forces)
+    return wp.kernel(module="unique", enable_backward=False)(pair_forces) if unique else wp.kernel(pair_forces)
 
 
 pair_forces = make_pair_kernel()

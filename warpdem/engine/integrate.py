@@ -20,6 +20,9 @@ from __future__ import annotations
 
 import warp as wp
 
+# forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
+wp.set_module_options({"enable_backward": False})
+
 from warpdem.engine.contact import ERR_NAN, report_error
 
 
@@ -141,7 +144,7 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
                 if wp.dot(d, d) > half_skin_sq:
                     rebuild[0] = 1
 
-    return wp.kernel(module="unique")(integrate_bodies) if unique else wp.kernel(integrate_bodies)
+    return wp.kernel(module="unique", enable_backward=False)(integrate_bodies) if unique else wp.kernel(integrate_bodies)
 
 
 integrate_bodies = make_integrate_kernel()

@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import warp as wp
 
+# forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
+wp.set_module_options({"enable_backward": False})
+
 from warpdem.engine.contact import (
     ERR_OVERLAP,
     ROLL_CDT,
@@ -594,7 +597,7 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                         wall_shear[h0 + q] = wp.vec3(0.0)
                         wall_roll[h0 + q] = wp.vec3(0.0)
 
-    return wp.kernel(module="unique")(wall_forces) if unique else wp.kernel(wall_forces)
+    return wp.kernel(module="unique", enable_backward=False)(wall_forces) if unique else wp.kernel(wall_forces)
 
 
 wall_forces = make_wall_kernel()
