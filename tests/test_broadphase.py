@@ -49,3 +49,29 @@ def test_spheres_of_one_clump_never_contact():
     assert sim.solver.diagnostics().contacts == 0
     assert np.allclose(sim.body_forces(), 0.0)
     assert np.allclose(sim.body_velocities()[0], [0, 0, -9.81 * 200 * sim.dt], rtol=1e-5)
+
+
+def test_pair_list_matches_brute_force_with_crowded_spheres():
+    """Small spheres packed around big ones give some spheres more partners than the counting pass
+    keeps (broadphase.SCRATCH): those are queried again, and the list still matches brute force."""
+    from warpdem.engine.broadphase import SCRATCH
+
+    rng = np.random.default_rng(3)
+    scene = soft_scene(gravity=(0, 0, 0), plane=False, skin=0.002)
+    big = scene.add_template(ClumpTemplate.sphere(0.01))
+    small = scene.add_template(ClumpTemplate.sphere(0.001))
+    centres = rng.uniform(-0.05, 0.05, (6, 3))
+    scene.add_bodies(np.full(len(centres), big), centres, "p")
+    for c in centres:
+        u = rng.normal(size=(60, 3))
+        u /= np.linalg.norm(u, axis=1)[:, None]
+        scene.add_bodies(np.full(60, small), c + u * 0.0115, "p")
+    sim = Simulation(scene)
+    sim.solver._rebuild()
+    bp = sim.solver.broadphase
+    assert bp.counts.numpy().max() > SCRATCH  # the fallback path runs
+    k = int(bp.pair_count.numpy()[0])
+    got = list(zip(bp.pairs.pair_i.numpy()[:k].tolist(), bp.pairs.pair_j.numpy()[:k].tolist()))
+    pos = sim.state.sphere_pos.numpy().astype(float)
+    ref = _brute_pairs(pos, sim.model.sphere_radius.numpy(), sim.model.sphere_body.numpy(), sim.model.skin)
+    assert len(got) == len(set(got)) and set(got) == ref

@@ -62,20 +62,25 @@ def make_broadphase_kernels(groups: bool):
         scratch: wp.array(dtype=wp.int32),
     ):
         """counts[i] = number of pairs (i, j > i) within the skin; the first SCRATCH of them in
-        scratch[i * SCRATCH ...] (in query order)."""
+        scratch[i * (SCRATCH + 1) ...] (in query order; the last place of a slot is spare)."""
         i = wp.tid()
         xi = sphere_pos[i]
         ri = sphere_radius[i]
         bi = sphere_body[i]
         c = int(0)
-        base = i * SCRATCH
+        base = i * (SCRATCH + 1)
         query = query_at(grid, xi, ri + r_max + skin, sphere_world[i])
         for j in query:
-            if j > i and sphere_body[j] != bi:
-                if within(sphere_pos[j] - xi, ri + sphere_radius[j] + skin):
-                    if c < SCRATCH:
-                        scratch[base + c] = j
-                    c += 1
+            # branch-free test (the outcome is close to random from candidate to candidate, and a
+            # mispredicted branch costs more than the loads): j is stored at the next free place
+            # (or in the slot's spare last place once SCRATCH are kept) and kept by advancing c
+            keep = (
+                wp.where(j > i, 1, 0)
+                * wp.where(sphere_body[j] != bi, 1, 0)
+                * wp.where(within(sphere_pos[j] - xi, ri + sphere_radius[j] + skin), 1, 0)
+            )
+            scratch[base + wp.min(c, SCRATCH)] = j
+            c += keep
         counts[i] = c
 
     def fill_pairs(
@@ -126,7 +131,7 @@ def make_broadphase_kernels(groups: bool):
             for k in range(n_i):
                 slot = o + k
                 if slot < capacity:
-                    j = scratch[i * SCRATCH + k]
+                    j = scratch[i * (SCRATCH + 1) + k]
                     pair_i[slot] = i
                     pair_j[slot] = j
                     s = wp.vec3(0.0)
@@ -214,8 +219,9 @@ class BroadPhase:
         self.groups = bool(groups)
         """The grid is partitioned by world (batched worlds); else one world, plain queries."""
         self.counts = wp.zeros(n, dtype=wp.int32, device=device)
-        self.scratch = wp.zeros(max(n * SCRATCH, 1), dtype=wp.int32, device=device)
-        """The first SCRATCH pair partners of each sphere found by the counting pass, shape [n * SCRATCH]."""
+        self.scratch = wp.zeros(max(n * (SCRATCH + 1), 1), dtype=wp.int32, device=device)
+        """The first SCRATCH pair partners of each sphere found by the counting pass (+ 1 spare place per
+        sphere), shape [n * (SCRATCH + 1)]."""
         self.offsets = wp.zeros(n, dtype=wp.int32, device=device)
         self.lists = [PairList(self.capacity, n, device), PairList(self.capacity, n, device)]
         self.current = 0
