@@ -9,12 +9,16 @@ sets a device flag that the solver turns into a :class:`~warpdem.errors.Simulati
 
 One counting pass queries the grid and keeps each sphere's first SCRATCH partners; the filling
 pass copies them into the list at the scanned offsets (a sphere with more partners is queried
-again). A single-world scene uses the plain grid; batched worlds partition it by world.
+again).
 
 Grid: cell edge = 2 r_max + skin (a query of radius r_i + r_max + skin then visits at most 3^3
-cells); the number of cells per axis comes from the extent of the spheres at build time (the grid
-wraps around beyond it, so spheres that later leave that box are still found, only with more
-candidates per cell).
+cells). On the CPU, a single-world scene sorts the spheres into a dense grid over their current
+bounding box at each rebuild (:class:`DenseGrid`: one sorted range per row of cells, no hashing);
+elsewhere, or where that box would need more than 8 cells per sphere, a Warp hash grid, whose
+number of cells per axis comes from the extent of the spheres at construction (it wraps around
+beyond it, so spheres that later leave that box are still found, only with more candidates per
+cell); batched worlds partition the hash grid by world. Both grids list the same pairs in the same
+order.
 """
 
 from __future__ import annotations
@@ -39,19 +43,97 @@ def within(d: wp.vec3, reach: float):
     return wp.dot(d, d) < reach * reach
 
 
-def make_broadphase_kernels(groups: bool):
-    """(count, fill) kernels; ``groups``: the grid is partitioned by world (batched worlds) and the
-    query is filtered by the sphere's world, else one world and the plain (cheaper) query."""
+@wp.struct
+class DenseGrid:
+    """A dense cell grid over the spheres' bounding box, rebuilt with the list (CPU): spheres sorted
+    by cell (``order``), ``start[c] .. start[c + 1]`` the sorted range of cell c. Cells are those
+    of the hash grid (floor(x / cell) in world coordinates, here relative to the box's first cell),
+    and a query visits them in the same order (x fastest, then y, then z; spheres of one cell by
+    index), so both grids give the same list in the same order; a dense query reads one range per
+    row of 3 cells and needs no modulo per cell."""
+
+    order: wp.array(dtype=wp.int32)
+    start: wp.array(dtype=wp.int32)
+    inv_cell: float
+    origin: wp.vec3i
+    dims: wp.vec3i
+
+
+@wp.func
+def dense_coord(x: float, inv_cell: float, origin: int, dim: int):
+    return wp.clamp(int(wp.floor(x * inv_cell)) - origin, 0, dim - 1)
+
+
+@wp.kernel
+def dense_keys(
+    sphere_pos: wp.array(dtype=wp.vec3),
+    grid: DenseGrid,
+    keys: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=wp.int32),
+    cell_count: wp.array(dtype=wp.int32),
+):
+    """Cell key of each sphere (values = sphere index, for the sort) and the count of each cell."""
+    i = wp.tid()
+    p = sphere_pos[i]
+    cx = dense_coord(p[0], grid.inv_cell, grid.origin[0], grid.dims[0])
+    cy = dense_coord(p[1], grid.inv_cell, grid.origin[1], grid.dims[1])
+    cz = dense_coord(p[2], grid.inv_cell, grid.origin[2], grid.dims[2])
+    c = (cz * grid.dims[1] + cy) * grid.dims[0] + cx
+    keys[i] = c
+    values[i] = i
+    wp.atomic_add(cell_count, c, 1)
+
+
+@wp.kernel
+def sphere_bounds(sphere_pos: wp.array(dtype=wp.vec3), out: wp.array(dtype=wp.vec3)):
+    """out = [min, max] of the sphere centres per axis, by one thread (the CPU path)."""
+    lo = sphere_pos[0]
+    hi = lo
+    for i in range(1, sphere_pos.shape[0]):
+        p = sphere_pos[i]
+        lo = wp.min(lo, p)
+        hi = wp.max(hi, p)
+    out[0] = lo
+    out[1] = hi
+
+
+@wp.func
+def candidate(
+    j: int,
+    i: int,
+    bi: int,
+    xi: wp.vec3,
+    ri: float,
+    skin: float,
+    sphere_pos: wp.array(dtype=wp.vec3),
+    sphere_radius: wp.array(dtype=float),
+    sphere_body: wp.array(dtype=wp.int32),
+):
+    """1 if (i, j) is a listed pair: j > i, another body, surfaces closer than the skin; else 0.
+    Branch-free: the outcome is close to random from candidate to candidate, and a mispredicted
+    branch costs more than the loads."""
+    return (
+        wp.where(j > i, 1, 0)
+        * wp.where(sphere_body[j] != bi, 1, 0)
+        * wp.where(within(sphere_pos[j] - xi, ri + sphere_radius[j] + skin), 1, 0)
+    )
+
+
+def make_broadphase_kernels(mode: str):
+    """(count, fill) kernels for ``mode``: "dense" (CPU, one world: :class:`DenseGrid`), "plain"
+    (Warp hash grid, one world) or "groups" (hash grid partitioned by world, batched worlds: the
+    query is filtered by the sphere's world)."""
 
     @wp.func
     def query_at(grid: wp.uint64, x: wp.vec3, radius: float, world: int):
-        if wp.static(groups):
+        if wp.static(mode == "groups"):
             return wp.hash_grid_query(grid, x, radius, world)
         else:
             return wp.hash_grid_query(grid, x, radius)
 
     def count_pairs(
         grid: wp.uint64,
+        dense: DenseGrid,
         sphere_pos: wp.array(dtype=wp.vec3),
         sphere_radius: wp.array(dtype=float),
         sphere_body: wp.array(dtype=wp.int32),
@@ -67,24 +149,64 @@ def make_broadphase_kernels(groups: bool):
         xi = sphere_pos[i]
         ri = sphere_radius[i]
         bi = sphere_body[i]
+        rad = ri + r_max + skin
         c = int(0)
         base = i * (SCRATCH + 1)
-        query = query_at(grid, xi, ri + r_max + skin, sphere_world[i])
-        for j in query:
-            # branch-free test (the outcome is close to random from candidate to candidate, and a
-            # mispredicted branch costs more than the loads): j is stored at the next free place
-            # (or in the slot's spare last place once SCRATCH are kept) and kept by advancing c
-            keep = (
-                wp.where(j > i, 1, 0)
-                * wp.where(sphere_body[j] != bi, 1, 0)
-                * wp.where(within(sphere_pos[j] - xi, ri + sphere_radius[j] + skin), 1, 0)
-            )
-            scratch[base + wp.min(c, SCRATCH)] = j
-            c += keep
+        # j is stored at the next free place (or in the spare place once SCRATCH are kept) and
+        # kept by advancing c
+        if wp.static(mode == "dense"):
+            x0 = dense_coord(xi[0] - rad, dense.inv_cell, dense.origin[0], dense.dims[0])
+            x1 = dense_coord(xi[0] + rad, dense.inv_cell, dense.origin[0], dense.dims[0])
+            y0 = dense_coord(xi[1] - rad, dense.inv_cell, dense.origin[1], dense.dims[1])
+            y1 = dense_coord(xi[1] + rad, dense.inv_cell, dense.origin[1], dense.dims[1])
+            z0 = dense_coord(xi[2] - rad, dense.inv_cell, dense.origin[2], dense.dims[2])
+            z1 = dense_coord(xi[2] + rad, dense.inv_cell, dense.origin[2], dense.dims[2])
+            for cz in range(z0, z1 + 1):
+                for cy in range(y0, y1 + 1):
+                    row = (cz * dense.dims[1] + cy) * dense.dims[0]
+                    for k in range(dense.start[row + x0], dense.start[row + x1 + 1]):
+                        j = dense.order[k]
+                        keep = candidate(j, i, bi, xi, ri, skin, sphere_pos, sphere_radius, sphere_body)
+                        scratch[base + wp.min(c, SCRATCH)] = j
+                        c += keep
+        else:
+            query = query_at(grid, xi, rad, sphere_world[i])
+            for j in query:
+                keep = candidate(j, i, bi, xi, ri, skin, sphere_pos, sphere_radius, sphere_body)
+                scratch[base + wp.min(c, SCRATCH)] = j
+                c += keep
         counts[i] = c
+
+    @wp.func
+    def write_pair(
+        slot: int,
+        i: int,
+        j: int,
+        os: int,
+        oc: int,
+        old_j: wp.array(dtype=wp.int32),
+        old_shear: wp.array(dtype=wp.vec3),
+        old_roll: wp.array(dtype=wp.vec3),
+        pair_i: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        pair_shear: wp.array(dtype=wp.vec3),
+        pair_roll: wp.array(dtype=wp.vec3),
+    ):
+        """List (i, j) at slot with the springs it had in the previous list (0 for a new pair)."""
+        pair_i[slot] = i
+        pair_j[slot] = j
+        s = wp.vec3(0.0)
+        th = wp.vec3(0.0)
+        for m in range(oc):
+            if old_j[os + m] == j:
+                s = old_shear[os + m]
+                th = old_roll[os + m]
+        pair_shear[slot] = s
+        pair_roll[slot] = th
 
     def fill_pairs(
         grid: wp.uint64,
+        dense: DenseGrid,
         sphere_pos: wp.array(dtype=wp.vec3),
         sphere_radius: wp.array(dtype=float),
         sphere_body: wp.array(dtype=wp.int32),
@@ -129,47 +251,51 @@ def make_broadphase_kernels(groups: bool):
         oc = old_count[i]
         if n_i <= SCRATCH:
             for k in range(n_i):
-                slot = o + k
-                if slot < capacity:
+                if o + k < capacity:
                     j = scratch[i * (SCRATCH + 1) + k]
-                    pair_i[slot] = i
-                    pair_j[slot] = j
-                    s = wp.vec3(0.0)
-                    th = wp.vec3(0.0)
-                    for m in range(oc):
-                        if old_j[os + m] == j:
-                            s = old_shear[os + m]
-                            th = old_roll[os + m]
-                    pair_shear[slot] = s
-                    pair_roll[slot] = th
+                    write_pair(o + k, i, j, os, oc, old_j, old_shear, old_roll, pair_i, pair_j, pair_shear, pair_roll)
             return
-        # more candidates than the scratch holds: query again
+        # more partners than the scratch holds: query again
         xi = sphere_pos[i]
         ri = sphere_radius[i]
         bi = sphere_body[i]
+        rad = ri + r_max + skin
         k = int(0)
-        query = query_at(grid, xi, ri + r_max + skin, sphere_world[i])
-        for j in query:
-            if j > i and sphere_body[j] != bi:
-                if within(sphere_pos[j] - xi, ri + sphere_radius[j] + skin):
-                    slot = o + k
+        if wp.static(mode == "dense"):
+            x0 = dense_coord(xi[0] - rad, dense.inv_cell, dense.origin[0], dense.dims[0])
+            x1 = dense_coord(xi[0] + rad, dense.inv_cell, dense.origin[0], dense.dims[0])
+            y0 = dense_coord(xi[1] - rad, dense.inv_cell, dense.origin[1], dense.dims[1])
+            y1 = dense_coord(xi[1] + rad, dense.inv_cell, dense.origin[1], dense.dims[1])
+            z0 = dense_coord(xi[2] - rad, dense.inv_cell, dense.origin[2], dense.dims[2])
+            z1 = dense_coord(xi[2] + rad, dense.inv_cell, dense.origin[2], dense.dims[2])
+            for cz in range(z0, z1 + 1):
+                for cy in range(y0, y1 + 1):
+                    row = (cz * dense.dims[1] + cy) * dense.dims[0]
+                    for q in range(dense.start[row + x0], dense.start[row + x1 + 1]):
+                        j = dense.order[q]
+                        if candidate(j, i, bi, xi, ri, skin, sphere_pos, sphere_radius, sphere_body) == 1:
+                            if o + k < capacity:
+                                write_pair(
+                                    o + k, i, j, os, oc, old_j, old_shear, old_roll, pair_i, pair_j, pair_shear, pair_roll
+                                )
+                            k += 1
+        else:
+            query = query_at(grid, xi, rad, sphere_world[i])
+            for j in query:
+                if candidate(j, i, bi, xi, ri, skin, sphere_pos, sphere_radius, sphere_body) == 1:
+                    if o + k < capacity:
+                        write_pair(
+                            o + k, i, j, os, oc, old_j, old_shear, old_roll, pair_i, pair_j, pair_shear, pair_roll
+                        )
                     k += 1
-                    if slot < capacity:
-                        pair_i[slot] = i
-                        pair_j[slot] = j
-                        s = wp.vec3(0.0)
-                        th = wp.vec3(0.0)
-                        for m in range(oc):
-                            if old_j[os + m] == j:
-                                s = old_shear[os + m]
-                                th = old_roll[os + m]
-                        pair_shear[slot] = s
-                        pair_roll[slot] = th
 
-    return wp.kernel(module="unique", enable_backward=False)(count_pairs), wp.kernel(module="unique", enable_backward=False)(fill_pairs)
+    return (
+        wp.kernel(module="unique", enable_backward=False)(count_pairs),
+        wp.kernel(module="unique", enable_backward=False)(fill_pairs),
+    )
 
 
-KERNELS = {g: make_broadphase_kernels(g) for g in (False, True)}
+KERNELS = {m: make_broadphase_kernels(m) for m in ("dense", "plain", "groups")}
 
 
 class PairList:
@@ -218,6 +344,17 @@ class BroadPhase:
         self.grid.reserve(n, with_groups=groups)
         self.groups = bool(groups)
         """The grid is partitioned by world (batched worlds); else one world, plain queries."""
+        self.dense_ok = wp.get_device(device).is_cpu and not self.groups
+        """Single-world scene on the CPU: each rebuild uses a :class:`DenseGrid` over the spheres'
+        bounding box (the hash grid where that box would need more than 8 cells per sphere)."""
+        self.mode = "plain"
+        """Grid of the last rebuild: "dense", "plain" or "groups"."""
+        self.dense = DenseGrid()
+        self._keys = wp.zeros(2 * max(n, 1), dtype=wp.int32, device=device)
+        self._values = wp.zeros(2 * max(n, 1), dtype=wp.int32, device=device)
+        self._bounds = wp.zeros(2, dtype=wp.vec3, device=device)
+        self._cell_count = None
+        self._cell_start = None
         self.counts = wp.zeros(n, dtype=wp.int32, device=device)
         self.scratch = wp.zeros(max(n * (SCRATCH + 1), 1), dtype=wp.int32, device=device)
         """The first SCRATCH pair partners of each sphere found by the counting pass (+ 1 spare place per
@@ -235,20 +372,63 @@ class BroadPhase:
     def pairs(self) -> PairList:
         return self.lists[self.current]
 
+    def _build_dense(self, sphere_pos) -> bool:
+        """Sort the spheres into a :class:`DenseGrid` over their bounding box; False (nothing built) where the box would need more than 8
+        cells per sphere, or a position is not finite."""
+        n = sphere_pos.shape[0]
+        if n == 0:
+            return False
+        wp.launch(sphere_bounds, dim=1, device=self.device, inputs=[sphere_pos, self._bounds])
+        lo, hi = self._bounds.numpy()
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            return False
+        # the hash grid's cell coordinates: floor(x * inv_cell) in float32 (HashGrid.cell_width_inv)
+        inv = np.float32(1.0) / np.float32(self.cell)
+        first = np.floor(lo.astype(np.float32) * inv).astype(np.int64)
+        last = np.floor(hi.astype(np.float32) * inv).astype(np.int64)
+        dims = last - first + 1
+        cells = int(np.prod(dims))
+        if cells > max(8 * n, 64):
+            return False
+        if self._cell_count is None or self._cell_count.shape[0] != cells + 1:
+            self._cell_count = wp.zeros(cells + 1, dtype=wp.int32, device=self.device)
+            self._cell_start = wp.zeros(cells + 1, dtype=wp.int32, device=self.device)
+        else:
+            self._cell_count.zero_()
+        g = self.dense
+        g.inv_cell = float(inv)
+        g.origin = wp.vec3i(*(int(v) for v in first))
+        g.dims = wp.vec3i(*(int(v) for v in dims))
+        wp.launch(
+            dense_keys,
+            dim=n,
+            device=self.device,
+            inputs=[sphere_pos, g, self._keys, self._values, self._cell_count],
+        )
+        wp.utils.radix_sort_pairs(self._keys, self._values, n, end_bit=max(1, cells.bit_length()))
+        wp.utils.array_scan(self._cell_count, self._cell_start, inclusive=False)
+        g.order = self._values
+        g.start = self._cell_start
+        self.mode = "dense"
+        return True
+
     def rebuild(self, sphere_pos, sphere_radius, sphere_body, sphere_world) -> None:
         """Rebuild the list around the current positions, carrying the history of surviving pairs."""
         n = sphere_pos.shape[0]
-        count_pairs, fill_pairs = KERNELS[self.groups]
         if self.groups:
+            self.mode = "groups"
             self.grid.build(sphere_pos, self.cell, groups=sphere_world)
-        else:
+        elif not (self.dense_ok and self._build_dense(sphere_pos)):
+            self.mode = "plain"
             self.grid.build(sphere_pos, self.cell)
+        count_pairs, fill_pairs = KERNELS[self.mode]
         wp.launch(
             count_pairs,
             dim=n,
             device=self.device,
             inputs=[
                 self.grid.id,
+                self.dense,
                 sphere_pos,
                 sphere_radius,
                 sphere_body,
@@ -267,6 +447,7 @@ class BroadPhase:
             device=self.device,
             inputs=[
                 self.grid.id,
+                self.dense,
                 sphere_pos,
                 sphere_radius,
                 sphere_body,
