@@ -138,7 +138,10 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
             body_omega[b] = w_new
             body_angmom[b] = L
             for s in range(body_sphere_start[b], body_sphere_start[b + 1]):
-                p = x + wp.quat_rotate(q_new, sphere_local[s])
+                loc = sphere_local[s]
+                p = x
+                if loc[0] != 0.0 or loc[1] != 0.0 or loc[2] != 0.0:  # (a single sphere sits at x exactly)
+                    p = x + wp.quat_rotate(q_new, loc)
                 sphere_pos[s] = p
                 d = p - sphere_ref[s]
                 if wp.dot(d, d) > half_skin_sq:
