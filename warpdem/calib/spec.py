@@ -365,6 +365,10 @@ def _conditions_via_effects_only(procedure: str) -> bool:
         return False
 
 
+def _worker_died(record) -> bool:
+    return str(record.error or "").startswith("WorkerDied")
+
+
 def _reads_conditions(effects, procedure: str) -> bool:
     """Whether a simulation of ``procedure`` with ``effects`` reads the test conditions: always,
     unless the procedure declares that it reads them only through its effects; then only when a
@@ -740,6 +744,20 @@ class Evaluator:
         records = run_all(
             flat, self.cache, executor=self.executor, workers=self.spec.workers, progress=self.progress
         )
+        # a run whose worker was killed (Ctrl-C, a killed job, out of memory) did not fail on its own:
+        # compute it again instead of serving the failure from the cache
+        died = {r.spec.key(): r.spec for r in records if r.status == "failed" and _worker_died(r)}
+        if died:
+            again = run_all(
+                list(died.values()),
+                self.cache,
+                executor=self.executor,
+                workers=self.spec.workers,
+                progress=self.progress,
+                retry_failed=True,
+            )
+            fresh = {r.spec.key(): r for r in again}
+            records = [fresh.get(r.spec.key(), r) for r in records]
         by_key = {r.spec.key(): r for r in records}
         for k, r in by_key.items():
             self.records.setdefault(k, r)

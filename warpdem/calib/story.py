@@ -80,6 +80,12 @@ def _chi2(y, eta, sigma) -> float:
     return float(np.sum(((y[ok] - eta[ok]) / sigma[ok]) ** 2))
 
 
+def _rank_chi2(y, eta, sigma) -> float:
+    """chi^2 for choosing between points: inf where a condition has no finished run (a chi^2 over
+    fewer conditions is not comparable)."""
+    return _chi2(y, eta, sigma) if np.all(np.isfinite(eta)) else math.inf
+
+
 @dataclass
 class Surrogate:
     """Per-condition linear model eta = a + B (x - x0) from a design; ``resid_sd`` the pooled
@@ -255,7 +261,7 @@ def design_calibrate(
                 f"{chi2_sur:.3g}, real {chi2_real:.3g}"
             )
         for cand in ((x0, mean0, u_sim, sigma, sd, n), (x_new, m[0], u_new, sig_new, s_[0], n_[0])):
-            c2 = _chi2(y, cand[1], cand[3])
+            c2 = _rank_chi2(y, cand[1], cand[3])
             if best is None or c2 < best[0]:
                 best = (c2, *cand)
         on_edge = np.any((np.abs(x_new - box_lo) < 1e-9 * (1 + np.abs(x_new))) & (box_lo > lo)) or np.any(
@@ -432,17 +438,19 @@ def secant_refit(
                 f"refit with {cand.effect}, iteration {it}: {dict(zip(names, [f'{v:.4g}' for v in x]))}: "
                 f"chi2 {chi2:.3g} (chi2/dof {chi2 / max(len(y) - len(names), 1):.3g})"
             )
-        if best is None or chi2 < best[0]:
-            best = (chi2, x.copy(), eta, sigma)
+        if best is None or _rank_chi2(y, eta, sigma) < best[0]:
+            best = (_rank_chi2(y, eta, sigma), x.copy(), eta, sigma)
         if it == iterations or chi2 / max(len(y) - len(names), 1) < 1.0:
             break
         # Broyden's update of the Jacobian along the step just simulated, then the next step from
         # the best point
-        dx, de = x - x_prev, np.where(np.isfinite(eta - eta_prev), eta - eta_prev, 0.0)
-        if float(dx @ dx) > 0:
+        dx, de = x - x_prev, eta - eta_prev
+        known = np.isfinite(de)
+        if float(dx @ dx) > 0 and known.any():
             scale = np.where(hi - lo > 0, hi - lo, 1.0)
             dxs = dx / scale
-            J = J + np.outer(de - J @ dx, dxs / scale) / float(dxs @ dxs)
+            # rows of conditions without a finished run keep their slopes
+            J = J + np.outer(np.where(known, de - J @ dx, 0.0), dxs / scale) / float(dxs @ dxs)
         x_prev, eta_prev = x, eta
         cb, xb, eb, sb = best
         ok = np.isfinite(eb)
@@ -456,7 +464,7 @@ def secant_refit(
         if np.all(np.abs(x_next - xb) <= tol * np.abs(w)) and cb / max(len(y) - len(names), 1) < 2:
             break
         x = x_next
-    chi2, x, eta, sigma = best
+    _, x, eta, sigma = best
     fit = _fit_of(
         spec2, names, x, y, eta, sigma, J, chi2_start, history[0]["rmse"], history, ev, runs0, cached0
     )
