@@ -33,6 +33,10 @@ __all__ = ["Solver", "Simulation", "Diagnostics", "default_device", "set_default
 
 _DEFAULT_DEVICE = "cpu"
 
+ZERO_LAUNCH_MAX = 8192
+"""Up to this many bodies the per-step sums are zeroed by one launch (cheaper than five memsets
+through Python); above it by memsets (faster than the kernel's stores for large arrays)."""
+
 CPU_CHUNK = 256
 """Pairs, spheres or bodies per kernel thread on the CPU (1 on a GPU): the CPU runs a launch's
 threads one after the other, and a loop inside a thread is cheaper than a thread per item."""
@@ -176,13 +180,14 @@ class Solver:
         pl = self.broadphase.lists[which]
         rec = {}
         pair_kernel, wall_kernel, integrate_kernel = m.kernels
-        rec["zero"] = wp.launch(
-            zero_accumulators,
-            dim=max(self._threads(max(m.body_count, m.wall_count)), 1),
-            device=d,
-            record_cmd=True,
-            inputs=[s.body_force, s.body_torque, s.body_roll, s.wall_force, s.wall_torque, self.chunk],
-        )
+        if m.body_count <= ZERO_LAUNCH_MAX:
+            rec["zero"] = wp.launch(
+                zero_accumulators,
+                dim=max(self._threads(max(m.body_count, m.wall_count)), 1),
+                device=d,
+                record_cmd=True,
+                inputs=[s.body_force, s.body_torque, s.body_roll, s.wall_force, s.wall_torque, self.chunk],
+            )
         rec["pairs"] = wp.launch(
             pair_kernel,
             dim=max(self._threads(self.broadphase.capacity), 1),
@@ -342,6 +347,8 @@ class Solver:
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps."""
+        s = self.state
+        accumulators = (s.body_force, s.body_torque, s.body_roll, s.wall_force, s.wall_torque)
         rebuild_flag = self.rebuild_flag.numpy()  # on the CPU a view of the flag itself
         error = self.error.numpy()
         on_cpu = wp.get_device(self.model.device).is_cpu
@@ -351,7 +358,11 @@ class Solver:
             if rebuild_flag[0]:
                 self._rebuild()
             rec = self._launches[self.broadphase.current]
-            rec["zero"].launch()
+            if "zero" in rec:
+                rec["zero"].launch()
+            else:
+                for a in accumulators:
+                    a.zero_()
             if self._pair_dim:
                 rec["pairs"].set_dim(self._pair_threads)
                 rec["pairs"].launch()
