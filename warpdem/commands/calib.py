@@ -47,7 +47,7 @@ def _common(p: argparse.ArgumentParser, meas: bool = True) -> None:
     p.add_argument("--fidelity", help="override the spec's fidelity preset")
     p.add_argument("--seeds", type=int, help="override the spec's seeds per condition")
     p.add_argument("--cache", help="run cache folder (default: the spec's, or runs/ next to it)")
-    p.add_argument("--executor", choices=["local", "serial", "dask"], help="how runs are executed")
+    p.add_argument("--executor", choices=["local", "serial", "dask", "batched"], help="how runs are executed")
     p.add_argument("--workers", type=int, help="worker processes (default one per core)")
     p.add_argument("--device", help="Warp device (cpu, cuda)")
     p.add_argument("--json", action="store_true", help="print a JSON object (keys below)")

@@ -53,9 +53,10 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
     p.add_argument(
         "--executor",
-        choices=("local", "serial", "dask"),
+        choices=("local", "serial", "dask", "batched"),
         default=None,
-        help="local process pool (default), serial (in this process) or dask",
+        help="local process pool (default on a CPU), serial (in this process), dask, or batched (the "
+        "queue as worlds of one model: the default with --device cuda)",
     )
     p.add_argument("--scheduler", default=None, metavar="ADDR", help="Dask scheduler address (implies dask)")
     p.add_argument("--device", default="cpu", help='Warp device of the runs: "cpu" (default) or "cuda"')
@@ -84,7 +85,9 @@ def _run(args) -> int:
         raise InputError(f"--workers {args.workers} is not allowed: >= 1")
     if args.max_runs is not None and args.max_runs < 0:
         raise InputError(f"--max-runs {args.max_runs} is not allowed: >= 0")
-    executor = args.executor or ("dask" if args.scheduler else "local")
+    executor = args.executor or (
+        "dask" if args.scheduler else ("batched" if str(args.device).startswith("cuda") else "local")
+    )
     if args.scheduler and executor != "dask":
         raise InputError(f"--scheduler is only used by --executor dask (got --executor {executor})")
     try:
