@@ -234,7 +234,14 @@ def step_inverse(ctx, d, bbd) -> dict:
             sw = _solve(warp_s, target)
             found["warpdem"][m] = sw
             names = warp_s.names
-            row.append(", ".join(f"{c}={sw[c]:.4f}" for c in names) if sw["ok"] else sw["why"])
+            row.append(
+                ", ".join(f"{c}={sw[c]:.4f}" for c in names)
+                if sw["ok"]
+                else sw["why"]
+                + "; nearest: "
+                + ", ".join(f"{c}={sw['nearest'][c]:.4f}" for c in names)
+                + f" ({sw['nearest_predicted']:.2f} deg)"
+            )
             row.append(
                 "; ".join(
                     f"{c} {sw[c + '_range'][0]:.3g}-{sw[c + '_range'][1]:.3g}"
