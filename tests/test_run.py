@@ -370,6 +370,26 @@ def test_worker_crash_fails_only_its_run(tmp_path):
     assert recs[1].message.startswith("WorkerDied")
 
 
+def test_submit_to_a_pool_a_worker_just_broke_counts_as_a_crash(tmp_path):
+    """A run submitted after a worker died but before the driver noticed gets a failed handle (a
+    crash of the batch in flight), not an exception out of run_all."""
+    from warpdem.run.executors import _LocalBackend, _WorkerDied
+
+    backend = _LocalBackend(1)
+    try:
+        (crash,) = specs_for("crash", [1], crash_seeds=[1])
+        first = backend.submit(crash, tmp_path)
+        backend.wait([first], 60.0, every=True)
+        with pytest.raises(_WorkerDied):
+            backend.outcome(first, tmp_path)
+        late = backend.submit(specs_for("compute", [2])[0], tmp_path)  # the pool is broken now
+        assert late.done()
+        with pytest.raises(_WorkerDied):
+            backend.outcome(late, tmp_path)
+    finally:
+        backend.close(cancel=True)
+
+
 def test_dask_executor_gives_the_same_results(tmp_path):
     """A Dask LocalCluster gives the serial results and ships the run files back to the cache."""
     pytest.importorskip("dask.distributed")

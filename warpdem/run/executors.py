@@ -213,7 +213,14 @@ class _LocalBackend:
 
     def submit(self, spec: RunSpec, staging: Path) -> cf.Future:
         args = (spec.procedure, spec.params, spec.fidelity, spec.seed, str(staging), spec.device)
-        return self.pool.submit(execute, *args)
+        try:
+            return self.pool.submit(execute, *args)
+        except BrokenProcessPool as exc:
+            # a worker died since the driver last looked: this run joins the ones in flight with it
+            # (outcome() -> _WorkerDied; the driver retries them one at a time)
+            fut: cf.Future = cf.Future()
+            fut.set_exception(exc)
+            return fut
 
     def wait(self, handles: list, timeout: float, *, every: bool = False) -> list:
         mode = cf.ALL_COMPLETED if every else cf.FIRST_COMPLETED
