@@ -71,3 +71,11 @@ def crash(params, fidelity, seed, out_dir, device):
 def not_a_dict(params, fidelity, seed, out_dir, device):
     """Returns something the runner cannot store."""
     return [1, 2, 3]
+
+
+def warn(params, fidelity, seed, out_dir, device):
+    """Warns (as a time-step check does) and returns a value."""
+    import warnings
+
+    warnings.warn(f"time step warning of seed {seed}", UserWarning, stacklevel=1)
+    return {"value": float(seed)}

@@ -390,6 +390,16 @@ def test_submit_to_a_pool_a_worker_just_broke_counts_as_a_crash(tmp_path):
         backend.close(cancel=True)
 
 
+def test_a_runs_warnings_go_with_its_outcome_not_onto_the_console(tmp_path, recwarn):
+    """execute() keeps a procedure's warnings in the outcome (one design would otherwise print the
+    same warning once per run)."""
+    from warpdem.run.executors import execute
+
+    out = execute("run_procs:warn", {}, "smoke", 4, tmp_path, "cpu")
+    assert out["ok"] and out["warnings"] == ["UserWarning: time step warning of seed 4"]
+    assert not [w for w in recwarn if "time step warning" in str(w.message)]
+
+
 def test_dask_executor_gives_the_same_results(tmp_path):
     """A Dask LocalCluster gives the serial results and ships the run files back to the cache."""
     pytest.importorskip("dask.distributed")

@@ -38,6 +38,7 @@ import tempfile
 import threading
 import time
 import traceback
+import warnings
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures.process import BrokenProcessPool
@@ -121,9 +122,14 @@ def execute(
     ``traceback``, ``started``/``finished`` (Unix time), ``wall_s``, ``host``, ``pid``."""
     out: dict[str, Any] = {"host": socket.gethostname(), "pid": os.getpid(), "started": time.time()}
     t0 = time.perf_counter()
+    caught: list = []
     try:
         fn = resolve_procedure(procedure)
-        result = fn(copy.deepcopy(dict(params)), fidelity, seed, Path(out_dir), device)
+        # a run's warnings go with its record (``warnings``; the procedures also keep them in their
+        # result), not onto the console once per run of a design
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = fn(copy.deepcopy(dict(params)), fidelity, seed, Path(out_dir), device)
         if not isinstance(result, Mapping):
             raise TypeError(f"procedure {procedure} returned {type(result).__name__}, expected a dict")
         try:
@@ -134,6 +140,7 @@ def execute(
     except (Exception, SystemExit) as exc:
         # SimulationError's message names the step, the time and the body.
         out.update(ok=False, error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
+    out["warnings"] = sorted({f"{w.category.__name__}: {w.message}" for w in caught})
     out["wall_s"] = time.perf_counter() - t0
     out["finished"] = time.time()
     return out
