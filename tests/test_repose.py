@@ -264,3 +264,23 @@ def test_cli_bad_input_exit_code_2(tmp_path, capsys, case):
     rc, out, err = _run_cli(argv, capsys)
     assert rc == 2 and str(path) in err and "Traceback" not in err + out and out == ""
     assert {"moving": "still moving", "not_landed": "above the platform"}.get(case, "") in err
+
+
+def test_ground_connected_keeps_the_pile_and_drops_pieces_held_up_high():
+    """The contact graph's ground-touching components: a cone of spheres and a piece lying beside it
+    stay; a clump resting on a (removed) cylinder's rim 0.3 m up and a lone flying sphere drop out."""
+    from warpdem.measure import ground_connected
+
+    r = 0.005
+    pile = []
+    for k, m in enumerate((7, 5, 3, 1)):  # a stepped pyramid: each sphere sits on the one below it
+        c = (np.arange(m) - (m - 1) / 2) * 2 * r
+        pile += [[x, y, r + k * 1.98 * r] for x in c for y in c]
+    pile = np.array(pile)
+    beside = np.array([[0.2, 0.0, r], [0.2 + 1.0 * r, 0.0, r]])  # a 2-sphere clump on the ground
+    held = np.array([[0.05, 0.0, 0.3], [0.05 + r, 0.0, 0.3]])  # a clump up on a rim
+    flying = np.array([[-0.1, 0.1, 0.15]])
+    pos = np.vstack([pile, beside, held, flying])
+    keep = ground_connected(pos, np.full(len(pos), r))
+    n = len(pile) + len(beside)
+    assert keep[:n].all() and not keep[n:].any()

@@ -52,6 +52,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--frame", type=int, default=-1, help="frame index of a run (default -1: the last)")
     p.add_argument(
+        "--all-spheres",
+        action="store_true",
+        help="measure every sphere of a run; by default only those connected to the ground (pieces "
+        "carried up by a lifted cylinder or left on its rim are not part of the pile)",
+    )
+    p.add_argument(
         "--pixel-size",
         type=float,
         default=5e-4,
@@ -123,6 +129,7 @@ def _angle(args: argparse.Namespace) -> int:
 
     from warpdem.errors import InputError
     from warpdem.measure import (
+        ground_connected,
         load_frame,
         measure_angle_from_image,
         measure_angle_from_spheres,
@@ -143,10 +150,17 @@ def _angle(args: argparse.Namespace) -> int:
                     "for a pile at rest"
                 )
         opts = dict(lo=args.lo, hi=args.hi, z_max=args.z_max, r_max=args.r_max)
+        sphere_pos, sphere_radius = frame.sphere_pos, frame.sphere_radius
+        dropped = 0
+        if not args.all_spheres:
+            keep = ground_connected(sphere_pos, sphere_radius)
+            dropped = int((~keep).sum())
+            if keep.any():
+                sphere_pos, sphere_radius = sphere_pos[keep], sphere_radius[keep]
         try:
             result = measure_angle_from_spheres(
-                frame.sphere_pos,
-                frame.sphere_radius,
+                sphere_pos,
+                sphere_radius,
                 views=args.views,
                 pixel_size=args.pixel_size,
                 flanks=args.flanks,
@@ -155,7 +169,7 @@ def _angle(args: argparse.Namespace) -> int:
         except InputError as exc:
             raise InputError(f"{frame.path}, frame {frame.index}: {exc}") from exc
         try:  # a cross-check only: a slope in a box has no pile axis, so a failure is reported, not fatal
-            heightmap = measure_angle_heightmap(frame.sphere_pos, frame.sphere_radius, **opts)
+            heightmap = measure_angle_heightmap(sphere_pos, sphere_radius, **opts)
         except InputError as exc:
             heightmap_error = str(exc)
         source = {
@@ -166,6 +180,7 @@ def _angle(args: argparse.Namespace) -> int:
             "frame_count": frame.frame_count,
             "time_s": frame.time if math.isfinite(frame.time) else None,
             "spheres": len(frame.sphere_radius),
+            "spheres_not_connected_to_the_ground": dropped,
         }
     else:
         folders = [str(p) for p in paths if p.is_dir()]

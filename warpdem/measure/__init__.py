@@ -9,6 +9,7 @@
 from warpdem.measure.images import (
     Frame,
     Silhouette,
+    ground_connected,
     load_frame,
     read_image,
     render_silhouette,
@@ -32,6 +33,7 @@ __all__ = [
     "read_image",
     "render_silhouette",
     "select_spheres",
+    "ground_connected",
     "HeightMapResult",
     "ReposeResult",
     "ViewAngle",

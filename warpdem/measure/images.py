@@ -72,6 +72,39 @@ class Frame:
     """Speed of each body in the frame [m/s], shape [body_count]; None when the file has no body_vel."""
 
 
+def ground_connected(
+    positions: np.ndarray, radii: np.ndarray, *, base_z: float = 0.0, gap: float | None = None
+) -> np.ndarray:
+    """Mask of the spheres connected to the ground: the connected components of the contact graph
+    (two spheres linked when their surfaces are closer than ``gap``, default a tenth of the smallest
+    radius; the spheres of one clump overlap, so a piece is one piece) that hold a sphere within
+    ``gap`` of the base plane ``z = base_z``. Pieces carried up by a lifted cylinder, left on its rim
+    or flying are not connected to the ground and drop out; a pile, and pieces lying on the ground
+    beside it, stay. (scipy cKDTree pairs and sparse connected components.)"""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    rad = np.broadcast_to(np.asarray(radii, dtype=np.float64), (len(pos),))
+    if len(pos) == 0:
+        return np.zeros(0, dtype=bool)
+    g = 0.1 * float(rad.min()) if gap is None else float(gap)
+    pairs = cKDTree(pos).query_pairs(2.0 * float(rad.max()) + g, output_type="ndarray")
+    if len(pairs):
+        d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+        pairs = pairs[d < rad[pairs[:, 0]] + rad[pairs[:, 1]] + g]
+    n = len(pos)
+    graph = (
+        coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        if len(pairs)
+        else coo_matrix((n, n))
+    )
+    _, label = connected_components(graph, directed=False)
+    grounded = np.unique(label[pos[:, 2] - rad <= base_z + g])
+    return np.isin(label, grounded)
+
+
 def select_spheres(
     positions: np.ndarray,
     radii: np.ndarray,
