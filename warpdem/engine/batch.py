@@ -136,6 +136,7 @@ class BatchedSimulation:
                     raise RuntimeError(f"batched world {k}: its {name} are not one block in the model")
                 out.append((lo, hi))
         self._world_ke = None
+        self._host: dict[str, tuple[int, np.ndarray]] = {}
 
     def world_diagnostics(self, k: int):
         """Diagnostics of world ``k``: its kinetic energy summed by the engine's kernel over its own
@@ -210,27 +211,38 @@ class BatchedSimulation:
     def _offset(self, k: int) -> np.ndarray:
         return np.array([k * self.spacing, 0.0, 0.0])
 
+    def host(self, view: str) -> np.ndarray:
+        """``self.sim.<view>()`` (a host view of the whole batch: ``body_positions``,
+        ``sphere_positions``, ...) read once per step count and shared by every world that asks
+        (on a GPU one device read per check instead of one per world). Treat it as read-only."""
+        steps = self.sim.solver.steps
+        hit = self._host.get(view)
+        if hit is None or hit[0] != steps:
+            hit = (steps, getattr(self.sim, view)())
+            self._host[view] = hit
+        return hit[1]
+
     def body_positions(self, world: int) -> np.ndarray:
         """Centres of mass of world ``world``'s bodies [m], in its own frame."""
-        return self.sim.body_positions()[self.world_bodies[world]] - self._offset(world)
+        return self.host("body_positions")[self.world_bodies[world]] - self._offset(world)
 
     def body_velocities(self, world: int) -> np.ndarray:
-        return self.sim.body_velocities()[self.world_bodies[world]]
+        return self.host("body_velocities")[self.world_bodies[world]]
 
     def body_orientations(self, world: int) -> np.ndarray:
-        return self.sim.body_orientations()[self.world_bodies[world]]
+        return self.host("body_orientations")[self.world_bodies[world]]
 
     def sphere_positions(self, world: int) -> np.ndarray:
-        mask = np.isin(self.sim.sphere_bodies(), np.asarray(self.world_bodies[world]))
-        return self.sim.sphere_positions()[mask] - self._offset(world)
+        mask = np.isin(self.host("sphere_bodies"), np.asarray(self.world_bodies[world]))
+        return self.host("sphere_positions")[mask] - self._offset(world)
 
     def kinetic_energy(self, world: int) -> float:
-        m = self.sim.body_masses()[self.world_bodies[world]]
+        m = self.host("body_masses")[self.world_bodies[world]]
         v = self.body_velocities(world)
         return float(0.5 * np.sum(m * np.sum(v * v, axis=1)))
 
     def spheres_per_world(self) -> list[int]:
-        sb = self.sim.sphere_bodies()
+        sb = self.host("sphere_bodies")
         return [int(np.isin(sb, np.asarray(r)).sum()) for r in self.world_bodies]
 
 
@@ -280,7 +292,7 @@ class WorldSim:
         self.history = []
         self.solver = SimpleNamespace(diagnostics=self.diagnostics, step=self.step)
         users = batch.world_bodies[k]
-        sb = batch.sim.sphere_bodies()
+        sb = batch.host("sphere_bodies")
         self._spheres = np.nonzero((sb >= users.start) & (sb < users.stop))[0]
 
     # -- time ------------------------------------------------------------------------------------
@@ -329,19 +341,19 @@ class WorldSim:
         return self.batch.body_orientations(self.k)
 
     def body_angular_velocities(self) -> np.ndarray:
-        return self.batch.sim.body_angular_velocities()[self.batch.world_bodies[self.k]]
+        return self.batch.host("body_angular_velocities")[self.batch.world_bodies[self.k]]
 
     def body_masses(self) -> np.ndarray:
-        return self.batch.sim.body_masses()[self.batch.world_bodies[self.k]]
+        return self.batch.host("body_masses")[self.batch.world_bodies[self.k]]
 
     def sphere_positions(self) -> np.ndarray:
-        return self.batch.sim.sphere_positions()[self._spheres] - self.batch._offset(self.k)
+        return self.batch.host("sphere_positions")[self._spheres] - self.batch._offset(self.k)
 
     def sphere_radii(self) -> np.ndarray:
-        return self.batch.sim.sphere_radii()[self._spheres]
+        return self.batch.host("sphere_radii")[self._spheres]
 
     def sphere_bodies(self) -> np.ndarray:
-        return self.batch.sim.sphere_bodies()[self._spheres] - self.batch.world_bodies[self.k].start
+        return self.batch.host("sphere_bodies")[self._spheres] - self.batch.world_bodies[self.k].start
 
     def wall_forces(self) -> np.ndarray:
         return self.batch.sim.wall_forces()[self.batch.wall_ranges[self.k]]
@@ -352,7 +364,7 @@ class WorldSim:
     # -- frames (warpdem.io.frames.FrameRecorder) ------------------------------------------------
     def frame_static(self) -> dict:
         return {
-            "sphere_radius": self.batch.sim.sphere_radii()[self._spheres].astype(np.float32),
+            "sphere_radius": self.batch.host("sphere_radii")[self._spheres].astype(np.float32),
             "sphere_body": self.sphere_bodies().astype(np.int32),
             "body_mass": self.body_masses().astype(np.float32),
             "body_template": np.asarray(self.scene.body_template).astype(np.int64),
@@ -363,7 +375,7 @@ class WorldSim:
         sim, walls, off = self.batch.sim, self.batch.wall_ranges[self.k], self.batch._offset(self.k)
         st = sim.state
         return {
-            "sphere_pos": (sim.sphere_positions()[self._spheres] - off).astype(np.float32),
+            "sphere_pos": (self.batch.host("sphere_positions")[self._spheres] - off).astype(np.float32),
             "body_pos": self.body_positions().astype(np.float32),
             "body_quat": self.body_orientations().astype(np.float32),
             "body_vel": self.body_velocities().astype(np.float32),
