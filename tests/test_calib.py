@@ -355,6 +355,9 @@ def test_bad_measurement_files_name_line_column_and_value(tmp_path, body, expect
         ('[[effects]]\nname = "magic"', "unknown effect"),
         ('[[effects]]\nname = "air_drag"\ncd = 1', "unknown parameter"),
         ("[free]\nmu = { value = 2, bounds = [0, 1] }", "inside bounds"),
+        ("[model]\nfidelity_overrides = { pieces = 100 }", "[model].fidelity_overrides.pieces"),
+        ("[model]\nfidelity_overrides = { clump_count = -5 }", "expected a positive number"),
+        ("[model]\nfidelity_overrides = 3", "expected a table of Fidelity fields"),
     ],
 )
 def test_bad_specifications_are_refused(tmp_path, text, expected):
@@ -364,6 +367,24 @@ def test_bad_specifications_are_refused(tmp_path, text, expected):
     with pytest.raises(InputError, match="s.toml") as exc:
         load_spec(f)
     assert expected in str(exc.value)
+
+
+def test_fidelity_overrides_reach_the_run_and_its_key(tmp_path):
+    """[model] fidelity_overrides change the procedure's preset (recorded in the run) and are part
+    of the run's request, so of its cache key."""
+    from warpdem.calib.spec import run_condition
+
+    spec_text = '[model]\nfidelity = "smoke"\nfidelity_overrides = { clump_count = 7 }\n[tests.throw_test]\n'
+    f = tmp_path / "s.toml"
+    f.write_text(spec_text)
+    spec = load_spec(f)
+    req = spec.request("throw_test", {"moisture": 30.0})
+    assert req["fidelity_overrides"] == {"clump_count": 7}
+    plain = load_spec(f.write_text('[model]\nfidelity = "smoke"\n[tests.throw_test]\n') and f)
+    assert "fidelity_overrides" not in plain.request("throw_test", {"moisture": 30.0})
+    rec = run_condition(req | {"parameters": {}}, "smoke", 0, None, "cpu")
+    assert rec["fidelity"]["name"] == "smoke*" and rec["fidelity"]["clump_count"] == 7
+    assert "fidelity_overrides = { clump_count = 7 }" in spec.to_toml()
 
 
 def test_cotton_stalk_measurements_load():

@@ -211,3 +211,19 @@ def test_smoke_study_sanity_checks(smoke):
     results = smoke["second"]["results"]
     assert len(results["screening"]["warpdem_ranking"]) == 7
     assert len(results["throwing"]["warpdem_points"]) == 3
+
+
+def test_smoke_study_writes_its_calibrated_model_as_a_spec(smoke):
+    """The moisture -> parameter model the chain found is written as a warpdem.calib specification
+    that `warpdem compare` reads: the reduced surface's factors as functions of moisture, the
+    study's fidelity (preset and overrides), the two angle tests."""
+    from warpdem.calib import load_spec
+
+    path = smoke["out"] / "calibrated_model.toml"
+    spec = load_spec(path)
+    assert set(spec.tests) == {"cylinder_lift", "plate_draw"}
+    assert spec.fidelity == "smoke" and spec.fidelity_overrides == {"clump_count": 100}
+    interp = [k for k, e in spec.parameters.items() if "interp(moisture" in str(e.source)]
+    assert interp, spec.parameters
+    lo, hi = (spec.request("cylinder_lift", {"moisture": m})["parameters"] for m in (26.47, 52.13))
+    assert set(lo) == set(hi) and len(lo) == 7

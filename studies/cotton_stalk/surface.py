@@ -20,7 +20,17 @@ from warpdem.report.doe import (
 )
 from warpdem.study import StudyError
 
-from .common import PAPER_SIGNIFICANT, RULE_BBD, RULE_INVERSE, SEED, picture, rel_error, require, simulate
+from .common import (
+    CODES,
+    PAPER_SIGNIFICANT,
+    RULE_BBD,
+    RULE_INVERSE,
+    SEED,
+    picture,
+    rel_error,
+    require,
+    simulate,
+)
 
 
 def _bbd_rows(t9: pd.DataFrame, centre_points: int) -> pd.DataFrame:
@@ -417,5 +427,64 @@ def step_moisture_parameters(ctx, d, coef, bbd) -> dict:
         (head + (["warpdem composed"] if comp_w is not None else []), rows),
         caption="Parameters at the verification and throwing moistures",
     )
+    if warp_curve is not None:
+        path = write_calibrated_model(ctx, d, warp_curve, warp_s.names)
+        r.text(
+            f"warpdem's calibrated moisture -> parameter model is written as a model specification, "
+            f"`{path.name}` (the composed parameters above on the {len(grid)}-point moisture grid, "
+            "linear between them; the box's nearest point where the target is out of reach). "
+            "Compare it with the paper's measurements and ask what it misses: "
+            f"`warpdem compare {path} {ctx.study.root / 'measurements.csv'}` "
+            "and `warpdem diagnose` with the same arguments."
+        )
     ctx.step("moisture_parameters")
     return {"paper": comp_p, "warpdem": comp_w, "names": warp_s.names if warp_s is not None else None}
+
+
+def write_calibrated_model(ctx, d, curve: pd.DataFrame, names: list[str]):
+    """warpdem's calibrated model as a :mod:`warpdem.calib` specification (``calibrated_model.toml``
+    in the output folder): every factor of the reduced surface as ``interp(moisture, grid, values)``
+    (the solved value, or the box's nearest point where the target is unreachable), the others at
+    Table 2's centre, the procedures at the study's fidelity (preset and overrides), the cylinder
+    test by its silhouettes and the plate test by its height map, as the verification step."""
+    from warpdem.calib.spec import dump_toml
+
+    grid = [round(float(m), 6) for m in curve["moisture"]]
+    params = {}
+    for c in CODES:
+        name = d["name"][c]
+        if c in names:
+            vals = [float(row[c] if bool(row["ok"]) else row[c + "_nearest"]) for _, row in curve.iterrows()]
+            params[name] = f"interp(moisture, {grid}, {[round(v, 6) for v in vals]})"
+        else:
+            params[name] = float(d["centre"][c])
+    model = {"fidelity": ctx.fidelity_name, "seeds": 2, "cache": "runs"}
+    if ctx.settings.get("overrides"):
+        model["fidelity_overrides"] = dict(ctx.settings["overrides"])
+    doc = {
+        "model": model,
+        "tests": {
+            "cylinder_lift": {},
+            "plate_draw": {"responses": {"angle_deg": "heightmap_angle_deg"}},
+        },
+        "parameters": params,
+    }
+    unreachable = [f"{m:g}" for m, ok in zip(grid, curve["ok"], strict=True) if not bool(ok)]
+    head = (
+        f"# warpdem's calibrated moisture -> parameter model, written by `warpdem study {ctx.study.name}` "
+        f"at fidelity {ctx.fidelity!r}.\n"
+        f"# Factors from the reduced Box-Behnken surface: {', '.join(names)}; "
+        "the others at Table 2's centre.\n"
+        + (
+            "# Target angle out of the surface's reach (the box's nearest point used) at "
+            f"{', '.join(unreachable)} %.\n"
+            if unreachable
+            else ""
+        )
+        + "#     warpdem compare calibrated_model.toml <measurements.csv>\n\n"
+    )
+    path = ctx.out / "calibrated_model.toml"
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(head + dump_toml(doc))
+    tmp.replace(path)
+    return path

@@ -1,9 +1,10 @@
 """The hidden-effect story on warpdem's DEM (``../../shared/design/calibration.md`` §5), at a budget:
 
-1. **data**: ``warpdem synth truth.toml``: cylinder lifting + plate drawing at Table 4's five
-   moistures, 3 replicates, noise 0.8 deg; the truth (baseline + liquid bridges whose volume grows
-   with moisture) stays in truth.toml;
-2. **baseline calibration** of baseline.toml's free stalk-stalk frictions on a 2^2 design with a
+1. **data**: ``warpdem synth truth.toml``: the truth's tests at Table 4's five moistures, 3
+   replicates, with measurement noise; the truth (smoke: baseline + air drag, cylinder lifting and
+   the throw test; ``smoke_lb``: baseline + liquid bridges whose volume grows with moisture,
+   cylinder lifting and plate drawing) stays in its file;
+2. **baseline calibration** of the baseline's free stalk-stalk frictions on a 2^k design with a
    linear surrogate (:func:`warpdem.calib.story.design_calibrate`), proposal simulated for real;
 3. **compare** at the calibrated baseline (real runs): where it fails;
 4. **diagnose**: ranked candidates (projected score test, linearised nested refits, Delta BIC,
@@ -82,6 +83,13 @@ def _cpu_seconds(records: dict) -> dict:
         if rec.status == "done" and rec.result and rec.result.get("cpu_seconds") is not None:
             out.setdefault(rec.spec.params.get("test"), []).append(float(rec.result["cpu_seconds"]))
     return out
+
+
+def _rmse_text(cmp) -> str:
+    """The RMSE per test and response (their own units), plus the overall one for one response."""
+    if len(cmp.bias) == 1:
+        return f"{cmp.rmse:.3g}"
+    return ", ".join(f"{k} {b['rmse']:.3g}" for k, b in cmp.bias.items())
 
 
 def _cmp_table(cmp):
@@ -215,13 +223,14 @@ def run(ctx) -> None:
     )
     r.text(
         f"Surrogate: {story.surrogate['points']} design points, residual sd about the linear model "
-        f"{story.surrogate['resid_sd']:.3g} deg ({story.surrogate['dof']} dof: seed scatter + curvature)."
+        f"{story.surrogate['resid_sd']:.3g} in the responses' units ({story.surrogate['dof']} dof: seed "
+        "scatter + curvature)."
     )
     ctx.step("calibrate", values=bf.values, chi2_dof=bf.chi2_dof, rmse=bf.rmse, runs=story.runs["calibrate"])
 
     r.heading("Compare: the calibrated baseline against the data")
     r.text(
-        f"RMSE {before.rmse:.3g} deg, chi^2/dof {before.chi2:.3g}/{before.dof} = {before.chi2_dof:.3g}; "
+        f"RMSE {_rmse_text(before)}, chi^2/dof {before.chi2:.3g}/{before.dof} = {before.chi2_dof:.3g}; "
         f"{before.failing} of {len(before.table)} conditions fail (|E| > 2 u_val)."
     )
     r.table(_cmp_table(before), caption="Per condition (real runs at the calibrated baseline)")
@@ -296,8 +305,11 @@ def run(ctx) -> None:
         )
         r.heading("Compare again")
         r.text(
-            f"RMSE {after.rmse:.3g} deg (before {before.rmse:.3g}: {story.rmse_ratio():.3g}x lower), "
-            "chi^2/dof "
+            f"RMSE {_rmse_text(after)} (before {_rmse_text(before)}; "
+            + ", ".join(
+                f"{k} {v['ratio']:.3g}x lower" for k, v in story.rmse_by_response().items() if v["ratio"]
+            )
+            + "), chi^2/dof "
             f"{after.chi2:.3g}/{after.dof} = {after.chi2_dof:.3g}; {after.failing} of {len(after.table)} "
             "conditions fail."
         )
@@ -366,7 +378,12 @@ def run(ctx) -> None:
     )
     ctx.check("verdict effect_found", d.verdict == "effect_found", d.verdict)
     ratio = story.rmse_ratio() if after is not None else math.nan
-    ctx.check("RMSE falls at least 3-fold", bool(ratio >= 3), f"{ratio:.3g}x")
+    ctx.check(
+        "RMSE falls at least 3-fold"
+        + (" where the baseline failed (per response: different units)" if len(before.bias) > 1 else ""),
+        bool(ratio >= 3),
+        f"{ratio:.3g}x",
+    )
     ctx.check(
         "chi2/dof below 2 after",
         bool(after is not None and after.chi2_dof < 2),
@@ -410,6 +427,7 @@ def run(ctx) -> None:
             "rmse_before": before.rmse,
             "rmse_after": after.rmse if after is not None else None,
             "rmse_ratio": ratio if after is not None else None,
+            "rmse_by_response": story.rmse_by_response(),
             "chi2_dof_before": before.chi2_dof,
             "chi2_dof_after": after.chi2_dof if after is not None else None,
             "failing_before": before.failing,

@@ -30,9 +30,9 @@ from warpdem.errors import InputError
 
 __all__ = ["KNOWN_TESTS", "KNOWN_RESPONSES", "RESERVED", "Measurements", "load_measurements", "summarize"]
 
-KNOWN_TESTS = ("cylinder_lift", "plate_draw", "throwing")
+KNOWN_TESTS = ("cylinder_lift", "plate_draw", "throwing", "throw_test")
 """Tests warpdem knows; a model specification adds its own."""
-KNOWN_RESPONSES = ("angle_deg", "uniformity_pct")
+KNOWN_RESPONSES = ("angle_deg", "uniformity_pct", "throw_distance_m")
 """Responses warpdem knows; a model specification adds its own."""
 RESERVED = ("test", "response", "value", "replicate", "sd", "n", "note", "source")
 """Columns that are not conditions."""

@@ -77,6 +77,7 @@ the run cache's code hash, so a change of the adapter's meaning must bump this."
 DEFAULT_TESTS = {
     "cylinder_lift": ("warpdem.procedures.cylinder_lift:run_for_runner", {"angle_deg": "angle_deg"}),
     "plate_draw": ("warpdem.procedures.plate_draw:run_for_runner", {"angle_deg": "angle_deg"}),
+    "throw_test": ("warpdem.procedures.throw_test:run_for_runner", {"throw_distance_m": "throw_distance_m"}),
 }
 """Tests warpdem can simulate out of the box: procedure and response -> result field."""
 
@@ -228,6 +229,10 @@ class ModelSpec:
     free: dict[str, Free]
     effects: list[EffectSpec]
     fidelity: str = "smoke"
+    fidelity_overrides: dict[str, float] = field(default_factory=dict)
+    """Changes to the fidelity preset (:class:`warpdem.procedures.Fidelity` fields, e.g. the
+    cotton-stalk study's quick: ``{ clump_count = 200, rayleigh_fraction = 0.3 }``); part of every
+    run's request, so of its cache key."""
     seeds: int = 2
     base_seed: int = 0
     device: str = "cpu"
@@ -292,7 +297,7 @@ class ModelSpec:
         params = {k: e(env) for k, e in (self.parameters | t.parameters).items()}
         effects = [{"name": e.name, "params": e.resolve(env)} for e in self.effects]
         conds = {k: float(v) for k, v in conditions.items() if not _isnan(v)}
-        return {
+        out = {
             "test": test,
             "procedure": t.procedure,
             # only what the simulation reads: property laws read the conditions, nothing else does
@@ -300,6 +305,9 @@ class ModelSpec:
             "parameters": params,
             "effects": effects,
         }
+        if self.fidelity_overrides:
+            out["fidelity_overrides"] = dict(self.fidelity_overrides)
+        return out
 
     def _name(self) -> str:
         return str(self.path) if self.path else "model specification"
@@ -308,6 +316,7 @@ class ModelSpec:
     def to_toml(self) -> str:
         model = {
             "fidelity": self.fidelity,
+            **({"fidelity_overrides": dict(self.fidelity_overrides)} if self.fidelity_overrides else {}),
             "seeds": self.seeds,
             "base_seed": self.base_seed,
             "device": self.device,
@@ -395,6 +404,7 @@ def _isnan(v) -> bool:
 
 _MODEL_KEYS = {
     "fidelity",
+    "fidelity_overrides",
     "seeds",
     "base_seed",
     "device",
@@ -437,6 +447,20 @@ def spec_from_dict(doc: dict, path: Path | None = None, *, register_effects: boo
     fidelity = model.get("fidelity", "smoke")
     if not isinstance(fidelity, str):
         raise bad("[model].fidelity", fidelity, "expected a preset name: smoke, quick or paper")
+    fid_over = model.get("fidelity_overrides", {})
+    if not isinstance(fid_over, dict):
+        raise bad("[model].fidelity_overrides", fid_over, "expected a table of Fidelity fields")
+    if fid_over:
+        import dataclasses
+
+        from warpdem.procedures.fidelity import Fidelity
+
+        fields = {f.name for f in dataclasses.fields(Fidelity)} - {"name"}
+        for k, v in fid_over.items():
+            if k not in fields:
+                raise bad(f"[model].fidelity_overrides.{k}", v, f"unknown field; known: {sorted(fields)}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise bad(f"[model].fidelity_overrides.{k}", v, "expected a positive number")
 
     tests_doc = doc.get("tests", {name: {} for name in DEFAULT_TESTS})
     if not isinstance(tests_doc, dict) or not tests_doc:
@@ -519,6 +543,7 @@ def spec_from_dict(doc: dict, path: Path | None = None, *, register_effects: boo
         free=free,
         effects=effects,
         fidelity=fidelity,
+        fidelity_overrides=dict(fid_over),
         seeds=seeds,
         base_seed=int(model.get("base_seed", 0)),
         device=str(model.get("device", "cpu")),
@@ -633,6 +658,10 @@ def run_condition(params: dict, fidelity: str, seed: int, out_dir, device: str) 
     for path, _digest in params.get("effect_files", []):
         registry.load_file(path)
     proc = resolve_procedure(params["procedure"])
+    if params.get("fidelity_overrides"):
+        from warpdem.procedures.fidelity import get_fidelity
+
+        fidelity = get_fidelity(fidelity).with_(name=f"{fidelity}*", **params["fidelity_overrides"])
     if getattr(proc, "calib_request", False):
         return proc(params, fidelity, seed, out_dir, device)
     conditions = params.get("conditions", {})

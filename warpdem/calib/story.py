@@ -487,10 +487,32 @@ class Story:
     runs: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
 
+    def rmse_by_response(self) -> dict[str, dict]:
+        """Per test and response (``"test/response"``): RMSE before and after, their ratio and
+        whether the baseline failed there (any condition with |E| > 2 u_val). Responses in
+        different units (degrees, metres) are only comparable one by one."""
+        out = {}
+        for key, b in self.before.bias.items():
+            a = self.after.bias.get(key) if self.after is not None else None
+            after = a["rmse"] if a is not None else None
+            out[key] = {
+                "before": b["rmse"],
+                "after": after,
+                "ratio": b["rmse"] / after if after else None,
+                "failed_before": b["failing"] > 0,
+            }
+        return out
+
     def rmse_ratio(self) -> float:
-        return (
-            self.before.rmse / self.after.rmse if self.after is not None and self.after.rmse > 0 else math.nan
-        )
+        """How much lower the error is after the effect: with one response, the overall RMSE's
+        ratio; with several (different units), the smallest ratio over the responses where the
+        baseline failed (every failing response fell at least this much), else the overall one."""
+        if self.after is None:
+            return math.nan
+        failing = [v for v in self.rmse_by_response().values() if v["failed_before"] and v["after"]]
+        if len(self.before.bias) > 1 and failing:
+            return min(v["ratio"] for v in failing)
+        return self.before.rmse / self.after.rmse if self.after.rmse > 0 else math.nan
 
 
 def _comparison(ev, fit: Fit, n_sim, u_sim, n_free) -> Comparison:
