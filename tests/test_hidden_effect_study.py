@@ -52,6 +52,11 @@ def smoke(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def smoke_null(tmp_path_factory):
+    return _run(tmp_path_factory, "smoke_null")
+
+
+@pytest.fixture(scope="module")
 def smoke_lb(tmp_path_factory):
     return _run(tmp_path_factory, "smoke_lb")
 
@@ -176,7 +181,31 @@ def test_a_second_invocation_recomputes_nothing(smoke):
     assert again["results"]["rmse_before"] == pytest.approx(smoke["results"]["rmse_before"])
 
 
-# --- the real DEM at smoke: liquid bridges (slow: see the module docstring) ----------------------
+def test_the_null_case_flags_nothing(smoke_null):
+    """The truth is the baseline itself (no hidden effect): on the same DEM tests the diagnosis says
+    nothing_missing, no effect is added and the baseline's chi2/dof is near 1."""
+    res = smoke_null["results"]
+    assert res["verdict"] == "nothing_missing", res["candidates"]
+    assert res["added"] is None and res["rmse_after"] is None
+    assert res["chi2_dof_before"] < 2
+    assert all(c["ok"] for c in smoke_null["checks"]), smoke_null["checks"]
+
+
+# --- the real DEM at smoke: pile effects (slow: see the module docstring) ------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    reason="measured at smoke (82 DEM runs): verdict 'nothing_missing'; the user's rolling-friction "
+    "trend (mu_r 0.154 -> 0.231 over 26-52 %) leaves a cylinder RMSE of 5.0 deg against u_val ~4 deg "
+    "(chi2/dof 1.3): the 100-piece piles scatter by 4-5 deg between seeds (studies/hidden_effect/README.md)",
+    strict=False,
+)
+def test_a_users_effect_as_the_hidden_truth_is_found_on_the_dem(tmp_path_factory):
+    res = _run(tmp_path_factory, "smoke_user")["results"]
+    assert res["verdict"] == "effect_found", res["candidates"]
+    assert res["candidates"][0]["effect"] == "moisture_rolling_friction"
+    assert res["rmse_ratio"] >= 3 and res["chi2_dof_after"] < 2
 
 
 @pytest.mark.slow

@@ -371,24 +371,29 @@ def run(ctx) -> None:
     # the study's own checks (they read the truth; the workflow did not)
     tr = {e.name: e for e in truth.effects}
     hidden = next(iter(tr), None)
-    ctx.check(
-        "the hidden effect is ranked first",
-        bool(d.candidates) and d.candidates[0]["effect"] == hidden,
-        f"first: {d.candidates[0]['effect'] if d.candidates else None}, truth: {hidden}",
-    )
-    ctx.check("verdict effect_found", d.verdict == "effect_found", d.verdict)
     ratio = story.rmse_ratio() if after is not None else math.nan
-    ctx.check(
-        "RMSE falls at least 3-fold"
-        + (" where the baseline failed (per response: different units)" if len(before.bias) > 1 else ""),
-        bool(ratio >= 3),
-        f"{ratio:.3g}x",
-    )
-    ctx.check(
-        "chi2/dof below 2 after",
-        bool(after is not None and after.chi2_dof < 2),
-        f"{after.chi2_dof:.3g}" if after is not None else "not recalibrated",
-    )
+    if hidden is None:
+        # the null case: the truth is the baseline itself; nothing may be flagged
+        ctx.check("null case: verdict nothing_missing", d.verdict == "nothing_missing", d.verdict)
+        ctx.check("null case: no effect added", story.added is None, str(story.added))
+    else:
+        ctx.check(
+            "the hidden effect is ranked first",
+            bool(d.candidates) and d.candidates[0]["effect"] == hidden,
+            f"first: {d.candidates[0]['effect'] if d.candidates else None}, truth: {hidden}",
+        )
+        ctx.check("verdict effect_found", d.verdict == "effect_found", d.verdict)
+        ctx.check(
+            "RMSE falls at least 3-fold"
+            + (" where the baseline failed (per response: different units)" if len(before.bias) > 1 else ""),
+            bool(ratio >= 3),
+            f"{ratio:.3g}x",
+        )
+        ctx.check(
+            "chi2/dof below 2 after",
+            bool(after is not None and after.chi2_dof < 2),
+            f"{after.chi2_dof:.3g}" if after is not None else "not recalibrated",
+        )
     fitted_vs_truth = None
     if story.added and story.added == hidden:
         phi = story.fit.values.get(f"phi_{hidden}")

@@ -129,16 +129,9 @@ def run_throw_test(
         rng = np.random.default_rng([int(seed), 7])
         n = rig.pieces
         kinds = rng.integers(0, len(run.templates), n)
-        u1, u2, u3 = rng.random((3, n))
-        a, b = np.sqrt(1 - u1), np.sqrt(u1)
-        quat = np.column_stack(
-            [
-                a * np.sin(2 * np.pi * u2),
-                a * np.cos(2 * np.pi * u2),
-                b * np.sin(2 * np.pi * u3),
-                b * np.cos(2 * np.pi * u3),
-            ]
-        )
+        from scipy.spatial.transform import Rotation
+
+        quat = Rotation.random(n, random_state=rng).as_quat()  # uniform rotations, (x, y, z, w)
         speed = rng.uniform(*rig.speed, n)
         elev = np.radians(rng.uniform(*rig.elevation_deg, n))
         pos = np.column_stack([np.zeros(n), rig.lane_spacing * np.arange(n), np.full(n, rig.height)])
