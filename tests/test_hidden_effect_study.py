@@ -70,7 +70,7 @@ def test_study_wiring_on_the_standin(tmp_path, capsys):
     end to end."""
     import shutil
 
-    root = tmp_path / "hidden_effect"
+    root = tmp_path / "hidden_effect_standin"  # its own package name: the real study runs in this process too
     shutil.copytree(STUDY, root, ignore=shutil.ignore_patterns("__pycache__", "runs", "out"))
     for name in ("truth_liquid_bridge.toml", "baseline_liquid_bridge.toml"):
         text = (root / name).read_text()
