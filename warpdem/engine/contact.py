@@ -111,7 +111,11 @@ def hertz_mindlin(
     s = s + v_t * dt
     f_t = -s_t * s - damp * wp.sqrt(s_t * m_eff) * v_t
     f_lim = mu * f_el
-    f_t_len = wp.length(f_t)
+    f_t_sq = wp.dot(f_t, f_t)
+    # sticking for certain (a margin far above float rounding): no square root; else the exact test
+    if f_t_sq < f_lim * f_lim * 0.99999:
+        return -f_n * n + f_t, s, f_el
+    f_t_len = wp.sqrt(f_t_sq)
     if f_t_len > f_lim:
         if f_t_len > 0.0:
             f_t = f_t * (f_lim / f_t_len)
@@ -232,6 +236,16 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
             ri = sphere_radius[i]
             rj = sphere_radius[j]
             d = xj - xi
+            dd = wp.dot(d, d)
+            far = ri + rj + reach
+            if dd > far * far * 1.00001:
+                # certainly apart by more than the reach (no square root; a margin far above
+                # float rounding, the pairs it keeps take the exact test below): forget the springs
+                if wp.length_sq(pair_shear[p]) > 0.0:
+                    pair_shear[p] = wp.vec3(0.0)
+                if rolling_model == ROLL_EPSD:
+                    pair_roll[p] = wp.vec3(0.0)
+                continue
             dist = wp.length(d)
             delta = ri + rj - dist
             if delta <= 0.0 or dist <= 0.0:
