@@ -12,6 +12,10 @@ Each body is integrated in its principal frame (diagonal inertia I, stored in th
   of the step, as in the contact evaluation) and is capped so that it brings the spin component
   along omega_hat to zero at most: it never reverses the spin within one step.
 
+A body that is a single sphere at its centre keeps its orientation unless the solver is asked to
+integrate it (``Solver(..., sphere_orientation=True)``): nothing physical depends on it (LIGGGHTS'
+nve/sphere does not integrate it either), and the exact rotation was ~20 % of the integrator.
+
 The same kernel then places the body's spheres, flags a contact-list rebuild when a sphere has moved
 more than half the skin since the last build, and stops on NaN or infinite values.
 """
@@ -33,6 +37,23 @@ def rotate_exp(q: wp.quat, w: wp.vec3, h: float):
     if wl * h <= 0.0:
         return q
     return wp.normalize(wp.mul(wp.quat_from_axis_angle(w / wl, wl * h), q))
+
+
+@wp.func
+def rotate_iso(q: wp.quat, w: wp.vec3, h: float):
+    """exp(w h) q for a constant omega w (an isotropic body), without square root, division or
+    sin/cos while the half angle a = |w| h / 2 is below 0.1 rad (always, at DEM time steps):
+    cos a and sin(a) / |w| by their Taylor series to a^6 (truncation below 1e-12, far under float
+    rounding), and a Newton step for the normalisation 1 / |q'| (q' is unit to rounding, so the
+    step leaves it unit to rounding); above 0.1 rad, rotate_exp."""
+    a2 = 0.25 * h * h * wp.dot(w, w)
+    if a2 >= 0.01:
+        return rotate_exp(q, w, h)
+    c = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0 - a2 * (1.0 / 720.0)))
+    s = 0.5 * h * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0 - a2 * (1.0 / 5040.0))))
+    r = wp.mul(wp.quat(w[0] * s, w[1] * s, w[2] * s, c), q)
+    n2 = wp.dot(r, r)
+    return r * (0.5 * (3.0 - n2))
 
 
 @wp.func
@@ -74,6 +95,7 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
         gravity: wp.vec3,
         half_skin_sq: float,
         dt: float,
+        sphere_orientation: int,
         # In:
         body_force: wp.array(dtype=wp.vec3),
         body_torque: wp.array(dtype=wp.vec3),
@@ -102,30 +124,49 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
             v0 = body_vel[b]
             v = v0 + ((body_force[b] + extra_body(v0, m, body_radius[b], effect_params)) / m + gravity) * dt
             x = body_pos[b] + v * dt
-            q = body_quat[b]
             w0 = body_omega[b]
             inv_i = body_inv_inertia[b]
             L = body_angmom[b] + body_torque[b] * dt
             roll = body_roll[b]
-            w0l = wp.length(w0)
             # isotropic bodies (single spheres): omega = L / I in every frame, the rotation is exact
             iso = inv_i[0] == inv_i[1] and inv_i[1] == inv_i[2]
-            if roll > 0.0 and w0l > 0.0:
-                u = w0 / w0l
-                mob = inv_i[0]
-                w1 = inv_i[0] * L
-                if not iso:
+            w_new = wp.vec3(0.0)
+            s0 = body_sphere_start[b]
+            s1 = body_sphere_start[b + 1]
+            q = wp.quat_identity()
+            q_new = q
+            rotate = bool(True)
+            if iso:
+                inv0 = inv_i[0]
+                if roll > 0.0:
+                    w0sq = wp.dot(w0, w0)
+                    if w0sq > 0.0:
+                        # the cap along u = omega_0 / |omega_0|: the spin component of L / I along u
+                        # is brought to 0 at most (dot(L, u) is that spin times I)
+                        u = w0 * (1.0 / wp.sqrt(w0sq))
+                        along = wp.dot(L, u)
+                        if along > 0.0:
+                            L = L - wp.min(roll * dt, along) * u
+                w_new = inv0 * L
+                # a body that is one sphere at its centre: no physics reads its orientation, which
+                # is integrated only when asked for (sphere_orientation; else it keeps its value)
+                if sphere_orientation == 0 and s1 - s0 == 1:
+                    loc = sphere_local[s0]
+                    rotate = loc[0] != 0.0 or loc[1] != 0.0 or loc[2] != 0.0
+                if rotate:
+                    q = body_quat[b]
+                    q_new = rotate_iso(q, w_new, dt)
+            else:
+                q = body_quat[b]
+                w0l = wp.length(w0)
+                if roll > 0.0 and w0l > 0.0:
+                    u = w0 / w0l
                     w1 = omega_from_l(q, inv_i, L)
                     ub = wp.quat_rotate_inv(q, u)
                     mob = wp.dot(ub, wp.cw_mul(inv_i, ub))
-                along = wp.dot(w1, u)
-                if along > 0.0:
-                    L = L - wp.min(roll * dt, along / mob) * u
-            w_new = inv_i[0] * L
-            q_new = q
-            if iso:
-                q_new = rotate_exp(q, w_new, dt)
-            else:
+                    along = wp.dot(w1, u)
+                    if along > 0.0:
+                        L = L - wp.min(roll * dt, along / mob) * u
                 q_half = rotate_exp(q, omega_from_l(q, inv_i, L), 0.5 * dt)
                 q_new = rotate_exp(q, omega_from_l(q_half, inv_i, L), dt)
                 w_new = omega_from_l(q_new, inv_i, L)
@@ -134,10 +175,11 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
                 continue
             body_pos[b] = x
             body_vel[b] = v
-            body_quat[b] = q_new
+            if rotate:
+                body_quat[b] = q_new
             body_omega[b] = w_new
             body_angmom[b] = L
-            for s in range(body_sphere_start[b], body_sphere_start[b + 1]):
+            for s in range(s0, s1):
                 loc = sphere_local[s]
                 p = x
                 if loc[0] != 0.0 or loc[1] != 0.0 or loc[2] != 0.0:  # (a single sphere sits at x exactly)

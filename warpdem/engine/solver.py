@@ -74,8 +74,12 @@ class Solver:
     """Advances a (Model, State) pair; owns the contact list (:class:`BroadPhase`) and its
     history. ``state`` is updated in place."""
 
-    def __init__(self, model: Model, state: State):
+    def __init__(self, model: Model, state: State, sphere_orientation: bool = False):
         self.model, self.state = model, state
+        self.sphere_orientation = bool(sphere_orientation)
+        """Integrate the orientation of bodies that are a single sphere at their centre (no
+        physics depends on it: off, it keeps its initial value, as in LIGGGHTS' nve/sphere; on,
+        for output that shows spheres spinning). Clumps always rotate."""
         m, d = model, model.device
         self.sphere_ref = wp.zeros(m.sphere_count, dtype=wp.vec3, device=d)
         wall_n = max(m.sphere_count * m.wall_slots, 1)
@@ -85,6 +89,8 @@ class Solver:
         """EPSD rolling spring of each sphere-wall contact slot [rad], shape [S * wall_slots]."""
         self.wall_slot_normal = wp.zeros(wall_n, dtype=wp.vec3, device=d)
         """Local normal of the contact a mesh slot holds (0 = free), shape [S * wall_slots]."""
+        self.wall_rt = wp.zeros(max(m.wall_count, 1), dtype=wp.mat33, device=d)
+        """Transposed rotation matrix of each wall (world -> wall frame), set with its pose."""
         self.rebuild_flag = wp.ones(1, dtype=wp.int32, device=d)
         self.error = wp.zeros(2, dtype=wp.int32, device=d)
         self.error_step = wp.zeros(1, dtype=wp.int64, device=d)
@@ -270,6 +276,7 @@ class Solver:
                     s.wall_quat,
                     s.wall_vel,
                     s.wall_omega,
+                    self.wall_rt,
                     s.step,
                     self.wall_shear,
                     self.wall_roll,
@@ -306,6 +313,7 @@ class Solver:
                     s.wall_quat,
                     s.wall_vel,
                     s.wall_omega,
+                    self.wall_rt,
                 ],
             )
         rec["integrate"] = wp.launch(
@@ -325,6 +333,7 @@ class Solver:
                 wp.vec3(*m.gravity),
                 0.25 * m.skin * m.skin,
                 m.dt,
+                int(self.sphere_orientation),
                 s.body_force,
                 s.body_torque,
                 s.body_roll,
@@ -452,13 +461,16 @@ class Simulation:
     >>> sim = Simulation(scene, device="cpu")
     >>> sim.run(0.5)                      # simulate 0.5 s
     >>> sim.body_positions()              # numpy (B, 3), centres of mass [m]
+
+    ``sphere_orientation``: also integrate the orientation of bodies that are a single sphere at
+    their centre (see :class:`Solver`; off by default, clumps always rotate).
     """
 
-    def __init__(self, scene: Scene, device: str | None = None):
+    def __init__(self, scene: Scene, device: str | None = None, sphere_orientation: bool = False):
         device = device or _DEFAULT_DEVICE
         self.scene = scene
         self.model, self.state = build(scene, device)
-        self.solver = Solver(self.model, self.state)
+        self.solver = Solver(self.model, self.state, sphere_orientation)
         self.history: list[Diagnostics] = []
 
     @property

@@ -77,7 +77,11 @@ def wall_kinematics(
     wall_quat: wp.array(dtype=wp.quat),
     wall_vel: wp.array(dtype=wp.vec3),
     wall_omega: wp.array(dtype=wp.vec3),
+    wall_rt: wp.array(dtype=wp.mat33),
 ):
+    """Pose and velocity of each wall at the current step; wall_rt = R^T, the transposed rotation
+    matrix of wall_quat (the contact kernel's world -> local map: 9 products instead of a
+    quaternion rotation per sphere; exact for an unrotated wall, as the rotation is)."""
     w = wp.tid()
     t = wp.float64(step[0]) * dt
     p, v = segment_eval(t, wall_tr_start[w], wall_tr_count[w], seg_t, seg_v, seg_r)
@@ -86,7 +90,9 @@ def wall_kinematics(
     q = wp.mul(wp.quat_from_axis_angle(axis, a[0]), wall_base_quat[w])
     pos = wall_base_pos[w] + p
     wall_pos[w] = wp.vec3(float(pos[0]), float(pos[1]), float(pos[2]))
-    wall_quat[w] = wp.quat(float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+    qf = wp.quat(float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+    wall_quat[w] = qf
+    wall_rt[w] = wp.transpose(wp.quat_to_matrix(qf))
     wall_vel[w] = wp.vec3(float(v[0]), float(v[1]), float(v[2]))
     om = axis * ar[0]
     wall_omega[w] = wp.vec3(float(om[0]), float(om[1]), float(om[2]))
@@ -361,6 +367,7 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
         wall_quat: wp.array(dtype=wp.quat),
         wall_vel: wp.array(dtype=wp.vec3),
         wall_omega: wp.array(dtype=wp.vec3),
+        wall_rt: wp.array(dtype=wp.mat33),
         step: wp.array(dtype=wp.int64),
         # Contacts (history per sphere and wall slot, updated in place):
         wall_shear: wp.array(dtype=wp.vec3),
@@ -390,17 +397,21 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                 if kind != WALL_MESH:
                     # an analytic wall: one contact with its closest point (signed distance); the
                     # common case, a sphere beyond reach, costs the distance and one history read
-                    wq = wall_quat[w]
                     wx = wall_pos[w]
                     prm = wall_params[w]
-                    pl = wp.quat_rotate_inv(wq, x - wx)
+                    rt = wall_rt[w]  # local frame = rt (x - wx) (the wall's rotation, transposed)
+                    dx = x - wx
                     far = bool(False)
-                    if kind == WALL_CYLINDER:
-                        far = cylinder_far(pl, prm, r + reach)
                     d_wall = float(0.0)
-                    n_out = wp.vec3(0.0)
-                    if not far:
-                        n_out, d_wall, c_wall = wall_closest(kind, prm, pl)
+                    n_out = wp.vec3(0.0, 0.0, 1.0)
+                    if kind == WALL_PLANE:
+                        d_wall = wp.dot(rt[2], dx)  # height above the plane (wall_closest's p[2])
+                    else:
+                        pl = rt * dx
+                        if kind == WALL_CYLINDER:
+                            far = cylinder_far(pl, prm, r + reach)
+                        if not far:
+                            n_out, d_wall, c_wall = wall_closest(kind, prm, pl)
                     if far or r - d_wall <= -reach:
                         # out of reach: the contact (if any) is over, forget its springs
                         if wp.length_sq(wall_shear[h0]) > 0.0:
@@ -419,7 +430,7 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                         ka,
                         x,
                         r,
-                        -wp.quat_rotate(wq, n_out),
+                        -wp.quat_rotate(wall_quat[w], n_out),
                         d_wall,
                         reach,
                         body_mass,
