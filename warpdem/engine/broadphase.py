@@ -8,8 +8,11 @@ rolling springs of surviving pairs over to the new list. The list has a fixed ca
 sets a device flag that the solver turns into a :class:`~warpdem.errors.SimulationError`.
 
 One counting pass queries the grid and keeps each sphere's first SCRATCH partners; the filling
-pass copies them into the list at the scanned offsets (a sphere with more partners is queried
-again).
+pass sorts them by j and copies them into the list at the scanned offsets, walking the previous
+list's segment of the sphere (sorted by j too) for the springs (a sphere with more partners is
+queried again). The dense grid keeps copies of the centres, radii and bodies in its sorted order,
+so a counting query reads each row of cells contiguously. Both passes handle a chunk of spheres per
+thread on the CPU.
 
 Grid: cell edge = 2 r_max + skin (a query of radius r_i + r_max + skin then visits at most 3^3
 cells). On the CPU, a single-world scene sorts the spheres into a dense grid over their current
@@ -54,6 +57,11 @@ class DenseGrid:
 
     order: wp.array(dtype=wp.int32)
     start: wp.array(dtype=wp.int32)
+    pos: wp.array(dtype=wp.vec4)
+    """Centre and radius of the sphere at each sorted place (pos[k] of sphere order[k]): the
+    counting pass reads the candidates of a row contiguously."""
+    body: wp.array(dtype=wp.int32)
+    """Body of the sphere at each sorted place."""
     inv_cell: float
     origin: wp.vec3i
     dims: wp.vec3i
@@ -82,6 +90,25 @@ def dense_keys(
     keys[i] = c
     values[i] = i
     wp.atomic_add(cell_count, c, 1)
+
+
+@wp.kernel
+def dense_gather(
+    order: wp.array(dtype=wp.int32),
+    sphere_pos: wp.array(dtype=wp.vec3),
+    sphere_radius: wp.array(dtype=float),
+    sphere_body: wp.array(dtype=wp.int32),
+    pos: wp.array(dtype=wp.vec4),
+    body: wp.array(dtype=wp.int32),
+    chunk: int,
+):
+    """pos[k] = (centre, radius), body[k] of sphere order[k] (sorted places [t * chunk, (t + 1) * chunk))."""
+    t = wp.tid()
+    for k in range(t * chunk, wp.min(t * chunk + chunk, order.shape[0])):
+        j = order[k]
+        p = sphere_pos[j]
+        pos[k] = wp.vec4(p[0], p[1], p[2], sphere_radius[j])
+        body[k] = sphere_body[j]
 
 
 @wp.kernel
@@ -158,7 +185,9 @@ def make_broadphase_kernels(mode: str):
         else:
             return wp.hash_grid_query(grid, x, radius)
 
-    def count_pairs(
+    @wp.func
+    def count_one(
+        i: int,
         grid: wp.uint64,
         dense: DenseGrid,
         sphere_pos: wp.array(dtype=wp.vec3),
@@ -172,7 +201,6 @@ def make_broadphase_kernels(mode: str):
     ):
         """counts[i] = number of pairs (i, j > i) within the skin; the first SCRATCH of them in
         scratch[i * (SCRATCH + 1) ...] (in query order; the last place of a slot is spare)."""
-        i = wp.tid()
         xi = sphere_pos[i]
         ri = sphere_radius[i]
         bi = sphere_body[i]
@@ -193,7 +221,14 @@ def make_broadphase_kernels(mode: str):
                     row = (cz * dense.dims[1] + cy) * dense.dims[0]
                     for k in range(dense.start[row + x0], dense.start[row + x1 + 1]):
                         j = dense.order[k]
-                        keep = candidate(j, i, bi, xi, ri, skin, sphere_pos, sphere_radius, sphere_body)
+                        # candidate() on the sorted copies (same operations, same outcome)
+                        pk = dense.pos[k]
+                        d = wp.vec3(pk[0], pk[1], pk[2]) - xi
+                        keep = (
+                            wp.where(j > i, 1, 0)
+                            * wp.where(dense.body[k] != bi, 1, 0)
+                            * wp.where(within(d, ri + pk[3] + skin), 1, 0)
+                        )
                         scratch[base + wp.min(c, SCRATCH)] = j
                         c += keep
         else:
@@ -203,6 +238,24 @@ def make_broadphase_kernels(mode: str):
                 scratch[base + wp.min(c, SCRATCH)] = j
                 c += keep
         counts[i] = c
+
+    def count_pairs(
+        grid: wp.uint64,
+        dense: DenseGrid,
+        sphere_pos: wp.array(dtype=wp.vec3),
+        sphere_radius: wp.array(dtype=float),
+        sphere_body: wp.array(dtype=wp.int32),
+        sphere_world: wp.array(dtype=wp.int32),
+        r_max: float,
+        skin: float,
+        counts: wp.array(dtype=wp.int32),
+        scratch: wp.array(dtype=wp.int32),
+        chunk: int,
+    ):
+        """count_one for spheres [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)."""
+        t = wp.tid()
+        for i in range(t * chunk, wp.min(t * chunk + chunk, sphere_pos.shape[0])):
+            count_one(i, grid, dense, sphere_pos, sphere_radius, sphere_body, sphere_world, r_max, skin, counts, scratch)
 
     @wp.func
     def write_pair(
@@ -231,7 +284,9 @@ def make_broadphase_kernels(mode: str):
         pair_shear[slot] = s
         pair_roll[slot] = th
 
-    def fill_pairs(
+    @wp.func
+    def fill_one(
+        i: int,
         grid: wp.uint64,
         dense: DenseGrid,
         sphere_pos: wp.array(dtype=wp.vec3),
@@ -262,7 +317,6 @@ def make_broadphase_kernels(mode: str):
     ):
         """Write sphere i's pairs at offsets[i] (the same pairs, in the same order, as count_pairs
         found), each with the springs it had in the previous list (0 for a new pair)."""
-        i = wp.tid()
         o = offsets[i]
         n_i = counts[i]
         sphere_pair_start[i] = o
@@ -277,11 +331,32 @@ def make_broadphase_kernels(mode: str):
         os = old_start[i]
         oc = old_count[i]
         if n_i <= SCRATCH:
+            # sort the partners (plain ints, in the scratch) by j, then walk them along the previous
+            # list's segment of sphere i, sorted by j too: the same list, springs and order as
+            # writing them in query order, matching each in the old segment and sorting the slots
+            base = i * (SCRATCH + 1)
+            for a in range(base + 1, base + n_i):
+                ja = scratch[a]
+                b = a - 1
+                while b >= base and scratch[b] > ja:
+                    scratch[b + 1] = scratch[b]
+                    b -= 1
+                scratch[b + 1] = ja
+            m = int(0)
             for k in range(n_i):
                 if o + k < capacity:
-                    j = scratch[i * (SCRATCH + 1) + k]
-                    write_pair(o + k, i, j, os, oc, old_j, old_shear, old_roll, pair_i, pair_j, pair_shear, pair_roll)
-            sort_partners(o, wp.min(o + n_i, capacity), pair_j, pair_shear, pair_roll)
+                    j = scratch[base + k]
+                    while m < oc and old_j[os + m] < j:
+                        m += 1
+                    sh = wp.vec3(0.0)
+                    th = wp.vec3(0.0)
+                    if m < oc and old_j[os + m] == j:
+                        sh = old_shear[os + m]
+                        th = old_roll[os + m]
+                    pair_i[o + k] = i
+                    pair_j[o + k] = j
+                    pair_shear[o + k] = sh
+                    pair_roll[o + k] = th
             return
         # more partners than the scratch holds: query again
         xi = sphere_pos[i]
@@ -317,6 +392,43 @@ def make_broadphase_kernels(mode: str):
                         )
                     k += 1
         sort_partners(o, wp.min(o + n_i, capacity), pair_j, pair_shear, pair_roll)
+
+    def fill_pairs(
+        grid: wp.uint64,
+        dense: DenseGrid,
+        sphere_pos: wp.array(dtype=wp.vec3),
+        sphere_radius: wp.array(dtype=float),
+        sphere_body: wp.array(dtype=wp.int32),
+        sphere_world: wp.array(dtype=wp.int32),
+        r_max: float,
+        skin: float,
+        counts: wp.array(dtype=wp.int32),
+        scratch: wp.array(dtype=wp.int32),
+        offsets: wp.array(dtype=wp.int32),
+        capacity: int,
+        old_start: wp.array(dtype=wp.int32),
+        old_count: wp.array(dtype=wp.int32),
+        old_j: wp.array(dtype=wp.int32),
+        old_shear: wp.array(dtype=wp.vec3),
+        old_roll: wp.array(dtype=wp.vec3),
+        pair_i: wp.array(dtype=wp.int32),
+        pair_j: wp.array(dtype=wp.int32),
+        pair_shear: wp.array(dtype=wp.vec3),
+        pair_roll: wp.array(dtype=wp.vec3),
+        sphere_pair_start: wp.array(dtype=wp.int32),
+        sphere_pair_count: wp.array(dtype=wp.int32),
+        pair_count: wp.array(dtype=wp.int32),
+        overflow: wp.array(dtype=wp.int32),
+        chunk: int,
+    ):
+        """fill_one for spheres [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)."""
+        t = wp.tid()
+        for i in range(t * chunk, wp.min(t * chunk + chunk, sphere_pos.shape[0])):
+            fill_one(
+                i, grid, dense, sphere_pos, sphere_radius, sphere_body, sphere_world, r_max, skin, counts,
+                scratch, offsets, capacity, old_start, old_count, old_j, old_shear, old_roll, pair_i, pair_j,
+                pair_shear, pair_roll, sphere_pair_start, sphere_pair_count, pair_count, overflow,
+            )
 
     return (
         wp.kernel(module="unique", enable_backward=False)(count_pairs),
@@ -382,6 +494,8 @@ class BroadPhase:
         self._keys = wp.zeros(2 * max(n, 1), dtype=wp.int32, device=device)
         self._values = wp.zeros(2 * max(n, 1), dtype=wp.int32, device=device)
         self._bounds = wp.zeros(2, dtype=wp.vec3, device=device)
+        self._pos4 = wp.zeros(max(n, 1), dtype=wp.vec4, device=device)
+        self._body = wp.zeros(max(n, 1), dtype=wp.int32, device=device)
         self._cell_count = None
         self._cell_start = None
         self.counts = wp.zeros(n, dtype=wp.int32, device=device)
@@ -401,7 +515,7 @@ class BroadPhase:
     def pairs(self) -> PairList:
         return self.lists[self.current]
 
-    def _build_dense(self, sphere_pos) -> bool:
+    def _build_dense(self, sphere_pos, sphere_radius, sphere_body) -> bool:
         """Sort the spheres into a :class:`DenseGrid` over their bounding box; False (nothing built) where the box would need more than 8
         cells per sphere, or a position is not finite."""
         n = sphere_pos.shape[0]
@@ -436,8 +550,16 @@ class BroadPhase:
         )
         wp.utils.radix_sort_pairs(self._keys, self._values, n, end_bit=max(1, cells.bit_length()))
         wp.utils.array_scan(self._cell_count, self._cell_start, inclusive=False)
+        wp.launch(
+            dense_gather,
+            dim=(n + 255) // 256,
+            device=self.device,
+            inputs=[self._values[:n], sphere_pos, sphere_radius, sphere_body, self._pos4, self._body, 256],
+        )
         g.order = self._values
         g.start = self._cell_start
+        g.pos = self._pos4
+        g.body = self._body
         self.mode = "dense"
         return True
 
@@ -447,13 +569,15 @@ class BroadPhase:
         if self.groups:
             self.mode = "groups"
             self.grid.build(sphere_pos, self.cell, groups=sphere_world)
-        elif not (self.dense_ok and self._build_dense(sphere_pos)):
+        elif not (self.dense_ok and self._build_dense(sphere_pos, sphere_radius, sphere_body)):
             self.mode = "plain"
             self.grid.build(sphere_pos, self.cell)
         count_pairs, fill_pairs = KERNELS[self.mode]
+        chunk = 64 if wp.get_device(self.device).is_cpu else 1
+        threads = (n + chunk - 1) // chunk
         wp.launch(
             count_pairs,
-            dim=n,
+            dim=threads,
             device=self.device,
             inputs=[
                 self.grid.id,
@@ -466,13 +590,14 @@ class BroadPhase:
                 self.skin,
                 self.counts,
                 self.scratch,
+                chunk,
             ],
         )
         wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
         old, new = self.lists[self.current], self.lists[1 - self.current]
         wp.launch(
             fill_pairs,
-            dim=n,
+            dim=threads,
             device=self.device,
             inputs=[
                 self.grid.id,
@@ -500,6 +625,7 @@ class BroadPhase:
                 new.sphere_count,
                 self.pair_count,
                 self.overflow,
+                chunk,
             ],
         )
         self.current = 1 - self.current
