@@ -34,6 +34,9 @@ import warp as wp
 # forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
 wp.set_module_options({"enable_backward": False})
 
+NONNEG = wp.constant(0x7FFFFFFF)
+"""Mask for an index known to be >= 0 (see warpdem.engine.contact.NONNEG)."""
+
 
 SCRATCH = 16
 """Candidates per sphere kept by the counting pass (``BroadPhase.scratch``), so that the filling pass
@@ -219,8 +222,9 @@ def make_broadphase_kernels(mode: str):
             for cz in range(z0, z1 + 1):
                 for cy in range(y0, y1 + 1):
                     row = (cz * dense.dims[1] + cy) * dense.dims[0]
-                    for k in range(dense.start[row + x0], dense.start[row + x1 + 1]):
-                        j = dense.order[k]
+                    for k0 in range(dense.start[row + x0], dense.start[row + x1 + 1]):
+                        k = k0 & NONNEG  # (known >= 0: no negative-index wrap)
+                        j = dense.order[k] & NONNEG
                         # candidate() on the sorted copies (same operations, same outcome)
                         pk = dense.pos[k]
                         d = wp.vec3(pk[0], pk[1], pk[2]) - xi

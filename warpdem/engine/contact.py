@@ -57,6 +57,10 @@ ERR_OVERLAP = wp.constant(2)
 ERR_OVERFLOW = wp.constant(3)
 
 SQRT_5_6 = wp.constant(0.9128709291752769)
+NONNEG = wp.constant(0x7FFFFFFF)
+"""Mask for an index known to be >= 0 (i & NONNEG == i): Warp's CPU array access wraps negative
+indices (i < 0 -> i + n), a few instructions on each chain of dependent loads (pair -> sphere ->
+body); with the sign bit masked off the compiler drops the wrap."""
 
 
 @wp.func
@@ -228,9 +232,10 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
         # thread t handles pairs [t * chunk, (t + 1) * chunk): chunk = 1 on a GPU, large on the
         # CPU, where one thread runs the launch and a loop is cheaper than a thread per pair
         t = wp.tid()
-        for p in range(t * chunk, wp.min(t * chunk + chunk, pair_count[0])):
-            i = pair_i[p]
-            j = pair_j[p]
+        for p0 in range(t * chunk, wp.min(t * chunk + chunk, pair_count[0])):
+            p = p0 & NONNEG
+            i = pair_i[p] & NONNEG
+            j = pair_j[p] & NONNEG
             xi = sphere_pos[i]
             xj = sphere_pos[j]
             ri = sphere_radius[i]
@@ -256,12 +261,12 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
                     pair_roll[p] = wp.vec3(0.0)
                 if delta <= -reach or dist <= 0.0:
                     continue
-            k = sphere_material[i] * material_count + sphere_material[j]
+            k = (sphere_material[i] * material_count + sphere_material[j]) & NONNEG
             if pair_e_eff[k] <= 0.0:  # materials without an interaction (separate batched worlds)
                 continue
             n = d / dist
-            bi = sphere_body[i]
-            bj = sphere_body[j]
+            bi = sphere_body[i] & NONNEG
+            bj = sphere_body[j] & NONNEG
             if body_release[bi] > step[0] or body_release[bj] > step[0]:  # a parked body (not yet fed)
                 continue
             if delta > max_overlap_fraction * wp.min(ri, rj):

@@ -27,7 +27,7 @@ import warp as wp
 # forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
 wp.set_module_options({"enable_backward": False})
 
-from warpdem.engine.contact import ERR_NAN, report_error
+from warpdem.engine.contact import ERR_NAN, NONNEG, report_error
 
 
 @wp.func
@@ -117,7 +117,8 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
     ):
         # thread t handles bodies [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)
         t = wp.tid()
-        for b in range(t * chunk, wp.min(t * chunk + chunk, body_pos.shape[0])):
+        for b0 in range(t * chunk, wp.min(t * chunk + chunk, body_pos.shape[0])):
+            b = b0 & NONNEG  # (known >= 0: no negative-index wrap in the array accesses)
             if body_release[b] > step[0]:  # parked until its release step
                 continue
             m = body_mass[b]
@@ -131,8 +132,8 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
             # isotropic bodies (single spheres): omega = L / I in every frame, the rotation is exact
             iso = inv_i[0] == inv_i[1] and inv_i[1] == inv_i[2]
             w_new = wp.vec3(0.0)
-            s0 = body_sphere_start[b]
-            s1 = body_sphere_start[b + 1]
+            s0 = body_sphere_start[b] & NONNEG
+            s1 = body_sphere_start[b + 1] & NONNEG
             q = wp.quat_identity()
             q_new = q
             rotate = bool(True)

@@ -18,6 +18,7 @@ wp.set_module_options({"enable_backward": False})
 
 from warpdem.engine.contact import (
     ERR_OVERLAP,
+    NONNEG,
     ROLL_CDT,
     ROLL_EPSD,
     ROLL_STANDARD,
@@ -385,14 +386,16 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
     ):
         # thread t handles spheres [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)
         t = wp.tid()
-        for i in range(t * chunk, wp.min(t * chunk + chunk, sphere_pos.shape[0])):
+        for i0 in range(t * chunk, wp.min(t * chunk + chunk, sphere_pos.shape[0])):
+            i = i0 & NONNEG
             x = sphere_pos[i]
             r = sphere_radius[i]
-            b = sphere_body[i]
+            b = sphere_body[i] & NONNEG
             if body_release[b] > step[0]:  # parked (not yet fed)
                 continue
-            for w in range(wall_count):
-                h0 = i * slots_total + wall_slot_start[w]
+            for w0 in range(wall_count):
+                w = w0 & NONNEG
+                h0 = (i * slots_total + wall_slot_start[w]) & NONNEG
                 kind = wall_kind[w]
                 if kind != WALL_MESH:
                     # an analytic wall: one contact with its closest point (signed distance); the
@@ -419,7 +422,7 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                         if rolling_model == ROLL_EPSD:
                             wall_roll[h0] = wp.vec3(0.0)
                         continue
-                    ka = sphere_material[i] * material_count + wall_material[w]
+                    ka = (sphere_material[i] * material_count + wall_material[w]) & NONNEG
                     if pair_e_eff[ka] <= 0.0:  # no interaction with this wall (another batched world)
                         continue
                     one_contact(
