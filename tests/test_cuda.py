@@ -44,3 +44,50 @@ def test_batched_worlds_on_cuda_agree_with_separate_runs():
         assert not isinstance(b, BaseException), b
         alone = run_cylinder_lift(**job)
         assert abs(b.angle_deg - alone.angle_deg) < 8.0  # smoke-60 piles scatter by several degrees
+
+
+def test_captured_step_loop_on_cuda():
+    """Solver.step through CUDA graphs (a conditional while node per pair-list buffer, the host
+    rebuilding the list between replays): spheres falling apart (no contacts, so no unordered
+    atomic sums) end bit-identical to the plain loop, with the same step and rebuild counts; a pile
+    settles to the plain loop's kinetic energy. Needs CUDA 12.4+ for conditional nodes; without
+    them the solver must fall back to the plain loop (use_graphs False)."""
+    import numpy as np
+
+    from warpdem.bench import peer_materials, sphere_pile_scene
+    from warpdem.clumps import ClumpTemplate
+    from warpdem.engine import Simulation
+    from warpdem.engine.solver import _graphs_supported
+    from warpdem.scene import Plane, Scene, SolverSettings
+
+    def falling(use_graphs):
+        scene = Scene(settings=SolverSettings(dt=2e-5, skin=0.002))
+        peer_materials(scene)
+        tpl = ClumpTemplate.sphere(0.005)
+        scene.add_template(tpl)
+        pos = np.array([[0.05 * i, 0.05 * j, 1.0] for i in range(8) for j in range(8)])
+        vel = np.tile([0.0, 0.0, -2.0], (len(pos), 1))
+        scene.add_bodies(np.zeros(len(pos), int), pos, "stalk", velocities=vel)
+        scene.add_wall(Plane(material="steel", name="floor"))
+        sim = Simulation(scene, device="cuda")
+        sim.solver.use_graphs = use_graphs and sim.solver.use_graphs
+        sim.step(3)
+        sim.step(997)
+        return sim
+
+    a, b = falling(False), falling(True)
+    assert b.solver.use_graphs == _graphs_supported("cuda")
+    if b.solver.use_graphs:
+        assert b.solver._graphs
+    assert a.solver.steps == b.solver.steps == 1000 == int(b.state.step.numpy()[0])
+    assert a.solver.broadphase.builds == b.solver.broadphase.builds > 2
+    assert np.array_equal(a.body_positions(), b.body_positions())
+    assert np.array_equal(a.body_velocities(), b.body_velocities())
+
+    energies = []
+    for use_graphs in (False, True):
+        sim = Simulation(sphere_pile_scene(1000), device="cuda")
+        sim.solver.use_graphs = use_graphs and sim.solver.use_graphs
+        sim.step(2000)
+        energies.append(sim.solver.diagnostics().kinetic_energy)
+    assert abs(energies[0] - energies[1]) <= 0.05 * max(energies) + 1e-9

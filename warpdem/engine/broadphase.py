@@ -259,7 +259,9 @@ def make_broadphase_kernels(mode: str):
         """count_one for spheres [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)."""
         t = wp.tid()
         for i in range(t * chunk, wp.min(t * chunk + chunk, sphere_pos.shape[0])):
-            count_one(i, grid, dense, sphere_pos, sphere_radius, sphere_body, sphere_world, r_max, skin, counts, scratch)
+            count_one(
+                i, grid, dense, sphere_pos, sphere_radius, sphere_body, sphere_world, r_max, skin, counts, scratch
+            )
 
     @wp.func
     def write_pair(

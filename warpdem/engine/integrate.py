@@ -237,6 +237,21 @@ def advance_clock(step: wp.array(dtype=wp.int64)):
 
 
 @wp.kernel
+def graph_gate(
+    remaining: wp.array(dtype=wp.int32),
+    rebuild: wp.array(dtype=wp.int32),
+    error: wp.array(dtype=wp.int32),
+    go: wp.array(dtype=wp.int32),
+    dec: int,
+):
+    """The condition of a captured step loop (``Solver`` graph stepping): count ``dec`` steps off
+    ``remaining``; go on while steps remain, the contact list is valid and no error is flagged."""
+    r = remaining[0] - dec
+    remaining[0] = r
+    go[0] = wp.where(r > 0 and rebuild[0] == 0 and error[0] == 0, 1, 0)
+
+
+@wp.kernel
 def kinetic_energy(
     body_release: wp.array(dtype=wp.int64),
     step: wp.array(dtype=wp.int64),

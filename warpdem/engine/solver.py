@@ -19,6 +19,7 @@ from warpdem.engine.builder import build
 from warpdem.engine.contact import ERR_NAN, ERR_OVERLAP
 from warpdem.engine.integrate import (
     advance_clock,
+    graph_gate,
     zero_accumulators,
     count_pair_contacts,
     kinetic_energy,
@@ -36,6 +37,9 @@ _DEFAULT_DEVICE = "cpu"
 ZERO_LAUNCH_MAX = 8192
 """Up to this many bodies the per-step sums are zeroed by one launch (cheaper than five memsets
 through Python); above it by memsets (faster than the kernel's stores for large arrays)."""
+
+GRAPH_MIN_STEPS = 4
+"""``Solver.step(n)`` replays a captured step loop (see :meth:`Solver.step`) from this many steps on."""
 
 CPU_CHUNK = 256
 """Pairs, spheres or bodies per kernel thread on the CPU (1 on a GPU): the CPU runs a launch's
@@ -117,7 +121,19 @@ class Solver:
             groups=bool(len(worlds) and worlds.min() != worlds.max()),
         )
         self._launches = [self._record(0), self._record(1)]
+        self._graphs: dict = {}
+        """Captured step loops, one per pair-list buffer (cleared when the launches are recorded
+        again, :meth:`invalidate_graphs`)."""
+        self.use_graphs = _graphs_supported(d)
+        """Step through captured graphs (see :meth:`step`); False falls back to one launch per
+        kernel and step (also set when a capture fails)."""
+        self._remaining = wp.zeros(1, dtype=wp.int32, device=d)
+        self._go = wp.zeros(1, dtype=wp.int32, device=d)
         self._move_walls()
+
+    def invalidate_graphs(self) -> None:
+        """Forget the captured step loops (after the launches were recorded again)."""
+        self._graphs = {}
 
     @property
     def time(self) -> float:
@@ -354,8 +370,104 @@ class Solver:
         rec["clock"] = wp.launch(advance_clock, dim=1, device=d, record_cmd=True, inputs=[s.step])
         return rec
 
+    def _graph_body(self, rec: dict) -> None:
+        """One step of the captured loop: the step's launches, then the loop condition."""
+        s = self.state
+        if "zero" in rec:
+            rec["zero"].launch()
+        else:
+            for a in (s.body_force, s.body_torque, s.body_roll, s.wall_force, s.wall_torque):
+                a.zero_()
+        rec["pairs"].launch()
+        if "walls" in rec:
+            rec["walls"].launch()
+        rec["integrate"].launch()
+        rec["clock"].launch()
+        if "kinematics" in rec:
+            rec["kinematics"].launch()
+        wp.launch(
+            graph_gate,
+            dim=1,
+            device=self.model.device,
+            inputs=[self._remaining, self.rebuild_flag, self.error, self._go, 1],
+        )
+
+    def _graph(self, which: int):
+        """The captured step loop of pair-list buffer ``which``: while go: one step (go is
+        recomputed after each step: steps remain, no rebuild needed, no error)."""
+        g = self._graphs.get(which)
+        if g is None:
+            d = self.model.device
+            rec = self._launches[which]
+            # the whole list's threads (those past the pair count do nothing): the capture fixes
+            # the launch size, the plain loop resets it every step
+            rec["pairs"].set_dim(max(self._threads(self.broadphase.capacity), 1))
+            wp.load_module(graph_gate.module, device=d)
+            with wp.ScopedCapture(device=d) as cap:
+                wp.launch(
+                    graph_gate,
+                    dim=1,
+                    device=d,
+                    inputs=[self._remaining, self.rebuild_flag, self.error, self._go, 0],
+                )
+                wp.capture_while(self._go, self._graph_body, rec=rec)
+            g = self._graphs[which] = cap.graph
+        return g
+
+    def _step_graphs(self, n: int) -> None:
+        """``n`` steps through the captured loop: the host rebuilds the contact list between
+        replays, each replay runs until the list must be rebuilt, an error is flagged or the steps
+        are done (one host read per replay instead of one per step)."""
+        step = self.state.step
+        done = 0
+        while done < n:
+            if int(self.rebuild_flag.numpy()[0]):
+                self._rebuild()
+            k = min(n - done, 1 << 30)
+            self._remaining.fill_(k)
+            s0 = int(step.numpy()[0])
+            wp.capture_launch(self._graph(self.broadphase.current))
+            k = int(step.numpy()[0]) - s0
+            done += k
+            self.steps += k
+            self._graph_done = done
+            if int(self.error.numpy()[0]):
+                self._check()
+
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` steps."""
+        """Advance ``n`` steps.
+
+        From ``GRAPH_MIN_STEPS`` steps on, the step sequence (zeroing, pair and wall forces,
+        integration, clock, wall motion) is captured once per pair-list buffer as a graph with
+        a device-side loop (``wp.capture_while``: steps remain, the list is valid, no error) and
+        replayed; the host rebuilds the list between replays (CPU: Warp replays the captured
+        launches in C++, no Python per launch; CUDA: a CUDA graph with a conditional node, CUDA
+        12.4+, no host read per step). The same kernels in the same order: the results are those
+        of the plain loop (checked bit for bit on the CPU). If a capture fails, the solver falls
+        back to the plain loop (``use_graphs = False``)."""
+        n = int(n)
+        if self.use_graphs and n >= GRAPH_MIN_STEPS:
+            self._graph_done = 0
+            try:
+                self._step_graphs(n)
+                return
+            except SimulationError:
+                raise
+            except Exception as exc:  # no graph support here: the plain loop from now on
+                import warnings
+
+                warnings.warn(
+                    f"warpdem: step graphs disabled ({exc}); stepping launch by launch",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+                self.use_graphs = False
+                self._graphs = {}
+                return self._step_plain(n - self._graph_done)
+        self._step_plain(n)
+
+    def _step_plain(self, n: int) -> None:
+        """``n`` steps, one recorded launch per kernel and step, the rebuild check on the host."""
         s = self.state
         accumulators = (s.body_force, s.body_torque, s.body_roll, s.wall_force, s.wall_torque)
         rebuild_flag = self.rebuild_flag.numpy()  # on the CPU a view of the flag itself
@@ -455,6 +567,20 @@ class Solver:
         )
 
 
+def _graphs_supported(device) -> bool:
+    """Captured step loops: on the CPU (Warp's APIC capture) and on CUDA with conditional graph
+    nodes (CUDA 12.4+); not where this Warp lacks capture_while."""
+    if not hasattr(wp, "capture_while"):
+        return False
+    dev = wp.get_device(device)
+    if dev.is_cpu:
+        return True
+    try:
+        return bool(wp.is_conditional_graph_supported())
+    except Exception:
+        return False
+
+
 class Simulation:
     """A scene built on a device, with its solver: the convenient front door.
 
@@ -518,6 +644,7 @@ class Simulation:
         self.scene.walls[index] = wall
         upload_walls(self.model, self.scene)
         self.solver._launches = [self.solver._record(0), self.solver._record(1)]
+        self.solver.invalidate_graphs()
         self.solver._move_walls()
 
     # -- host views ------------------------------------------------------------------------------
