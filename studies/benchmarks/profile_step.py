@@ -8,9 +8,11 @@ the close-packed N-sphere pile of ``warpdem.bench`` after 0.05 s of settling (as
 
 Each case is timed twice, one after the other (the run simply continues):
 
-1. **loop**: ``Solver.step(n)`` as the engine runs it -> sphere-steps/s (wall time), and the
-   process CPU time of the same steps (less sensitive to other processes on a shared machine);
-2. **parts**: the same step sequence with a CPU-time timer (``process_time``) around each part
+1. **loop**: ``Solver.step(n)`` as the engine runs it (a captured step graph replayed, see
+   ``Solver.step``) -> sphere-steps/s (wall time), and the process CPU time of the same steps (less
+   sensitive to other processes on a shared machine);
+2. **parts**: the same step sequence launch by launch (the plain loop, without the graph) with a
+   CPU-time timer (``process_time``) around each part
    (rebuild of the contact list, zeroing of the accumulators, each recorded launch), so the parts add
    up to a little more than the loop's CPU time (a timer costs ~0.3 us); CPU time rather than wall
    time, so that other processes on a shared machine inflate the parts less. Rebuilds are amortised over the steps (µs per step)
