@@ -433,6 +433,9 @@ class Solver:
             self._graph_done = done
             if int(self.error.numpy()[0]):
                 self._check()
+            if k == 0:  # (cannot happen: the list was just rebuilt, no error) never spin
+                self._step_plain(n - done)
+                return
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` steps.
