@@ -295,13 +295,15 @@ def test_spin_radius_is_the_radius_about_the_axis():
 
 
 def test_expected_wall_speed_of_the_spinning_flight():
-    """The time-step check's fastest wall speed for the machine is the flight's tip speed plus the
-    travel (about 13.1 + 2.2 m/s), not 1000 r/min x the flight's 2.2 m length (230 m/s)."""
+    """The time-step check's fastest wall speed for the machine is the fastest tip speed on the shaft
+    plus the travel (the thrower's paddles, 0.22 m x 1000 r/min = 23.0 m/s, + 2.2 m/s; the flight's
+    rim runs at 13.1 m/s), not 1000 r/min x the flight's 2.2 m length (230 m/s)."""
     from warpdem.engine.builder import _expected_speed
 
     ls = wu.load_scene(MACHINE, ["Feed.count=5", "CottonStalk.shearModulus=1e7"])
     v = _expected_speed(ls.scene, ls.scene.body_position)
-    assert v < 20.0
+    omega = 1000 * 2 * math.pi / 60
+    assert v == pytest.approx(0.22 * omega + 8 / 3.6, rel=1e-3)  # the paddles' outer corner (0.22 m)
 
 
 # -- the machine at smoke fidelity ------------------------------------------------------------------
@@ -382,12 +384,12 @@ def test_machine_fast_landing_map_and_uniformity(fast_run, tmp_path):
 
 @pytest.mark.slow
 def test_machine_smoke_full_uniformity(tmp_path):
-    """The whole smoke run (the preset's 200 pieces fed over 10 s, 13 s, ~3 min on 2 shared cores)
-    through warpdem.procedures.throwing: no jam, every piece lands, a map and result.json with three
-    Y values. The goal Y in (0, 100) % at every point is NOT met yet (measured 16, -38, -23 % with
-    points of ~4 m holding ~40 pieces): the lateral landing is skewed (most pieces 0.6-2 m past the
-    outlet, a tail to 4 m), so the far cells of the 2.5-97.5 % spread are nearly empty; the test
-    then reports xfail with the values instead of passing."""
+    """The whole smoke run (the preset's 200 pieces fed over 10 s, 13 s simulated, ~9 min on 2 shared
+    cores) through warpdem.procedures.throwing: no jam, every piece lands, a map and result.json with
+    three Y values, each in (0, 100) %: the paddle thrower and its spout throw the pieces sideways,
+    a median 2.6 m past the outlet (measured: Y 23.2, 29.6, 26.6 %, cells of ~35 pieces, 198 of 200
+    landed; with the bare auger outlet before it the pieces dribbled out at ~3.4 m/s, a 1.65 m
+    median throw, and Y was 16, -38, -23 %)."""
     from warpdem.procedures.throwing import run_throwing
 
     r = run_throwing(fidelity="smoke", out_dir=tmp_path / "run")
@@ -397,6 +399,65 @@ def test_machine_smoke_full_uniformity(tmp_path):
     assert Path(r["picture"]).stat().st_size > 1000
     assert json.loads((tmp_path / "run" / "result.json").read_text())["uniformity_pct"] == r["uniformity_pct"]
     ys = r["uniformity_pct"]
-    assert len(ys) == 3 and all(np.isfinite(ys)) and max(ys) <= 100
-    if not all(0 < y < 100 for y in ys):
-        pytest.xfail(f"smoke uniformity outside (0, 100) %: {np.round(ys, 1).tolist()}")
+    assert len(ys) == 3 and all(np.isfinite(ys))
+    assert all(0 < y < 100 for y in ys), f"smoke uniformity outside (0, 100) %: {np.round(ys, 1).tolist()}"
+    assert r["uniformity"]["throw_distance_m"]["percentiles"]["p50"] > 2.0  # thrown, not dribbled
+
+
+# -- the impeller's clearances ---------------------------------------------------------------------
+def _world_points(w) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(w.orientation).apply(np.asarray(w.vertices)) + np.asarray(w.position)
+
+
+def _min_distance_to_sweep(w, radius: float, y0: float, y1: float, axis_z: float, step=0.004) -> float:
+    """Smallest distance [m] from a fixed wall (a mesh's triangles or a box's faces, sampled every
+    ``step``) to the solid swept by a part turning about the auger's axis: r <= radius, y0 <= y <= y1."""
+    if w.kind == "mesh":
+        v, tri = _world_points(w), np.asarray(w.triangles)
+        faces = [v[t] for t in tri]
+    else:  # a box: its 6 faces as triangle pairs
+        from itertools import product
+
+        from scipy.spatial.transform import Rotation
+
+        h = np.asarray(w.half_extents)
+        c = np.array(list(product((-1, 1), repeat=3)), dtype=float) * h
+        c = Rotation.from_quat(w.orientation).apply(c) + np.asarray(w.position)
+        quads = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
+        faces = [c[[q[0], q[1], q[2]]] for q in quads] + [c[[q[0], q[2], q[3]]] for q in quads]
+    best = math.inf
+    for a, b, c in faces:
+        n = max(1, int(math.ceil(max(np.linalg.norm(b - a), np.linalg.norm(c - a), np.linalg.norm(c - b)) / step)))
+        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+        keep = i + j <= n
+        u, s = i[keep] / n, j[keep] / n
+        p = a + u[:, None] * (b - a) + s[:, None] * (c - a)
+        dr = np.maximum(np.hypot(p[:, 0], p[:, 2] - axis_z) - radius, 0.0)
+        dy = np.maximum(np.maximum(y0 - p[:, 1], p[:, 1] - y1), 0.0)
+        best = min(best, float(np.hypot(dr, dy).min()))
+    return best
+
+
+def test_impeller_is_clear_of_every_fixed_part():
+    """The outlet's design rule, checked on the asset's geometry: no fixed part (housing, chute, lid,
+    spout) comes within 60 mm of the paddles' sweep (more than the longest 50 mm piece), so a paddle
+    can strike a piece but never pinch it against an edge; the chute's lid stays 60 mm above the
+    flight's rim; the paddles turn with the flight (one kinematic body, the auger's 1000 r/min)."""
+    ls = wu.load_scene(MACHINE, ["Feed.count=5"])
+    walls = {w.name: w for w in ls.scene.walls}
+    paddles, flight = walls["Paddles"], walls["Flight"]
+    assert float(paddles.motion.angle.rate(1.0)) == pytest.approx(float(flight.motion.angle.rate(1.0)))
+    pv = _world_points(paddles)
+    axis_z = 0.6
+    rp = float(np.hypot(pv[:, 0], pv[:, 2] - axis_z).max())
+    y0, y1 = float(pv[:, 1].min()), float(pv[:, 1].max())
+    assert rp == pytest.approx(0.22, abs=0.01) and y0 > 2.2
+    fixed = [w for w in ls.scene.walls if w.motion.angle is None and w.kind in ("mesh", "box")]
+    assert {"Trough", "Lid", "Apron", "DuctFront", "DuctRear", "Skirt", "Hood"} <= {w.name for w in fixed}
+    gaps = {w.name: _min_distance_to_sweep(w, rp, y0, y1, axis_z) for w in fixed}
+    assert min(gaps.values()) >= 0.06, {k: round(v, 4) for k, v in gaps.items()}
+    fv = _world_points(flight)
+    lid = _min_distance_to_sweep(walls["Lid"], 0.125, float(fv[:, 1].min()), float(fv[:, 1].max()), axis_z)
+    assert lid >= 0.06

@@ -167,7 +167,9 @@ def test_throwing_machine_asset():
 
     path = ASSETS / "throwing_machine.usda"
     d = wu.load_stage(path)
-    assert {m.name for m in d.mesh_walls} == {"Trough", "Flight"}
+    assert {m.name for m in d.mesh_walls} == {
+        "Trough", "Flight", "Paddles", "Lid", "Apron", "DuctFront", "DuctRear", "Skirt", "Hood"
+    }
     flight = next(m for m in d.mesh_walls if m.name == "Flight")
     assert flight.motion.angle.rate(1.0) == pytest.approx(1000 * 2 * math.pi / 60, rel=1e-6)
     np.testing.assert_allclose(flight.motion.axis, (0, 1, 0), atol=1e-9)
@@ -845,7 +847,7 @@ SMOKE_RUNS = {  # sets, pieces, stalk shear modulus
     "cylinder_lift.usda": (SHORT, 200, SMOKE.shear_modulus),  # the smoke preset's 200 pieces and G
     "plate_draw.usda": (SHORT, 500, SMOKE.shear_modulus),  # the plate keeps 500 at every preset
     # --set wins over the preset's 200; the stage's warpdem:fidelity:minShearModulus over its 1 MPa
-    "throwing_machine.usda": (THROW, 60, 1e7),
+    "throwing_machine.usda": (THROW, 60, 2e8),
 }
 
 

@@ -31,6 +31,8 @@ __all__ = [
     "auger_flight_mesh",
     "trough_mesh",
     "housing_mesh",
+    "paddle_mesh",
+    "hood_mesh",
     "STALK_LENGTHS",
 ]
 
@@ -190,6 +192,45 @@ def housing_mesh(
     return pts, np.full(len(idx), 4, dtype=np.int32), idx.ravel()
 
 
+def paddle_mesh(
+    inner_radius: float, outer_radius: float, y0: float, y1: float, thickness: float, count: int = 4
+):
+    """``count`` flat radial paddles (thrower blades) about +y, evenly spaced in angle, each a closed
+    box: radial ``inner_radius``..``outer_radius``, axial ``y0``..``y1``, ``thickness`` across
+    (tangentially), the first at phi = 0 (+x; phi from +x towards +z). Returns (points,
+    faceVertexCounts, faceVertexIndices)."""
+    pts, quads = [], []
+    h = 0.5 * thickness
+    for k in range(count):
+        phi = 2 * math.pi * k / count
+        er = np.array([math.cos(phi), 0.0, math.sin(phi)])
+        et = np.array([-math.sin(phi), 0.0, math.cos(phi)])
+        ey = np.array([0.0, 1.0, 0.0])
+        base = len(pts)
+        for r in (inner_radius, outer_radius):
+            for y in (y0, y1):
+                for d in (-h, h):
+                    pts.append(r * er + y * ey + d * et)
+        # corner index: 4 * (r is outer) + 2 * (y is y1) + (d is +h); faces wound outwards
+        for f in ((0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)):
+            quads.append(tuple(base + i for i in f))
+    idx = np.asarray(quads, dtype=np.int32)
+    return np.asarray(pts), np.full(len(idx), 4, dtype=np.int32), idx.ravel()
+
+def hood_mesh(y0: float, z0: float, radius: float, arc_deg: float, x0: float, x1: float, segments: int = 16):
+    """A curved sheet (a sector of a cylinder whose axis runs along x, from ``x0`` to ``x1``): points
+    (x, y0 + radius (1 - cos a), z0 + radius sin a) for a in 0..``arc_deg``. At a = 0 it is vertical
+    (at y = y0, z = z0); a stream rising along it on its +y side is turned by ``arc_deg`` towards +y
+    (at 90 deg it leaves along +y). Returns (points, faceVertexCounts, faceVertexIndices)."""
+    a = np.radians(np.linspace(0.0, arc_deg, segments + 1))
+    pts = np.array(
+        [(x, y0 + radius * (1 - math.cos(t)), z0 + radius * math.sin(t)) for t in a for x in (x0, x1)]
+    )
+    quads = [(2 * i, 2 * i + 1, 2 * i + 3, 2 * i + 2) for i in range(segments)]
+    idx = np.asarray(quads, dtype=np.int32)
+    return pts, np.full(len(idx), 4, dtype=np.int32), idx.ravel()
+
+
 def _mesh(stage, path, pts, counts, idx, generator: dict, material):
     mesh = UsdGeom.Mesh.Define(stage, path)
     mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.asarray(pts, dtype=np.float32)))
@@ -222,6 +263,92 @@ def _box(stage, path, centre, half, material=None, collide=True):
     return c
 
 
+def _plate(stage, path, pts, generator: dict, material):
+    """A flat sheet (Mesh) of one or more quads: ``pts`` (4 k, 3), each four a quad in order."""
+    pts = np.asarray(pts, dtype=np.float64)
+    n = len(pts) // 4
+    return _mesh(stage, path, pts, np.full(n, 4, dtype=np.int32), np.arange(4 * n, dtype=np.int32), generator, material)
+
+
+def _write_spout(
+    stage,
+    steel,
+    *,
+    axis_height,
+    auger_length,
+    housing_radius,
+    chute_top,
+    lid_y0,
+    lid_height,
+    paddle_radius,
+    apron_clearance,
+    apron_slope_deg,
+    apron_length,
+    duct_half_width,
+    duct_length,
+    duct_bottom,
+    hood_radius,
+    hood_arc_deg,
+):
+    """The fixed parts around the open impeller (the layer doc says why each is where it is): the
+    chute's lid, the apron under the impeller, the duct's two walls across the travel, the skirt in
+    the tube's end plane and the hood; machine frame, the auger axis at x = 0, z = axis_height."""
+    ya = auger_length
+    lz = axis_height + lid_height
+    # Lid: the chute's top comes down to lid_height above the axis at the tube's end
+    _plate(
+        stage,
+        "/World/Machine/Lid",
+        [(-housing_radius, lid_y0, chute_top), (0.0, lid_y0, chute_top), (0.0, ya, lz), (-housing_radius, ya, lz)],
+        {"function": "write_throwing_machine (the chute's sloping lid)", "y0": lid_y0, "z0": chute_top, "y1": ya, "z1": lz},
+        steel,
+    )
+    # Apron: apron_clearance under the sweep at the tube's end plane, sloping down towards +y
+    w = duct_half_width
+    az0 = axis_height - paddle_radius - apron_clearance
+    sa = math.radians(apron_slope_deg)
+    ay1, az1 = ya + apron_length * math.cos(sa), az0 - apron_length * math.sin(sa)
+    _plate(
+        stage,
+        "/World/Machine/Apron",
+        [(-w, ya, az0), (w, ya, az0), (w, ay1, az1), (-w, ay1, az1)],
+        {"function": "write_throwing_machine (the apron under the impeller)", "y0": ya, "z0": az0, "y1": ay1, "z1": az1, "half_width": w},
+        steel,
+    )
+    # DuctFront, DuctRear: vertical walls across the travel at x = +-duct_half_width
+    z1 = lz + hood_radius
+    for name, sgn in (("DuctFront", 1.0), ("DuctRear", -1.0)):
+        xd, y1 = sgn * w, ya + duct_length
+        _plate(
+            stage,
+            f"/World/Machine/{name}",
+            [(xd, ya, duct_bottom), (xd, y1, duct_bottom), (xd, y1, z1), (xd, ya, z1)],
+            {"function": "write_throwing_machine (a wall of the spout's duct)", "x": xd, "y0": ya, "y1": y1, "z0": duct_bottom, "z1": z1},
+            steel,
+        )
+    # Skirt: the tube's end plane below the lid's edge, from 11 mm outside the tube to the duct's walls
+    x0 = housing_radius + 0.011
+    _plate(
+        stage,
+        "/World/Machine/Skirt",
+        [(-w, ya, duct_bottom), (-x0, ya, duct_bottom), (-x0, ya, lz), (-w, ya, lz),
+         (x0, ya, duct_bottom), (w, ya, duct_bottom), (w, ya, lz), (x0, ya, lz)],
+        {"function": "write_throwing_machine (the spout's skirt in the tube's end plane)", "x0": x0, "x1": w, "z0": duct_bottom, "z1": lz},
+        steel,
+    )
+    # Hood: standing in the tube's end plane from the lid's edge, curving over the impeller to +y
+    pts, counts, idx = hood_mesh(ya, lz, hood_radius, hood_arc_deg, -w, w)
+    _mesh(
+        stage,
+        "/World/Machine/Hood",
+        pts,
+        counts,
+        idx,
+        {"function": "warpdem.usd.assets.hood_mesh", "y0": ya, "z0": lz, "radius": hood_radius, "arc_deg": hood_arc_deg, "x0": -w, "x1": w},
+        steel,
+    )
+
+
 _MACHINE_DOC = """Simplified side-throwing stalk machine (the paper's throwing test, section 3.7:
 screw auger at 1000 r/min, forward speed 8 km/h, feed 8 kg over 10 s; EDEM model "simplified" from
 SolidWorks).
@@ -238,8 +365,35 @@ augers and returners), with the housing changed where rigid DEM pieces jammed (b
   under the rim), open over its rear-upper quadrant (x < 0, z > axis) along the whole length, where
   the feed chute stands on it (ChuteRear: a plate tangent to the tube at axis height, ChuteFront: a
   plate on the tube's crest, both up to the top of the feed region, open at the outlet end); closed
-  end plate at y = 0 (Cube, tube and chute); outlet: a window cut over the last pitch, {arc:g} deg of
-  arc on the rear-lower side, plus the open end at y = {length:g} m.
+  end plate at y = 0 (Cube, tube and chute); the tube ends with the flight at y = {length:g} m (the generator's
+  window_arc_deg cuts a window over the last pitch on the rear-lower side; here {arc:g} deg: none).
+  outlet, a paddle thrower on the same shaft (rigs.md 6.2's outlet_type = paddle) with a spout: why:
+  at the ~1 % fill of this feed the flight barely turns the pieces (they slide along the housing at
+  ~2.9 m/s with ~1 m/s around it), and a rim's tangent lies across the axis (in x-z), so the open end
+  or a window alone lets them dribble out at the axial ~3 m/s into a narrow strip (Y 16, -38, -23 %
+  at smoke). The impeller (/World/Machine/Auger/Paddles, Mesh, generated): {paddles:d} flat radial
+  paddles from the shaft to {rp:g} m (tip speed {v_tip:.3g} m/s), {plen:g} m along the axis from
+  {pgap:g} m past the tube's end, {pthick:g} m thick; it is open: no fixed part comes within 60 mm of
+  its sweep (more than the longest 50 mm piece; the nearest, the tube's end and the hood, are 68-70 mm
+  off), so a paddle can strike a piece but never pinch or shear one against an edge (every casing
+  tried around the paddles at 4 mm clearance, with a window, a tongue or a cutoff, stopped on the
+  overlap guard where a paddle sheared a piece against a housing edge). Lid (Mesh): the chute's top comes down from y = {ly0:g} m to {lid:g} m above
+  the axis at the tube's end ({lid_gap:.0f} mm above the flight's rim at the crest, so the flight
+  cannot pin a piece against it): the pieces the flight lifts up the rear plate leave the chute
+  within the paddles' reach. The paddles throw the pieces round at up to ~27 m/s, mostly up and
+  forwards; the spout turns every direction sideways (+y), like a forage blower's spout and
+  deflector: DuctFront, DuctRear (Mesh): vertical walls across the travel at x = +-{duct_w:g} m, {duct_len:g} m along +y from the tube's end plane, from
+  z = {duct_z0:g} m to the hood's top: a piece thrown forwards or backwards bounces between them and
+  loses its travel-wise speed (with the 30 deg side guides tried first, the pieces kept it and landed
+  -10..+40 m along the travel from where they were thrown, the fastest furthest out: the three
+  measuring points then held different throws, Y -19, 13, 30 % at smoke); Hood (Mesh, generated): a
+  sheet standing in the tube's end plane from the lid's edge and curving over the impeller with
+  radius {h_r:g} m by {h_arc:g} deg towards +y (past 90 deg it points down, so no throw climbs far
+  above it); Skirt (Mesh): the tube's end plane below the hood, from 11 mm outside the tube
+  (its vertical edges run along the flight's rim at the rear) to the duct's walls; Apron (Mesh): a
+  plate {clr:g} m under the sweep at the tube's end plane, sloping down towards +y at {a_ang:g} deg for
+  {a_len:g} m: a piece thrown down glances off it sideways instead of striking the ground (the
+  soil's 10 MPa at the paddles' speed overlaps past the guard).
   Why this housing (the jams it removes, each found at smoke fidelity with the overlap guard of
   0.25 R): (1) rigs.md's U-trough with 15 mm clearance let two pieces stack in the gap under the rim
   (the rim pressed the upper one onto the lower at the trough bottom); (2) with 5 mm clearance, the
@@ -257,7 +411,10 @@ augers and returners), with the housing changed where rigid DEM pieces jammed (b
   initial velocity of the machine plus 1.5 m/s down. warpdem simulate --fidelity smoke feeds fewer
   pieces (the preset's count) over the same 10 s: the rate scales with the count.
   fidelity: warpdem:fidelity:minShearModulus = {min_g:.3g} Pa on the PhysicsScene: a preset softens
-  the stalk no further (at 1e6 Pa the pieces the flight meets overlap it by more than 0.25 R).
+  the stalk no further (a paddle strikes a piece at up to its tip speed; with the overlap guard at
+  its default 0.25 R, a 0.15 m impeller's 15.7 m/s strikes stopped the run at 4e7 Pa and passed at
+  1e8 Pa; this 0.22 m one runs the smoke run through at 2e8 Pa; the real stalk is 6.9e8 Pa); the time step is the preset's fraction of that stalk's
+  Rayleigh time.
   neighbour skin {skin:g} m (warpdem:neighborSkin): the pieces move fast and far apart, so a wide skin
   rebuilds the contact list ~7x less often at a few more listed pairs (a cost setting, not physics).
   ground: Plane z = 0 (Soil), visual extent x in [-1, 26] m, y in [-1, {ground_y:g}] m.
@@ -265,7 +422,9 @@ augers and returners), with the housing changed where rigid DEM pieces jammed (b
   the spread (the paper's uniformity Y = 1 - s/mean).
 Run it (the housing and the flight are triangle-mesh walls; the auger turns about its axis while
 the machine carries it): warpdem simulate assets/throwing_machine.usda --fidelity smoke --out RUN;
-measure: warpdem measure uniformity RUN --picture RUN/landing.png (or warpdem.procedures.throwing).
+measure: warpdem measure uniformity RUN --picture RUN/landing.png (or warpdem.procedures.throwing,
+which lengthens the points to hold ~40 pieces each: at smoke's 200 pieces the paper's 1 m point holds
+~6 and Y measures counting noise; give --point-length to the command for the same).
 Edit dimensions by regenerating:
     python -m warpdem.usd.assets throwing-machine assets/throwing_machine.usda --auger-diameter 0.25 ..."""
 
@@ -281,7 +440,21 @@ def write_throwing_machine(
     housing_radius: float = 0.129,
     axis_height: float = 0.60,
     mouth_length: float = 1.5,
-    window_arc_deg: float = 90.0,
+    window_arc_deg: float = 0.0,
+    paddles: int = 4,
+    paddle_radius: float = 0.22,
+    paddle_gap: float = 0.07,
+    paddle_length: float = 0.12,
+    paddle_thickness: float = 0.006,
+    lid_height: float = 0.19,
+    apron_clearance: float = 0.07,
+    apron_slope_deg: float = 25.0,
+    apron_length: float = 0.66,
+    duct_half_width: float = 0.32,
+    duct_length: float = 1.3,
+    duct_bottom: float = 0.15,
+    hood_radius: float = 1.0,
+    hood_arc_deg: float = 120.0,
     rpm: float = 1000.0,
     travel_speed: float = 8.0 / 3.6,
     feed_rate: float = 0.8,
@@ -289,7 +462,7 @@ def write_throwing_machine(
     release_rate: float = 0.8,
     feed_height: float = 0.4,
     neighbor_skin: float = 0.02,
-    fidelity_min_shear_modulus: float = 1e7,
+    fidelity_min_shear_modulus: float = 2e8,
     end_time: float = 13.0,
     materials: str = "./materials.usda",
     stalks: str = "./stalks.usda",
@@ -316,6 +489,24 @@ def write_throwing_machine(
         tr=housing_radius,
         mouth=mouth_length,
         arc=window_arc_deg,
+        paddles=paddles,
+        rp=paddle_radius,
+        v_tip=paddle_radius * rpm * 2 * math.pi / 60,
+        plen=paddle_length,
+        pgap=paddle_gap,
+        pthick=paddle_thickness,
+        clr=apron_clearance,
+        gap_y=paddle_gap,
+        ly0=mouth_length + 0.05,
+        lid=lid_height,
+        lid_gap=(lid_height - 0.5 * auger_diameter) * 1e3,
+        h_r=hood_radius,
+        h_arc=hood_arc_deg,
+        duct_w=duct_half_width,
+        duct_len=duct_length,
+        duct_z0=duct_bottom,
+        a_ang=apron_slope_deg,
+        a_len=apron_length,
         rate=feed_rate,
         feed_time=feed_time,
         mass=mass,
@@ -359,10 +550,9 @@ def write_throwing_machine(
     # housing (machine frame: the auger axis is the line x = 0, z = axis_height): a tube around the
     # flight, open over its rear-upper quadrant along the whole length (the feed chute above it), with
     # the outlet window in its rear-lower quadrant over the last pitch; angles from +x towards +z
-    cutouts = [
-        (0.0, auger_length, 90.0, 180.0),
-        (auger_length - pitch, auger_length, 180.0, 180.0 + window_arc_deg),
-    ]
+    cutouts = [(0.0, auger_length, 90.0, 180.0)]
+    if window_arc_deg > 0:
+        cutouts.append((auger_length - pitch, auger_length, 180.0, 180.0 + window_arc_deg))
     pts, counts, idx = housing_mesh(housing_radius, auger_length, cutouts)
     pts[:, 2] += axis_height
     _mesh(
@@ -376,7 +566,7 @@ def write_throwing_machine(
             "radius": housing_radius,
             "length": auger_length,
             "top_opening_y0_y1_phi0_phi1_deg": Vt.DoubleArray(list(map(float, cutouts[0]))),
-            "window_y0_y1_phi0_phi1_deg": Vt.DoubleArray(list(map(float, cutouts[1]))),
+            "window_y0_y1_phi0_phi1_deg": Vt.DoubleArray(list(map(float, cutouts[-1])) if window_arc_deg > 0 else []),
         },
         steel,
     )
@@ -407,6 +597,26 @@ def write_throwing_machine(
         (0.5 * t, 0.5 * auger_length, 0.5 * (chute_top - top)),
         steel,
     )
+    if paddles > 0:
+        _write_spout(
+            stage,
+            steel,
+            axis_height=axis_height,
+            auger_length=auger_length,
+            housing_radius=housing_radius,
+            chute_top=chute_top,
+            lid_y0=mouth_length + 0.05,
+            lid_height=lid_height,
+            paddle_radius=paddle_radius,
+            apron_clearance=apron_clearance,
+            apron_slope_deg=apron_slope_deg,
+            apron_length=apron_length,
+            duct_half_width=duct_half_width,
+            duct_length=duct_length,
+            duct_bottom=duct_bottom,
+            hood_radius=hood_radius,
+            hood_arc_deg=hood_arc_deg,
+        )
     auger = UsdGeom.Xform.Define(stage, "/World/Machine/Auger")
     auger.AddTranslateOp().Set(Gf.Vec3d(0.0, 0.0, axis_height))
     ap = auger.GetPrim()
@@ -433,11 +643,36 @@ def write_throwing_machine(
         },
         steel,
     )
+    shaft_length = auger_length
+    if paddles > 0:
+        py0 = auger_length + paddle_gap
+        py1 = py0 + paddle_length
+        shaft_length = py1
+        pts, counts, idx = paddle_mesh(
+            0.5 * shaft_diameter, paddle_radius, py0, py1, paddle_thickness, paddles
+        )
+        _mesh(
+            stage,
+            "/World/Machine/Auger/Paddles",
+            pts,
+            counts,
+            idx,
+            {
+                "function": "warpdem.usd.assets.paddle_mesh",
+                "inner_radius": 0.5 * shaft_diameter,
+                "outer_radius": paddle_radius,
+                "y0": py0,
+                "y1": py1,
+                "thickness": paddle_thickness,
+                "count": paddles,
+            },
+            steel,
+        )
     shaft = UsdGeom.Cylinder.Define(stage, "/World/Machine/Auger/Shaft")
     shaft.CreateAxisAttr("Y")
     shaft.CreateRadiusAttr(0.5 * shaft_diameter)
-    shaft.CreateHeightAttr(float(auger_length))
-    shaft.AddTranslateOp().Set(Gf.Vec3d(0.0, 0.5 * auger_length, 0.0))
+    shaft.CreateHeightAttr(float(shaft_length))
+    shaft.AddTranslateOp().Set(Gf.Vec3d(0.0, 0.5 * shaft_length, 0.0))
     UsdPhysics.CollisionAPI.Apply(shaft.GetPrim())
     _bind(shaft.GetPrim(), steel)
     feed_half_x = 0.5 * housing_radius - t  # inside the chute, 5 mm from either plate

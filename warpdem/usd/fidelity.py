@@ -7,8 +7,9 @@ change three things, as ``--set`` overrides in the session layer (the file is no
   PointInstancer bodies): lowered to the preset's value where the stage's is higher (smoke 3e6 Pa,
   quick 1e7 Pa; paper 0.69 GPa, the paper's, leaves the assets as they are), but not below the
   stage's ``warpdem:fidelity:minShearModulus`` (on the PhysicsScene; the throwing machine sets
-  1e7 Pa: at 1e6 Pa the pieces that the auger flight and the ground meet at a few m/s overlap
-  more than the engine's limit of 0.25 R, and the run stops). The Rayleigh time step grows as
+  2e8 Pa: its paddle thrower strikes pieces at up to its ~23 m/s tip speed, and softer pieces overlap
+  the paddles, the spout and the ground by more than the engine's limit of 0.25 R, and the run
+  stops; the auger alone needed 1e7 Pa). The Rayleigh time step grows as
   1/sqrt(G). A stage that authors ``warpdem:youngsModulus`` gets E = 2 G (1 + nu). Wall
   materials (steel, soil) are not changed.
 * **pieces per factory**: where the preset's count differs from the paper's 500 (smoke: 200 per
