@@ -199,6 +199,25 @@ def test_cli_json_on_run_folder(tmp_path, capsys):
     assert picture.stat().st_size > 0 and out["picture"] == str(picture)
 
 
+def test_cli_point_length_auto_by_default_and_as_given(tmp_path, capsys):
+    """By default the points are long enough to hold ~40 pieces each (the throwing procedure's rule,
+    at least 1 m); ``--point-length 1`` gives the paper's 1 m points; a bad length is refused."""
+    from warpdem.cli import main
+    from warpdem.measure.uniformity import auto_point_length
+
+    run = _write_run(tmp_path / "run", n_landing=300, n_in_machine=0)
+    assert main(["measure", "uniformity", str(run), "--json"]) == 0
+    auto = json.loads(capsys.readouterr().out)
+    along = landings_from_run(run).position[:, 0]
+    assert auto["point_length_m"] == pytest.approx(auto_point_length(along))
+    assert auto["point_length_m"] > 1.0
+    assert main(["measure", "uniformity", str(run), "--json", "--point-length", "1"]) == 0
+    assert json.loads(capsys.readouterr().out)["point_length_m"] == 1.0
+    with pytest.raises(SystemExit):
+        main(["measure", "uniformity", str(run), "--point-length", "-2"])
+    assert "not allowed" in capsys.readouterr().err
+
+
 def test_cli_text_output(tmp_path, capsys):
     """Without --json the command prints a readable table with the mean Y and the excluded count."""
     from warpdem.cli import main

@@ -14,7 +14,8 @@ def register(subparsers) -> None:
         help="throwing uniformity Y of a run: 3 measuring points x 5 cells (paper Eqs. 5-6)",
         description=(
             "Find where each piece came to rest on the ground (RUN/frames.npz), lay three measuring "
-            "points 1 m long and as wide as the spread, equally spaced along the travel, split each "
+            "points as wide as the spread, equally spaced along the travel (1 m long in the paper; by "
+            "default long enough to hold ~40 pieces each, as the throwing procedure does), split each "
             "into 5 cells and report Y = (1 - s/m_bar) * 100 % per point (s: sample SD of the cell "
             "masses). Pieces still off the ground at the end are excluded and counted."
         ),
@@ -43,7 +44,13 @@ def register(subparsers) -> None:
         help="measuring-point centres along the travel [m] (default: 1/4, 1/2, 3/4 of the landed extent)",
     )
     p.add_argument(
-        "--point-length", type=float, default=1.0, metavar="M", help="length along travel [m] (default 1)"
+        "--point-length",
+        type=_length,
+        default="auto",
+        metavar="M",
+        help="length of a point along the travel [m], or 'auto' (default): long enough for ~40 pieces, "
+        "at least the paper's 1 m (the throwing procedure's rule; with the few pieces of a smoke run a "
+        "1 m point holds a handful and Y measures counting noise); 1 = the paper's layout",
     )
     p.add_argument(
         "--spread",
@@ -65,6 +72,18 @@ def register(subparsers) -> None:
         help="a piece on the ground is at rest below this speed [m/s] (default 0.05)",
     )
     p.set_defaults(func=_run)
+
+
+def _length(text: str):
+    if text == "auto":
+        return "auto"
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: a length in m > 0, or 'auto'") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: a length in m > 0, or 'auto'")
+    return value
 
 
 def _run(args: argparse.Namespace) -> int:

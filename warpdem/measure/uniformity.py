@@ -446,6 +446,24 @@ def throwing_uniformity(
     )
 
 
+PIECES_PER_POINT = 40
+"""Pieces a measuring point is expected to hold with ``point_length="auto"`` (5 cells of ~8: a
+random floor of Y near 65 %)."""
+
+
+def auto_point_length(along: np.ndarray, pieces: int = PIECES_PER_POINT) -> float:
+    """Length [m] of a measuring point expected to hold ``pieces`` landings: the landings'
+    density along the travel over their central 95 % (2.5-97.5 % quantiles of ``along``, the
+    landed coordinates along the travel [m]), at least the paper's 1 m and at most a quarter of
+    that extent (the three points' spacing). With the ~2500 pieces of the paper's feed a 1 m point
+    holds ~100; with the 200-500 of a smoke or quick run it would hold a handful and Y would
+    measure counting noise."""
+    along = np.asarray(along, dtype=float)
+    lo, hi = np.quantile(along, [0.025, 0.975])
+    per_m = along.size / max(hi - lo, 1e-9)
+    return float(np.clip(pieces / per_m, 1.0, max(0.25 * (hi - lo), 1.0)))
+
+
 def uniformity_from_run(
     run,
     *,
@@ -459,7 +477,8 @@ def uniformity_from_run(
     """Throwing uniformity of a run folder: :func:`landings_from_run` then :func:`throwing_uniformity`.
 
     Pieces that never landed are excluded and counted (``n_airborne``); ``options`` go to
-    :func:`throwing_uniformity` (``centres``, ``point_length``, ``spread``, ``outlet``, ...).
+    :func:`throwing_uniformity` (``centres``, ``point_length``, ``spread``, ``outlet``, ...);
+    ``point_length="auto"``: :func:`auto_point_length` of the landings.
     """
     landing = landings_from_run(run, height=height, speed=speed, ground_z=ground_z, density=density)
     if not landing.landed.any():
@@ -467,6 +486,9 @@ def uniformity_from_run(
             f"{_frames_path(run)}: none of the {landing.landed.size} pieces is on the ground at the last "
             f"frame (centre below {landing.height:g} m): the run has not finished throwing"
         )
+    if options.get("point_length") == "auto":
+        along = landing.position[landing.landed][:, 0 if travel_axis == "x" else 1]
+        options["point_length"] = auto_point_length(along)
     return throwing_uniformity(
         landing.position[landing.landed],
         landing.mass[landing.landed],

@@ -25,15 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from warpdem.errors import InputError
+from warpdem.measure.uniformity import PIECES_PER_POINT, auto_point_length
 
 __all__ = ["run_throwing", "THROWING_ASSET", "PIECES_PER_POINT", "material_overrides"]
 
 THROWING_ASSET = Path(__file__).resolve().parents[2] / "assets" / "throwing_machine.usda"
 """The machine (regenerate with ``python -m warpdem.usd.assets throwing-machine``)."""
 
-PIECES_PER_POINT = 40
-"""Pieces a measuring point is expected to hold with ``point_length="auto"`` (5 cells of ~8: a
-random floor of Y near 65 %)."""
 
 _MAT = "/World/Materials"
 _ATTR = {
@@ -110,8 +108,7 @@ def run_throwing(
     lo, hi = np.quantile(xy[:, 0], [0.025, 0.975])
     centres = lo + (hi - lo) * np.arange(1, 4) / 4
     if point_length == "auto":
-        per_m = ok.sum() / max(hi - lo, 1e-9)
-        length = float(np.clip(PIECES_PER_POINT / per_m, 1.0, 0.25 * (hi - lo)))
+        length = auto_point_length(xy[:, 0])
     else:
         length = float(point_length)
     res = throwing_uniformity(
