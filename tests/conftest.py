@@ -5,3 +5,18 @@ import warp as wp
 
 sys.path.insert(0, os.path.dirname(__file__))
 wp.config.quiet = True
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _effects_registry_per_module():
+    """Each test module starts with the effects registry as it found it: an effect file a module
+    registers (a study's user effect) must not become a candidate of another module's diagnosis."""
+    from warpdem import effects
+
+    saved = dict(effects._REGISTRY)
+    yield
+    effects._REGISTRY.clear()
+    effects._REGISTRY.update(saved)

@@ -418,11 +418,27 @@ def secant_refit(
     ]
     best = None
     base_vals = spec2.values()
+    # the simulation's seed scatter is pooled per test and response over the calibrated point and
+    # every iterate (a point's own 2-seed scatter is too noisy to rank points by, and a point whose
+    # two seeds happen to disagree would look better than it is)
+    groups = (ev.summary["test"].astype(str) + "/" + ev.summary["response"].astype(str)).to_numpy()
+    u_sims = [np.asarray(at["u_sim"], float)]
+    tried = []
+
+    def pooled(u_list):
+        u2 = np.nanmean(np.vstack([np.square(u) for u in u_list]), axis=0)
+        out = np.empty_like(u2)
+        for g in set(groups):
+            sel = groups == g
+            out[sel] = math.sqrt(float(np.nanmean(u2[sel]))) if np.isfinite(u2[sel]).any() else math.nan
+        return out
+
     for it in range(1, max(1, iterations) + 1):
         m, s_, n_ = ev.evaluate([Point(base_vals | dict(zip(names, x)))])
         eta = m[0]
-        u_sim = ev.sim_uncertainty(s_[0], n_[0])
-        sigma = _sigma(u_meas, u_sim)
+        u_sims.append(ev.sim_uncertainty(s_[0], n_[0]))
+        sigma = _sigma(u_meas, pooled(u_sims))
+        tried.append((x.copy(), eta))
         chi2 = _chi2(y, eta, sigma)
         history.append(
             {
@@ -464,7 +480,9 @@ def secant_refit(
         if np.all(np.abs(x_next - xb) <= tol * np.abs(w)) and cb / max(len(y) - len(names), 1) < 2:
             break
         x = x_next
-    _, x, eta, sigma = best
+    # the best real point under the final pooled scatter
+    sigma = _sigma(u_meas, pooled(u_sims))
+    x, eta = min(tried, key=lambda p: _rank_chi2(y, p[1], sigma))
     fit = _fit_of(
         spec2, names, x, y, eta, sigma, J, chi2_start, history[0]["rmse"], history, ev, runs0, cached0
     )
