@@ -57,8 +57,8 @@ def test_with_air_drag_the_touchdown_matches_the_drag_equation(tmp_path):
     for i in range(len(x)):
         r_eq = (3 * mass[i] / density / (4 * math.pi)) ** (1 / 3)
         k = 0.5 * rho_air * cd * math.pi * r_eq**2 / mass[i]
-        # the fall to touchdown, from the vacuum range of this piece: invert x_vac(drop)
-        drop = _drop_for(vac[i], speed[i], elev[i])
+        drop = rec["launch"]["drop_m"][i]  # the fall of the piece's lowest point to the ground
+        assert vac[i] == pytest.approx(float(vacuum_range(speed[i], elev[i], drop)))
 
         def rhs(_t, y, k=k):
             v = y[2:]
@@ -78,12 +78,6 @@ def test_with_air_drag_the_touchdown_matches_the_drag_equation(tmp_path):
         )
         x_ode = sol.y_events[0][0][0]
         assert x[i] == pytest.approx(x_ode, abs=5e-3), (i, x[i], x_ode)
-
-
-def _drop_for(x_vac: float, v: float, e: float) -> float:
-    from scipy.optimize import brentq
-
-    return brentq(lambda h: float(vacuum_range(v, e, h)) - x_vac, 1e-4, 5.0, xtol=1e-12)
 
 
 @pytest.mark.parametrize(

@@ -24,12 +24,9 @@ __all__ = ["cylinder_lift", "plate_draw", "throwing", "study_fidelity", "THROW_D
 
 def study_fidelity(name: str, overrides: dict | None):
     """The procedures' preset ``name`` with the study's ``overrides`` (renamed ``name*`` when any)."""
-    from warpdem.procedures import get_fidelity
+    from warpdem.procedures.fidelity import with_overrides
 
-    fid = get_fidelity(name)
-    if overrides:
-        fid = fid.with_(name=f"{name}*", **overrides)
-    return fid
+    return with_overrides(name, overrides)
 
 
 def _split(params: dict) -> tuple[dict, dict]:

@@ -659,9 +659,9 @@ def run_condition(params: dict, fidelity: str, seed: int, out_dir, device: str) 
         registry.load_file(path)
     proc = resolve_procedure(params["procedure"])
     if params.get("fidelity_overrides"):
-        from warpdem.procedures.fidelity import get_fidelity
+        from warpdem.procedures.fidelity import with_overrides
 
-        fidelity = get_fidelity(fidelity).with_(name=f"{fidelity}*", **params["fidelity_overrides"])
+        fidelity = with_overrides(fidelity, params["fidelity_overrides"])
     if getattr(proc, "calib_request", False):
         return proc(params, fidelity, seed, out_dir, device)
     conditions = params.get("conditions", {})

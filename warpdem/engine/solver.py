@@ -420,14 +420,15 @@ class Solver:
         are done (one host read per replay instead of one per step)."""
         step = self.state.step
         done = 0
+        s0 = int(step.numpy()[0])  # the device's step count; read once per replay after this
         while done < n:
             if int(self.rebuild_flag.numpy()[0]):
                 self._rebuild()
             k = min(n - done, 1 << 30)
             self._remaining.fill_(k)
-            s0 = int(step.numpy()[0])
             wp.capture_launch(self._graph(self.broadphase.current))
-            k = int(step.numpy()[0]) - s0
+            s1 = int(step.numpy()[0])
+            k, s0 = s1 - s0, s1
             done += k
             self.steps += k
             self._graph_done = done

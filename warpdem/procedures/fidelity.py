@@ -51,6 +51,7 @@ from warpdem.procedures.settle import require_positive, write_json
 from warpdem.procedures.stalks import STALK_DIAMETER, STALK_POISSON, STALK_SHEAR_MODULUS
 
 __all__ = [
+    "with_overrides",
     "Fidelity",
     "PRESETS",
     "PAPER_CLUMPS",
@@ -214,6 +215,13 @@ def get_fidelity(fidelity: str | Fidelity) -> Fidelity:
     if isinstance(fidelity, str) and fidelity in PRESETS:
         return PRESETS[fidelity]
     raise SceneError("fidelity", fidelity, f"must be one of {list(PRESETS)} or a Fidelity")
+
+
+def with_overrides(fidelity: str | Fidelity, overrides: dict | None) -> Fidelity:
+    """The preset ``fidelity`` with some fields changed (``Fidelity`` field names), renamed
+    ``<name>*`` when any is given, so that records show it is no longer the preset."""
+    fid = get_fidelity(fidelity)
+    return fid.with_(name=f"{fid.name}*", **overrides) if overrides else fid
 
 
 @dataclass

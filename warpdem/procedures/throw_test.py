@@ -181,7 +181,11 @@ def run_throw_test(
             rig,
             pieces=n,
             landed=int(landed.sum()),
-            launch={"speed_m_s": speed.tolist(), "elevation_deg": np.degrees(elev).tolist()},
+            launch={
+                "speed_m_s": speed.tolist(),
+                "elevation_deg": np.degrees(elev).tolist(),
+                "drop_m": drop.tolist(),  # fall of each piece's lowest point to the ground
+            },
             touchdown_x_m=[None if not ok else float(x) for ok, x in zip(landed, x_touch, strict=True)],
             touchdown_time_s=[None if not ok else float(t) for ok, t in zip(landed, t_touch, strict=True)],
             vacuum_distance_m=vac.tolist(),
