@@ -30,9 +30,15 @@ from warpdem.errors import InputError
 
 __all__ = ["KNOWN_TESTS", "KNOWN_RESPONSES", "RESERVED", "Measurements", "load_measurements", "summarize"]
 
-KNOWN_TESTS = ("cylinder_lift", "plate_draw", "throwing", "throw_test")
+KNOWN_TESTS = ("cylinder_lift", "plate_draw", "throwing", "throw_test", "drop_test")
 """Tests warpdem knows; a model specification adds its own."""
-KNOWN_RESPONSES = ("angle_deg", "uniformity_pct", "throw_distance_m")
+KNOWN_RESPONSES = (
+    "angle_deg",
+    "uniformity_pct",
+    "throw_distance_m",
+    "restitution_stalk",
+    "restitution_steel",
+)
 """Responses warpdem knows; a model specification adds its own."""
 RESERVED = ("test", "response", "value", "replicate", "sd", "n", "note", "source")
 """Columns that are not conditions."""

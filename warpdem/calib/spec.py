@@ -78,6 +78,10 @@ DEFAULT_TESTS = {
     "cylinder_lift": ("warpdem.procedures.cylinder_lift:run_for_runner", {"angle_deg": "angle_deg"}),
     "plate_draw": ("warpdem.procedures.plate_draw:run_for_runner", {"angle_deg": "angle_deg"}),
     "throw_test": ("warpdem.procedures.throw_test:run_for_runner", {"throw_distance_m": "throw_distance_m"}),
+    "drop_test": (
+        "warpdem.procedures.drop_test:run_for_runner",
+        {"restitution_stalk": "restitution_stalk", "restitution_steel": "restitution_steel"},
+    ),
 }
 """Tests warpdem can simulate out of the box: procedure and response -> result field."""
 
