@@ -358,6 +358,9 @@ def test_bad_measurement_files_name_line_column_and_value(tmp_path, body, expect
         ("[model]\nfidelity_overrides = { pieces = 100 }", "[model].fidelity_overrides.pieces"),
         ("[model]\nfidelity_overrides = { clump_count = -5 }", "expected a positive number"),
         ("[model]\nfidelity_overrides = 3", "expected a table of Fidelity fields"),
+        ("[model]\nsim_sd = { angle_deg = -1 }", "[model].sim_sd.angle_deg = -1"),
+        ('[model]\nsim_sd = { angle_deg = "big" }', "expected a finite number > 0"),
+        ("[model]\nsim_sd_dof = -2", "[model].sim_sd_dof = -2"),
     ],
 )
 def test_bad_specifications_are_refused(tmp_path, text, expected):
@@ -367,6 +370,35 @@ def test_bad_specifications_are_refused(tmp_path, text, expected):
     with pytest.raises(InputError, match="s.toml") as exc:
         load_spec(f)
     assert expected in str(exc.value)
+
+
+def test_the_sim_sd_prior_is_pooled_with_the_runs_scatter():
+    """A spec's sim_sd (the measured sd of one run between seeds) enters the pooled seed scatter as
+    a prior worth sim_sd_dof degrees of freedom; the design's points are pooled per test and
+    response, conditions that share their runs counted once."""
+    import pandas as pd
+
+    from warpdem.calib.spec import Evaluator, ModelSpec
+    from warpdem.calib.story import pooled_sim_uncertainty
+
+    summary = pd.DataFrame(
+        {"test": ["cylinder_lift"] * 3, "response": ["angle_deg"] * 3, "moisture": [30.0, 40.0, 50.0]}
+    )
+    sd = np.array([1.0, 1.0, 1.0])  # one pair of seeds shared by the three moistures
+    n = np.array([2, 2, 2])
+    plain = pooled_sim_uncertainty(summary, [(sd, n)], n)
+    assert plain == pytest.approx(np.full(3, 1 / math.sqrt(2)))
+    # a prior sd of 6 worth 15 dof against the shared pair's 1 dof
+    u = pooled_sim_uncertainty(summary, [(sd, n)], n, prior={"angle_deg": 6.0}, prior_dof=15)
+    assert u == pytest.approx(np.full(3, math.sqrt((15 * 36 + 1) / 16) / math.sqrt(2)))
+    # two points: their scatter pools (1 + 1 dof)
+    u2 = pooled_sim_uncertainty(summary, [(sd, n), (3 * sd, n)], n)
+    assert u2 == pytest.approx(np.full(3, math.sqrt((1 + 9) / 2) / math.sqrt(2)))
+    ev = Evaluator.__new__(Evaluator)
+    ev.summary = summary
+    ev.spec = ModelSpec(None, {}, {}, {}, [], sim_sd={"angle_deg": 6.0}, sim_sd_dof=15)
+    got = ev.sim_uncertainty(np.array([1.0, 2.0, 3.0]), n)
+    assert got == pytest.approx(np.full(3, math.sqrt((15 * 36 + 1 + 4 + 9) / 18) / math.sqrt(2)))
 
 
 def test_fidelity_overrides_reach_the_run_and_its_key(tmp_path):

@@ -57,6 +57,11 @@ def smoke_null(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def smoke_restitution(tmp_path_factory):
+    return _run(tmp_path_factory, "smoke_restitution")
+
+
+@pytest.fixture(scope="module")
 def smoke_lb(tmp_path_factory):
     return _run(tmp_path_factory, "smoke_lb")
 
@@ -189,6 +194,108 @@ def test_the_null_case_flags_nothing(smoke_null):
     assert res["added"] is None and res["rmse_after"] is None
     assert res["chi2_dof_before"] < 2
     assert all(c["ok"] for c in smoke_null["checks"]), smoke_null["checks"]
+
+
+# --- the real DEM at smoke: restitution falling with moisture (default suite) -----------------
+
+
+def test_the_hidden_restitution_trend_is_found_and_the_error_falls_into_the_noise(smoke_restitution):
+    """The second hidden effect of the must-show on the DEM at smoke: stalk-stalk restitution
+    falling with moisture (truth e = 0.5 - 0.6 H), measured by cylinder lifting and the drop test.
+    The baseline calibrates a constant restitution and sliding friction; the diagnosis must rank
+    moisture_restitution first of four (the user's effect and a wall-side look-alike among them),
+    the stalk plate's RMSE fall at least 3-fold, chi2/dof end below 2 and the fitted slope lie
+    within 25 % of the truth's."""
+    res = smoke_restitution["results"]
+    assert res["verdict"] == "effect_found", res["candidates"]
+    assert res["candidates"][0]["effect"] == "moisture_restitution"
+    assert {c["effect"] for c in res["candidates"]} == {
+        "moisture_restitution",
+        "moisture_rolling_friction",
+        "moisture_wall_friction",
+        "linear_cohesion",
+    }
+    by = res["rmse_by_response"]
+    stalk = by["drop_test/restitution_stalk"]
+    assert stalk["failed_before"] and stalk["ratio"] >= 3, stalk
+    # the steel plate's pair is the truth's (0.5): the baseline must not be said to fail there
+    assert not by["drop_test/restitution_steel"]["failed_before"], by["drop_test/restitution_steel"]
+    assert res["rmse_ratio"] >= 3
+    assert res["chi2_dof_before"] > 2 and res["chi2_dof_after"] < 2
+    assert res["values_after"]["phi_moisture_restitution"] == pytest.approx(-0.6, rel=0.25)
+    assert all(c["ok"] for c in smoke_restitution["checks"]), smoke_restitution["checks"]
+
+
+USER_WALL_EFFECT = '''"""A user's effect, written next to the user's specs (not in warpdem's catalogue):
+a water film on the steel damps the stalk's impacts on it, e_w(H) = e_w0 + slope H (H = moisture / 100)."""
+
+import dataclasses
+
+from warpdem.effects import Effect, Parameter
+
+
+def _apply(scene, params, conditions):
+    h = float(conditions.get("moisture", 0.0)) / 100.0
+    key = ("stalk", "steel") if ("stalk", "steel") in scene.interactions else ("steel", "stalk")
+    inter = scene.interactions[key]
+    e = min(max(inter.restitution + params["slope"] * h, 0.01), 1.0)
+    scene.interactions[key] = dataclasses.replace(inter, restitution=e)
+
+
+WET_WALL_RESTITUTION = Effect(
+    name="wet_wall_restitution",
+    kind="property",
+    parameters=(Parameter("slope", "1/(unit moisture)", 0.0, (-1.0, 0.0), (-1.5, 1.0), "d e_w / dH"),),
+    description="Stalk-steel restitution falling with moisture (a water film on the steel)",
+    source="a user's law (tests/test_hidden_effect_study.py)",
+    apply=_apply,
+    tags=("moisture",),
+)
+'''
+
+
+def test_a_users_effect_file_in_a_temporary_folder_is_found_on_the_dem(tmp_path, capsys):
+    """The must-show's user-written effect on the DEM at smoke: a file in this test's temporary
+    folder (not in the catalogue, not in the study) is the hidden truth and is registered as a
+    candidate by the baseline; cylinder lifting + the drop test. The diagnosis must rank it first
+    (effect_found), the steel plate's RMSE fall at least 3-fold and chi2/dof end below 2."""
+    import shutil
+
+    root = tmp_path / "hidden_effect_user_wall"  # its own package name
+    shutil.copytree(STUDY, root, ignore=shutil.ignore_patterns("__pycache__", "runs", "out"))
+    (root / "wet_wall.py").write_text(USER_WALL_EFFECT)
+    files = 'effect_files = ["moisture_rolling.py", "wet_wall.py"]'
+    truth = (root / "truth_restitution.toml").read_text()
+    truth = truth.replace('name = "moisture_restitution"', 'name = "wet_wall_restitution"')
+    truth = truth.replace('cache = "runs"', 'cache = "runs"\neffect_files = ["wet_wall.py"]', 1)
+    (root / "truth_user_wall.toml").write_text(truth)
+    base = (root / "baseline_restitution.toml").read_text()
+    assert 'effect_files = ["moisture_rolling.py"]' in base
+    base = base.replace('effect_files = ["moisture_rolling.py"]', files)
+    (root / "baseline_user_wall.toml").write_text(base)
+    with open(root / "study.toml", "a") as f:
+        f.write(
+            "\n[fidelity.smoke_user_wall]\n"
+            'procedure_fidelity = "smoke"\n'
+            'truth = "truth_user_wall.toml"\n'
+            'baseline = "baseline_user_wall.toml"\n'
+            'candidates = ["wet_wall_restitution", "moisture_restitution", "moisture_wall_friction", '
+            '"moisture_rolling_friction"]\n'
+        )
+    out = tmp_path / "out"
+    rc = main(
+        ["study", str(root), "--fidelity", "smoke_user_wall", "--json", "--workers", "2", "--out", str(out)]
+    )
+    summary = json.loads(capsys.readouterr().out)
+    assert rc == 0, summary["message"]
+    res = summary["results"]
+    assert res["verdict"] == "effect_found", res["candidates"]
+    assert res["candidates"][0]["effect"] == "wet_wall_restitution"
+    steel = res["rmse_by_response"]["drop_test/restitution_steel"]
+    assert steel["failed_before"] and steel["ratio"] >= 3, steel
+    assert res["rmse_ratio"] >= 3 and res["chi2_dof_after"] < 2
+    assert res["values_after"]["phi_wet_wall_restitution"] == pytest.approx(-0.6, rel=0.25)
+    assert all(c["ok"] for c in summary["checks"]), summary["checks"]
 
 
 # --- the real DEM at smoke: pile effects (slow: see the module docstring) ------------------------

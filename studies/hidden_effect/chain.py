@@ -313,6 +313,18 @@ def run(ctx) -> None:
             f"{after.chi2:.3g}/{after.dof} = {after.chi2_dof:.3g}; {after.failing} of {len(after.table)} "
             "conditions fail."
         )
+        r.table(
+            (
+                ["test/response", "RMSE before", "p (chi2) before", "baseline failed", "RMSE after", "ratio"],
+                [
+                    [k, v["before"], v["p_before"], "yes" if v["failed_before"] else "no"]
+                    + [v["after"], v["ratio"]]
+                    for k, v in story.rmse_by_response().items()
+                ],
+            ),
+            caption="Per response: the baseline failed where its chi2 over the response's conditions has "
+            "p < 0.01; the story's RMSE ratio is the smallest over those",
+        )
         r.table(_cmp_table(after), caption="Per condition (real runs at the recalibrated values)")
         for p in plot_comparison(after, ctx.figures_dir, prefix="after"):
             r.figure(p, p.stem.replace("_", " "))

@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import stats
 
 from warpdem.calib.spec import Evaluator, ModelSpec, Point
 
@@ -127,12 +128,17 @@ def comparison_from_arrays(summary, sim, u_sim, n_sim, conditions, n_free=0) -> 
     for (test, resp), g in t[ok].groupby(["test", "response"], sort=True):
         ge = g["E"].to_numpy()
         gu = g["u_val"].to_numpy()
+        g_chi2 = float(np.sum((ge / np.where(gu > 0, gu, 1.0)) ** 2))
         bias[f"{test}/{resp}"] = {
             "n": int(len(g)),
             "mean_E": float(ge.mean()),
             "u_mean_E": float(math.sqrt(np.sum(gu**2)) / len(g)),
             "rmse": float(np.sqrt(np.mean(ge**2))),
             "failing": int(g["fails"].sum()),
+            # the response's own goodness of fit: chi2 over its conditions and its p-value
+            # (free coefficients not subtracted: a conservative test of "the model fails here")
+            "chi2": g_chi2,
+            "p_fit": float(stats.chi2.sf(g_chi2, len(g))),
         }
     return Comparison(
         table=t,

@@ -245,7 +245,11 @@ class ModelSpec:
     cache: str | None = None
     effect_files: list[str] = field(default_factory=list)
     sim_sd: dict[str, float] = field(default_factory=dict)
-    """Prior simulation scatter per response, used when a condition has a single seed."""
+    """Prior simulation scatter per response: the sd of one run between seeds, measured beforehand.
+    Used alone when no condition has two seeds; with ``sim_sd_dof`` > 0 it also enters every pooled
+    estimate as a prior worth that many degrees of freedom."""
+    sim_sd_dof: int = 0
+    """Weight of the ``sim_sd`` prior in degrees of freedom (0: only when nothing else is known)."""
     candidates: dict[str, dict] = field(default_factory=dict)
     """``[candidates.NAME]`` tables: how diagnosis parametrises a candidate (see diagnose)."""
     waterfall: list[dict] = field(default_factory=list)
@@ -332,6 +336,8 @@ class ModelSpec:
             model["effect_files"] = list(self.effect_files)
         if self.sim_sd:
             model["sim_sd"] = dict(self.sim_sd)
+        if self.sim_sd_dof:
+            model["sim_sd_dof"] = int(self.sim_sd_dof)
         doc: dict[str, Any] = {"model": model, "tests": {}}
         for t in self.tests.values():
             entry = {"procedure": t.procedure, "responses": dict(t.responses)}
@@ -417,6 +423,7 @@ _MODEL_KEYS = {
     "cache",
     "effect_files",
     "sim_sd",
+    "sim_sd_dof",
 }
 
 
@@ -448,6 +455,15 @@ def spec_from_dict(doc: dict, path: Path | None = None, *, register_effects: boo
     seeds = model.get("seeds", 2)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise bad("[model].seeds", seeds, "expected an integer >= 1")
+    sim_sd = model.get("sim_sd", {})
+    if not isinstance(sim_sd, dict):
+        raise bad("[model].sim_sd", sim_sd, "expected a table: response = sd of one run between seeds")
+    for k, v in sim_sd.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise bad(f"[model].sim_sd.{k}", v, "expected a finite number > 0 (in the response's unit)")
+    sim_sd_dof = model.get("sim_sd_dof", 0)
+    if isinstance(sim_sd_dof, bool) or not isinstance(sim_sd_dof, int) or sim_sd_dof < 0:
+        raise bad("[model].sim_sd_dof", sim_sd_dof, "expected an integer >= 0 (degrees of freedom)")
     fidelity = model.get("fidelity", "smoke")
     if not isinstance(fidelity, str):
         raise bad("[model].fidelity", fidelity, "expected a preset name: smoke, quick or paper")
@@ -555,7 +571,8 @@ def spec_from_dict(doc: dict, path: Path | None = None, *, register_effects: boo
         workers=model.get("workers"),
         cache=model.get("cache"),
         effect_files=list(model.get("effect_files", [])),
-        sim_sd={k: float(v) for k, v in model.get("sim_sd", {}).items()},
+        sim_sd={k: float(v) for k, v in sim_sd.items()},
+        sim_sd_dof=int(sim_sd_dof),
         candidates=dict(doc.get("candidates", {})),
         waterfall=list(doc.get("waterfall", [])),
         extra={k: v for k, v in doc.items() if k not in known},
@@ -832,12 +849,13 @@ class Evaluator:
             idx = [j for j, k in enumerate(keys) if k == key]
             s = sd[idx]
             good = np.isfinite(s) & (n[idx] > 1)
+            prior = self.spec.sim_sd.get(key[1])
+            nu0 = self.spec.sim_sd_dof if prior is not None else 0
             if good.any():
-                pooled = math.sqrt(
-                    float(np.sum((n[idx][good] - 1) * s[good] ** 2) / np.sum(n[idx][good] - 1))
-                )
+                ss = float(np.sum((n[idx][good] - 1) * s[good] ** 2)) + nu0 * (prior or 0.0) ** 2
+                pooled = math.sqrt(ss / (float(np.sum(n[idx][good] - 1)) + nu0))
             else:
-                pooled = float(self.spec.sim_sd.get(key[1], 0.0))
+                pooled = float(prior or 0.0)
             for j in idx:
                 u[j] = pooled / math.sqrt(max(n[j], 1))
         return u

@@ -55,7 +55,19 @@ from warpdem.calib.diagnose import (
 from warpdem.calib.spec import Evaluator, ModelSpec, Point
 from warpdem.errors import InputError
 
-__all__ = ["factorial", "design_calibrate", "design_diagnose", "secant_refit", "Story", "run_story"]
+__all__ = [
+    "factorial",
+    "design_calibrate",
+    "design_diagnose",
+    "secant_refit",
+    "Story",
+    "run_story",
+    "FAIL_ALPHA",
+]
+
+FAIL_ALPHA = 0.01
+"""A response "failed" in the baseline's comparison when its chi2 over its conditions has p below
+this (the story's RMSE ratio is taken over those responses)."""
 
 
 def factorial(p: int) -> np.ndarray:
@@ -207,6 +219,7 @@ def design_calibrate(
     base_vals = spec.values()
     history, best, sur = [], None, None
     Xall, Yall = [], []
+    scatter = []  # (sd, n) of every point run with several seeds
     for rnd in range(1, max(1, rounds) + 1):
         # the design about x0 (shifted inside the bounds), one seed a corner
         corners = np.clip(x0 + factorial(len(names)) * h, lo, hi)
@@ -224,6 +237,7 @@ def design_calibrate(
             sd = np.where(n > 1, np.nanstd(centre, axis=1, ddof=1), np.nan)
         u_sim = ev.sim_uncertainty(sd, n)
         sigma = _sigma(u_meas, u_sim)
+        scatter.append((sd, n))
         mean0 = np.nanmean(centre, axis=1)
         if rnd == 1:
             chi2_start, rmse_start = _chi2(y, mean0, sigma), rmse((y - mean0)[np.isfinite(mean0)])
@@ -243,6 +257,7 @@ def design_calibrate(
         m, s_, n_ = ev.evaluate([Point(base_vals | dict(zip(names, x_new)))])
         u_new = ev.sim_uncertainty(s_[0], n_[0])
         sig_new = _sigma(u_meas, u_new)
+        scatter.append((s_[0], n_[0]))
         chi2_real = _chi2(y, m[0], sig_new)
         history.append(
             {
@@ -271,8 +286,47 @@ def design_calibrate(
             break
         x0 = x_new
     _, x, eta, u_sim, sigma, sd, n = best
+    # the seed scatter of the chosen point, pooled per test and response over every point of the
+    # design that ran with several seeds (each round's centre and proposal): one point's own
+    # scatter has one degree of freedom per run set, and a test the baseline runs identically at
+    # every moisture (the cylinder without a moisture law) has only that one
+    pooled = pooled_sim_uncertainty(ev.summary, scatter, n, prior=spec.sim_sd, prior_dof=spec.sim_sd_dof)
+    u_sim = np.where(np.isfinite(pooled), pooled, u_sim)  # else the point's own (or the sim_sd prior)
+    sigma = _sigma(u_meas, u_sim)
     fit = _fit_of(spec, names, x, y, eta, sigma, sur.B, chi2_start, rmse_start, history, ev, runs0, cached0)
     return fit, sur, {"mean": eta, "sd": sd, "n": n, "u_sim": u_sim}
+
+
+def pooled_sim_uncertainty(
+    summary, scatter: list, n: np.ndarray, prior: dict | None = None, prior_dof: int = 0
+) -> np.ndarray:
+    """u_sim [C] of a point simulated with ``n`` [C] seeds from the seed scatter of several points,
+    ``scatter`` = [(sd [C], n [C]), ...]: the variance pooled per test and response with n - 1
+    degrees of freedom each, conditions that share their runs (equal sd within a point) counted
+    once, plus the spec's ``sim_sd`` prior of the response (``prior``) worth ``prior_dof``; over
+    sqrt(n). NaN where nothing is known of a response."""
+    keys = (summary["test"].astype(str) + "/" + summary["response"].astype(str)).to_numpy()
+    resp = summary["response"].astype(str).to_numpy()
+    prior = prior or {}
+    out = np.full(len(keys), np.nan)
+    for g in set(keys):
+        sel = np.flatnonzero(keys == g)
+        s0 = prior.get(resp[sel[0]])
+        ss, dof = (prior_dof * s0**2, prior_dof) if s0 is not None else (0.0, 0)
+        for sd_p, n_p in scatter:
+            seen = set()
+            for c in sel:
+                if not (n_p[c] > 1 and np.isfinite(sd_p[c])):
+                    continue
+                tag = float(f"{sd_p[c]:.12g}")
+                if tag in seen:
+                    continue
+                seen.add(tag)
+                ss += (n_p[c] - 1) * sd_p[c] ** 2
+                dof += n_p[c] - 1
+        if dof > 0:
+            out[sel] = math.sqrt(ss / dof) / np.sqrt(np.maximum(n[sel], 1))
+    return out
 
 
 def design_diagnose(
@@ -507,8 +561,10 @@ class Story:
 
     def rmse_by_response(self) -> dict[str, dict]:
         """Per test and response (``"test/response"``): RMSE before and after, their ratio and
-        whether the baseline failed there (any condition with |E| > 2 u_val). Responses in
-        different units (degrees, metres) are only comparable one by one."""
+        whether the baseline failed there: its chi2 over the response's conditions rejects it at
+        :data:`FAIL_ALPHA` (``p_before``). A count of conditions with |E| > 2 u_val would flag a
+        well-fitted response of 5 conditions one time in five. Responses in different units
+        (degrees, metres) are only comparable one by one."""
         out = {}
         for key, b in self.before.bias.items():
             a = self.after.bias.get(key) if self.after is not None else None
@@ -517,7 +573,9 @@ class Story:
                 "before": b["rmse"],
                 "after": after,
                 "ratio": b["rmse"] / after if after else None,
-                "failed_before": b["failing"] > 0,
+                "failed_before": b["p_fit"] < FAIL_ALPHA,
+                "p_before": b["p_fit"],
+                "conditions_failing_before": b["failing"],
             }
         return out
 
