@@ -332,7 +332,8 @@ class Diagnosis:
     runs: int = 0
     runs_cached: int = 0
     residual_patterns: dict = field(default_factory=dict)
-    """Per candidate, the linearised change of the simulated means it would bring [response units]."""
+    """Per candidate, the linearised change of the simulated means it would bring, the free
+    coefficients refitted beside it [response units]."""
     notes: list[str] = field(default_factory=list)
 
     def best(self) -> dict | None:
@@ -410,7 +411,16 @@ def diagnose(
     dof = nC - p
     rows, cos = rank_candidates(cands, r, J0, Jk, sigma, names_free)
     K = len(cands)
-    patterns = {c.effect: (Jk[:, i] * sigma * rows_phi(rows, c.effect)).tolist() for i, c in enumerate(cands)}
+    # what each candidate would change, with the free coefficients refitted beside it (the nested
+    # linear refit's d_theta): the pattern to hold against the residual, in the response's units
+    by_effect = {row["effect"]: row for row in rows}
+    patterns = {}
+    for i, c in enumerate(cands):
+        row = by_effect[c.effect]
+        change = Jk[:, i] * rows_phi(rows, c.effect)
+        if J0 is not None and names_free:
+            change = change + J0 @ np.array([row["d_theta"][k] for k in names_free])
+        patterns[c.effect] = (change * sigma).tolist()
 
     # refit the top candidates over simulations (nonlinear effects, noise): the real nested models
     if verify and rows:

@@ -103,20 +103,31 @@ def plot_diagnosis(
     paths.append(out_dir / f"{prefix}_ranking.png")
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
-    fig, ax = plt.subplots(figsize=(7, 4))
-    x = np.arange(len(y))
-    ax.plot(x, y - eta, "ko", label="residual (measured - simulated)")
-    for r in rows[:top]:
-        pat = diag.residual_patterns.get(r["effect"])
-        if pat is not None:
-            ax.plot(x, pat, "-", label=f"{r['effect']} (linearised)")
-    labels = [
-        f"{a}\n{b:g}" if "moisture" in summary else str(a)
-        for a, b in zip(summary["test"], summary.get("moisture", x))
-    ]
-    ax.set_xticks(x, labels, fontsize=6, rotation=90)
-    ax.axhline(0, color="k", lw=0.6)
-    ax.legend(fontsize=7)
+    # one panel per test and response: their units differ (degrees, metres, a restitution)
+    keys = list(zip(summary["test"].astype(str), summary["response"].astype(str)))
+    groups = list(dict.fromkeys(keys))
+    fig, axes = plt.subplots(1, len(groups), figsize=(3.6 * len(groups) + 1, 4), squeeze=False)
+    moist = summary["moisture"].to_numpy(float) if "moisture" in summary else None
+    for ax, g in zip(axes[0], groups):
+        sel = np.array([k == g for k in keys])
+        x = moist[sel] if moist is not None else np.arange(int(sel.sum()))
+        order = np.argsort(x, kind="stable")
+        ax.plot(x[order], (y - eta)[sel][order], "ko", label="residual (measured - simulated)")
+        for i, r in enumerate(rows[:top]):
+            pat = diag.residual_patterns.get(r["effect"])
+            if pat is not None:
+                ax.plot(
+                    x[order],
+                    np.asarray(pat)[sel][order],
+                    "-",
+                    color=f"C{i}",
+                    label=f"{r['effect']} (linearised, free coefficients refitted)",
+                )
+        ax.axhline(0, color="k", lw=0.6)
+        ax.set_title(f"{g[0]} / {g[1]}", fontsize=9)
+        ax.set_xlabel("moisture [%]" if moist is not None else "condition")
+    axes[0][0].set_ylabel("residual, in the response's unit")
+    axes[0][-1].legend(fontsize=7)
     fig.tight_layout()
     paths.append(out_dir / f"{prefix}_patterns.png")
     fig.savefig(paths[-1], dpi=110)

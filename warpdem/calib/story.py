@@ -390,7 +390,16 @@ def design_diagnose(
             ev, spec, cands, group, theta, h, sigma, J0, Jk / sigma[:, None], log=log
         )
     K = len(cands)
-    patterns = {c.effect: (Jk[:, i] * rows_phi(rows, c.effect)).tolist() for i, c in enumerate(cands)}
+    # what each candidate would change with the free coefficients refitted beside it (the nested
+    # linear refit's d_theta), in the response's units: the pattern to hold against the residual
+    by_effect = {row["effect"]: row for row in rows}
+    patterns = {
+        c.effect: (
+            Jk[:, i] * rows_phi(rows, c.effect)
+            + sur.B @ np.array([by_effect[c.effect]["d_theta"][k] for k in names_free])
+        ).tolist()
+        for i, c in enumerate(cands)
+    }
     baseline = {
         "chi2": chi2_now,
         "dof": dof,
