@@ -5,8 +5,11 @@ diagnoses, adds the best candidate and recalibrates.
 Default suite, on warpdem's DEM at smoke (a few minutes): the truth is the baseline plus air drag,
 measured by cylinder lifting (100 pieces) and the throw test; the diagnosis must rank air drag first
 among four candidates (the user's effect file among them), the throw's RMSE must fall at least 3-fold
-and chi2/dof end below 2, and a second invocation must recompute nothing. The study's wiring with the
-liquid-bridge truth is checked on the analytic stand-in of test_calib (seconds).
+and chi2/dof end below 2, and a second invocation must recompute nothing. Also in the default suite:
+the null case (nothing flagged), a second hidden effect (stalk-stalk restitution falling with
+moisture, cylinder lifting + the drop test) and a user's effect file written in the test's temporary
+folder (stalk-steel restitution) as the hidden truth, both found (about 2 min each). The study's
+wiring with the liquid-bridge truth is checked on the analytic stand-in of test_calib (seconds).
 
 Marked slow: the liquid-bridge truth on the DEM at smoke (``--fidelity smoke_lb``). It costs 78 runs
 (about 2250 CPU seconds; 38 min of wall time on this shared 2-core laptop) and its must-show did not
