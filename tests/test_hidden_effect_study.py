@@ -8,7 +8,9 @@ among four candidates (the user's effect file among them), the throw's RMSE must
 and chi2/dof end below 2, and a second invocation must recompute nothing. Also in the default suite:
 the null case (nothing flagged), a second hidden effect (stalk-stalk restitution falling with
 moisture, cylinder lifting + the drop test) and a user's effect file written in the test's temporary
-folder (stalk-steel restitution) as the hidden truth, both found (about 2 min each). The study's
+folder (stalk-steel restitution) as the hidden truth, both found (about 2 min each), and the
+one-test case (the drop test's stalk plate alone) called indistinguishable with the separating
+measurement named. The study's
 wiring with the liquid-bridge truth is checked on the analytic stand-in of test_calib (seconds).
 
 Marked slow: the liquid-bridge truth on the DEM at smoke (``--fidelity smoke_lb``). It costs 78 runs
@@ -62,6 +64,11 @@ def smoke_null(tmp_path_factory):
 @pytest.fixture(scope="module")
 def smoke_restitution(tmp_path_factory):
     return _run(tmp_path_factory, "smoke_restitution")
+
+
+@pytest.fixture(scope="module")
+def smoke_one_test(tmp_path_factory):
+    return _run(tmp_path_factory, "smoke_one_test")
 
 
 @pytest.fixture(scope="module")
@@ -227,6 +234,26 @@ def test_the_hidden_restitution_trend_is_found_and_the_error_falls_into_the_nois
     assert res["chi2_dof_before"] > 2 and res["chi2_dof_after"] < 2
     assert res["values_after"]["phi_moisture_restitution"] == pytest.approx(-0.6, rel=0.25)
     assert all(c["ok"] for c in smoke_restitution["checks"]), smoke_restitution["checks"]
+
+
+def test_one_test_type_where_two_effects_look_alike_says_indistinguishable(smoke_one_test):
+    """The must-show's one-test case on the DEM at smoke: the restitution truth measured by the drop
+    test's stalk plate alone (5 moistures x 3 replicates). There a restitution falling with moisture
+    and a cohesion growing with it lower the rebound alike, so the verdict must be
+    indistinguishable, with both in the group, no effect added, and a measurement named that would
+    separate them: one of the spec's unmeasured ones (the cylinder test, the drop test's steel
+    plate), simulated for both candidates."""
+    res = smoke_one_test["results"]
+    assert res["verdict"] == "indistinguishable", res["candidates"]
+    assert {"moisture_restitution", "linear_cohesion"} <= set(res["group"]), res["group"]
+    assert res["added"] is None
+    sep = res["separating_tests"]
+    assert sep and sep[0]["cos"] < 0.95, sep
+    assert {(x["test"], x["response"]) for x in sep} == {
+        ("cylinder_lift", "angle_deg"),
+        ("drop_test", "restitution_steel"),
+    }
+    assert all(c["ok"] for c in smoke_one_test["checks"]), smoke_one_test["checks"]
 
 
 USER_WALL_EFFECT = '''"""A user's effect, written next to the user's specs (not in warpdem's catalogue):

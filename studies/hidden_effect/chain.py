@@ -268,8 +268,8 @@ def run(ctx) -> None:
     if d.separating:
         r.table(
             (
-                ["test", "|cos| left", "separates"],
-                [[x["test"], x.get("cos"), x.get("separates")] for x in d.separating],
+                ["test", "response", "|cos| left", "separates"],
+                [[x["test"], x.get("response"), x.get("cos"), x.get("separates")] for x in d.separating],
             ),
             caption="Tests that would separate the indistinguishable pair",
         )
@@ -384,10 +384,22 @@ def run(ctx) -> None:
     tr = {e.name: e for e in truth.effects}
     hidden = next(iter(tr), None)
     ratio = story.rmse_ratio() if after is not None else math.nan
+    expect = str(s.get("expect", "effect_found"))
     if hidden is None:
         # the null case: the truth is the baseline itself; nothing may be flagged
         ctx.check("null case: verdict nothing_missing", d.verdict == "nothing_missing", d.verdict)
         ctx.check("null case: no effect added", story.added is None, str(story.added))
+    elif expect == "indistinguishable":
+        # one test type where two effects look alike: the tool must say so, not guess
+        ctx.check("verdict indistinguishable", d.verdict == "indistinguishable", d.verdict)
+        ctx.check("the hidden effect is in the indistinguishable group", hidden in d.group, str(d.group))
+        first = d.separating[0] if d.separating else {}
+        ctx.check(
+            "a measurement that would separate them is named",
+            first.get("cos") is not None and first["cos"] < float(s.get("collinear", 0.95)),
+            f"{first.get('test')}/{first.get('response')} |cos| {first.get('cos')}",
+        )
+        ctx.check("no effect added", story.added is None, str(story.added))
     else:
         ctx.check(
             "the hidden effect is ranked first",

@@ -514,9 +514,11 @@ def _clip(spec: ModelSpec, k: str, v: float) -> float:
 
 
 def separating_tests(ev: Evaluator, spec, cands, group, theta, h, sigma, J0, Jk, log=None) -> list[dict]:
-    """For the two best indistinguishable candidates: per test of the spec, the |cos| between their
-    projected sensitivities when that test is added at the measured conditions (one batch of
-    simulations). Lowest first: the first names the test that separates them best."""
+    """For the two best indistinguishable candidates: per test and response of the spec that was
+    not measured (another test, or another response of a measured test: the steel plate of a drop
+    test measured on its stalk plate), the |cos| between their projected sensitivities when it is
+    added at the measured conditions (one batch of simulations; a measured test's runs come from
+    the cache). Lowest first: the first names the measurement that separates them best."""
     import pandas as pd
 
     a, b = (next(c for c in cands if c.effect == g) for g in group[:2])
@@ -524,20 +526,19 @@ def separating_tests(ev: Evaluator, spec, cands, group, theta, h, sigma, J0, Jk,
     base = ev.summary
     conds = [c for c in base.columns if c not in ("test", "response", "n", "mean", "sd", "u")]
     out = []
-    for test, tspec in spec.tests.items():
-        if test in set(base["test"]):
+    measured = set(zip(base["test"], base["response"]))
+    for test, response in ((t, r) for t, ts in spec.tests.items() for r in ts.responses):
+        if (test, response) in measured:
             continue  # measured already: it did not separate them
         rows = base[conds].drop_duplicates().copy()
-        rows = rows.assign(
-            test=test, response=next(iter(tspec.responses)), n=1, mean=np.nan, sd=np.nan, u=np.nan
-        )
+        rows = rows.assign(test=test, response=response, n=1, mean=np.nan, sd=np.nan, u=np.nan)
         pts = [Point(dict(theta))]
         pts += [Point(dict(theta) | {k: theta[k] + h[k]}) for k in spec.free]
         pts += [Point(dict(theta) | {c.phi: c.step}, (c.effect_spec(),), (c.free(),)) for c in (a, b)]
         try:
             m, _, _ = ev.evaluate(pts, rows=pd.DataFrame(rows))
         except Exception as exc:  # a test that cannot be simulated here names why
-            out.append({"test": test, "cos": None, "error": str(exc)})
+            out.append({"test": test, "response": response, "cos": None, "error": str(exc)})
             continue
         s_new = np.full(len(rows), float(np.median(sigma)))
         p = len(spec.free)
@@ -552,8 +553,8 @@ def separating_tests(ev: Evaluator, spec, cands, group, theta, h, sigma, J0, Jk,
         X = np.column_stack([np.concatenate([Jk[:, ia], ja]), np.concatenate([Jk[:, ib], jb])])
         Jt = project_out(J0a, X)
         c = float(collinearity(Jt)[0, 1])
-        out.append({"test": test, "cos": c})
+        out.append({"test": test, "response": response, "cos": c})
         if log:
-            log(f"diagnose: adding {test} leaves |cos({a.effect}, {b.effect})| = {c:.3f}")
+            log(f"diagnose: adding {test}/{response} leaves |cos({a.effect}, {b.effect})| = {c:.3f}")
     out.sort(key=lambda d: (d["cos"] is None, d["cos"] if d["cos"] is not None else 2.0))
     return [d | {"separates": a.effect + " / " + b.effect} for d in out]

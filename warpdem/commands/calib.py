@@ -25,7 +25,7 @@ plausibility), collinearity, and the verdict.
 --json keys: verdict (effect_found | nothing_missing | indistinguishable | unexplained), group,
 candidates [{effect, parameter, form, score, p, q, delta_chi2, delta_aic, delta_bic, cv_rmse,
 fitted, fitted_sd, fitted_ci, parameter_range, plausible_range, plausible, admissible, refit}]
-ranked best first, separating_tests [{test, cos}], baseline {chi2, dof, chi2_dof, p_fit, rmse,
+ranked best first, separating_tests [{test, response, cos}], baseline {chi2, dof, chi2_dof, p_fit, rmse,
 conditions_failing}, cosines, runs, runs_cached, plots.
 """
 
@@ -264,13 +264,16 @@ def format_diagnosis(d) -> str:
             s = d.separating[0]
             if s.get("cos") is not None and s["cos"] < 0.95:
                 lines.append(
-                    f"  the test that would separate them: {s['test']} (|cos| {s['cos']:.2f} with it)"
+                    f"  the test that would separate them: {s['test']} / {s.get('response')} "
+                    f"(|cos| {s['cos']:.2f} with it)"
                 )
             else:
                 lines.append(
                     "  none of the spec's other tests separates them: "
                     + ", ".join(
-                        f"{x['test']} |cos| {x['cos']:.2f}" for x in d.separating if x.get("cos") is not None
+                        f"{x['test']}/{x.get('response')} |cos| {x['cos']:.2f}"
+                        for x in d.separating
+                        if x.get("cos") is not None
                     )
                 )
     elif d.verdict == "nothing_missing":
