@@ -309,6 +309,15 @@ def test_cli_json_outputs(tmp_path, capsys):
     assert [s["step"] for s in steps] == ["baseline", "+ liquid_bridge"]
     assert steps[0]["rmse"] / steps[1]["rmse"] >= 3
     assert load_spec(cal2).effects[0].name == "liquid_bridge"
+    # --add on a spec with no waterfall yet: its first row is the model as given
+    cal3 = tmp_path / "cal3.toml"
+    assert (
+        main(["calibrate", str(base), str(meas), "--add", "liquid_bridge", "--out", str(cal3), "--json"]) == 0
+    )
+    steps = json.loads(capsys.readouterr().out)["waterfall"]
+    assert [s["step"] for s in steps] == ["as given", "+ liquid_bridge"]
+    assert steps[0]["rmse"] > steps[1]["rmse"] and steps[0]["effects"] == []
+    assert [w["step"] for w in load_spec(cal3).waterfall] == ["as given", "+ liquid_bridge"]
 
 
 # --- bad input ----------------------------------------------------------------------------------

@@ -294,6 +294,7 @@ def _calibrate(args) -> int:
 
     spec, summary = _load(args)
     ev = _evaluator(spec, summary, args)
+    start_effects, start_free = [e.name for e in spec.effects], len(spec.free)
     labels = []
     for name in args.add:
         from warpdem import effects
@@ -313,7 +314,21 @@ def _calibrate(args) -> int:
         fit, " ".join(labels) if labels else ("baseline" if not spec.waterfall else "recalibrated")
     )
     out_spec = fit.spec
-    out_spec.waterfall = list(spec.waterfall) + [step]
+    start = []
+    if labels and not spec.waterfall:
+        # the spec had no waterfall yet: its first row is the model as given, before the effect
+        n_cond = len(ev.summary)
+        dof0 = n_cond - start_free
+        start = [
+            {
+                "step": "as given",
+                "effects": start_effects,
+                "n_free": start_free,
+                "rmse": fit.rmse_start,
+                "chi2_dof": fit.chi2_start / dof0 if dof0 > 0 else float("nan"),
+            }
+        ]
+    out_spec.waterfall = list(spec.waterfall) + start + [step]
     out = Path(args.out) if args.out else Path(args.spec).with_suffix(".calibrated.toml")
     if out_spec.path is not None and out.resolve().parent != out_spec.path.resolve().parent:
         out_spec.effect_files = [str(f.resolve()) for f in out_spec.resolved_effect_files()]
