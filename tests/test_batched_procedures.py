@@ -99,3 +99,22 @@ def test_batched_executor_gives_the_local_pool_results(tmp_path):
         assert b.ok and a.ok
         assert b.result["angle_deg"] == a.result["angle_deg"]
         assert b.result["batch"] == {"worlds": 2, "world": specs.index(b.spec)} and a.result["batch"] is None
+
+
+def test_the_drop_and_throw_tests_batch_bit_for_bit():
+    """The drop test and the throw test (their own stopping rules, per-step callbacks) give, as the
+    worlds of one batched model, exactly what each gives alone."""
+    from warpdem.procedures.drop_test import DropRig, run_drop_test
+    from warpdem.procedures.throw_test import ThrowRig, run_throw_test
+
+    drops = [
+        dict(params={"restitution_stalk_stalk": e}, fidelity="smoke", seed=s, rig=DropRig(pieces=6))
+        for e, s in ((0.3, 0), (0.6, 1))
+    ]
+    for job, got in zip(drops, run_batched(run_drop_test, drops), strict=True):
+        alone = run_drop_test(**job)
+        assert got.record["e_app"] == alone.record["e_app"]
+    throws = [dict(params=None, fidelity="smoke", seed=s, rig=ThrowRig(pieces=4)) for s in (0, 1)]
+    for job, got in zip(throws, run_batched(run_throw_test, throws), strict=True):
+        alone = run_throw_test(**job)
+        assert got.record["touchdown_x_m"] == alone.record["touchdown_x_m"]
