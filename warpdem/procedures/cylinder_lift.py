@@ -42,10 +42,9 @@ from warpdem.procedures.settle import (
     ProcedureResult,
     ProcedureRun,
     bed_height,
-    json_ready,
     pack_column,
+    procedure_runner,
     require_positive,
-    split_runner_params,
 )
 from warpdem.scene import CylinderShell, Motion, Plane
 
@@ -249,21 +248,7 @@ def run_cylinder_lift(
     )
 
 
-def run_for_runner(params: dict, fidelity: str, seed: int, out_dir, device: str) -> dict:
-    """The cylinder-lifting test as a :class:`warpdem.run.RunSpec` procedure: ``run_cylinder_lift`` with the
-    runner's positional arguments, returning the JSON-ready record (``result.json``'s content).
-    ``params``: parameter overrides, plus the optional keys ``effects`` and ``conditions``
-    (:func:`~warpdem.procedures.settle.split_runner_params`)."""
-    overrides, effects, conditions = split_runner_params(params)
-    result = run_cylinder_lift(
-        overrides, fidelity, seed, out_dir, device, effects=effects, conditions=conditions
-    )
-    return json_ready(result.to_dict())
-
-
-run_for_runner.conditions_via_effects = True
-"""The conditions reach the run only through the property laws of its effects (warpdem.calib
-leaves them out of a run's key when no property law is enabled)."""
+run_for_runner = procedure_runner(run_cylinder_lift, "The cylinder-lifting test")
 
 
 def _measure(pos: np.ndarray, radii: np.ndarray, fid: Fidelity, selection: dict):

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from warpdem.errors import InputError
+from warpdem.procedures.settle import procedure_runner
 
 __all__ = ["DropRig", "DropResult", "run_drop_test", "run_for_runner", "PLATES"]
 
@@ -224,15 +225,4 @@ def _picture(path: Path, plate, tilt_deg, e_app, record) -> Path:
     return path
 
 
-def run_for_runner(params: dict, fidelity: str, seed: int, out_dir, device: str) -> dict:
-    """The drop test as a :class:`warpdem.run.RunSpec` procedure (``params``: parameter
-    overrides plus the optional keys ``effects`` and ``conditions``)."""
-    from warpdem.procedures.settle import json_ready, split_runner_params
-
-    overrides, effects, conditions = split_runner_params(params)
-    result = run_drop_test(overrides, fidelity, seed, out_dir, device, effects=effects, conditions=conditions)
-    return json_ready(result.to_dict())
-
-
-run_for_runner.conditions_via_effects = True
-"""The conditions reach the run only through the property laws of its effects."""
+run_for_runner = procedure_runner(run_drop_test, "The drop test")

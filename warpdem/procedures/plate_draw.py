@@ -40,10 +40,9 @@ from warpdem.procedures.settle import (
     ProcedureResult,
     ProcedureRun,
     bed_height,
-    json_ready,
     pack_box,
+    procedure_runner,
     require_positive,
-    split_runner_params,
 )
 from warpdem.scene import Box, Motion, Plane
 
@@ -214,21 +213,7 @@ def run_plate_draw(
     return run.finish(record, sil, PlateDrawResult, clumps_in_box=counts["clumps_in_box"])
 
 
-def run_for_runner(params: dict, fidelity: str, seed: int, out_dir, device: str) -> dict:
-    """The plate-drawing test as a :class:`warpdem.run.RunSpec` procedure: ``run_plate_draw`` with the
-    runner's positional arguments, returning the JSON-ready record (``result.json``'s content).
-    ``params``: parameter overrides, plus the optional keys ``effects`` and ``conditions``
-    (:func:`~warpdem.procedures.settle.split_runner_params`)."""
-    overrides, effects, conditions = split_runner_params(params)
-    result = run_plate_draw(
-        overrides, fidelity, seed, out_dir, device, effects=effects, conditions=conditions
-    )
-    return json_ready(result.to_dict())
-
-
-run_for_runner.conditions_via_effects = True
-"""The conditions reach the run only through the property laws of its effects (warpdem.calib
-leaves them out of a run's key when no property law is enabled)."""
+run_for_runner = procedure_runner(run_plate_draw, "The plate-drawing test")
 
 
 def measure_box_slope(

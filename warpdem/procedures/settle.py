@@ -583,6 +583,30 @@ def split_runner_params(params: dict | None) -> tuple[dict, list | None, dict | 
     return params, effects, conditions
 
 
+def procedure_runner(run, what: str):
+    """``run`` (a procedure: ``run(params, fidelity, seed, out_dir, device, *, effects,
+    conditions)`` returning a result with ``to_dict()``) as a :class:`warpdem.run.RunSpec`
+    procedure: the runner's positional arguments, ``params`` split by :func:`split_runner_params`,
+    the JSON-ready record (``result.json``'s content) returned. Each procedure module exposes it as
+    ``run_for_runner``, the name its RunSpec strings use."""
+
+    def run_for_runner(params: dict, fidelity: str, seed: int, out_dir, device: str) -> dict:
+        overrides, effects, conditions = split_runner_params(params)
+        result = run(overrides, fidelity, seed, out_dir, device, effects=effects, conditions=conditions)
+        return json_ready(result.to_dict())
+
+    run_for_runner.__doc__ = (
+        f"{what} as a :class:`warpdem.run.RunSpec` procedure (``params``: parameter overrides plus "
+        "the optional keys ``effects`` and ``conditions``); see "
+        ":func:`warpdem.procedures.settle.procedure_runner`."
+    )
+    run_for_runner.__module__ = run.__module__
+    run_for_runner.conditions_via_effects = True
+    """The conditions reach the run only through the property laws of its effects (warpdem.calib
+    leaves them out of a run's key when no property law is enabled)."""
+    return run_for_runner
+
+
 def bed_height(pos: np.ndarray, radii: np.ndarray, inside: np.ndarray, cell: float = 0.01) -> float:
     """Median top of a bed [m]: the highest sphere top in each ``cell`` x ``cell`` column over the
     spheres selected by ``inside``, the median over the columns."""
