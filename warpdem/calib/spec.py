@@ -68,6 +68,7 @@ __all__ = [
     "run_condition",
     "Evaluator",
     "Point",
+    "pooled_sim_uncertainty",
 ]
 
 ADAPTER_VERSION = 2
@@ -840,25 +841,49 @@ class Evaluator:
 
     def sim_uncertainty(self, sd: np.ndarray, n: np.ndarray, rows=None) -> np.ndarray:
         """u_sim of each condition's simulated mean: the scatter over seeds pooled per test and
-        response (a few seeds per condition give a poor sd each), over sqrt(n); the spec's
-        ``sim_sd`` prior when no condition has two seeds."""
+        response (a few seeds per condition give a poor sd each) with the spec's ``sim_sd`` prior
+        (:func:`pooled_sim_uncertainty`), over sqrt(n); 0 where nothing is known."""
         summary = self.summary if rows is None else rows.reset_index(drop=True)
-        u = np.zeros(len(summary))
-        keys = list(zip(summary["test"], summary["response"]))
-        for key in set(keys):
-            idx = [j for j, k in enumerate(keys) if k == key]
-            s = sd[idx]
-            good = np.isfinite(s) & (n[idx] > 1)
-            prior = self.spec.sim_sd.get(key[1])
-            nu0 = self.spec.sim_sd_dof if prior is not None else 0
-            if good.any():
-                ss = float(np.sum((n[idx][good] - 1) * s[good] ** 2)) + nu0 * (prior or 0.0) ** 2
-                pooled = math.sqrt(ss / (float(np.sum(n[idx][good] - 1)) + nu0))
-            else:
-                pooled = float(prior or 0.0)
-            for j in idx:
-                u[j] = pooled / math.sqrt(max(n[j], 1))
-        return u
+        n = np.asarray(n)
+        u = pooled_sim_uncertainty(
+            summary, [(np.asarray(sd, float), n)], n, self.spec.sim_sd, self.spec.sim_sd_dof
+        )
+        return np.where(np.isfinite(u), u, 0.0)
+
+
+def pooled_sim_uncertainty(
+    summary, scatter: list, n: np.ndarray, prior: dict | None = None, prior_dof: int = 0
+) -> np.ndarray:
+    """u_sim [C] of a point simulated with ``n`` [C] seeds from the seed scatter of several points,
+    ``scatter`` = [(sd [C], n [C]), ...]: the variance pooled per test and response with n - 1
+    degrees of freedom each, conditions that share their runs (equal sd within a point) counted
+    once, plus the spec's ``sim_sd`` prior of the response (``prior``) worth ``prior_dof``; over
+    sqrt(n). With no scatter at all, the prior alone;
+    NaN where nothing is known of a response."""
+    keys = (summary["test"].astype(str) + "/" + summary["response"].astype(str)).to_numpy()
+    resp = summary["response"].astype(str).to_numpy()
+    prior = prior or {}
+    out = np.full(len(keys), np.nan)
+    for g in set(keys):
+        sel = np.flatnonzero(keys == g)
+        s0 = prior.get(resp[sel[0]])
+        ss, dof = (prior_dof * s0**2, prior_dof) if s0 is not None else (0.0, 0)
+        for sd_p, n_p in scatter:
+            seen = set()
+            for c in sel:
+                if not (n_p[c] > 1 and np.isfinite(sd_p[c])):
+                    continue
+                tag = float(f"{sd_p[c]:.12g}")
+                if tag in seen:
+                    continue
+                seen.add(tag)
+                ss += (n_p[c] - 1) * sd_p[c] ** 2
+                dof += n_p[c] - 1
+        if dof > 0:
+            out[sel] = math.sqrt(ss / dof) / np.sqrt(np.maximum(n[sel], 1))
+        elif s0 is not None:
+            out[sel] = s0 / np.sqrt(np.maximum(n[sel], 1))
+    return out
 
 
 def import_procedure(name: str):

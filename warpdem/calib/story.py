@@ -52,7 +52,7 @@ from warpdem.calib.diagnose import (
     rows_phi,
     separating_tests,
 )
-from warpdem.calib.spec import Evaluator, ModelSpec, Point
+from warpdem.calib.spec import Evaluator, ModelSpec, Point, pooled_sim_uncertainty
 from warpdem.errors import InputError
 
 __all__ = [
@@ -295,38 +295,6 @@ def design_calibrate(
     sigma = _sigma(u_meas, u_sim)
     fit = _fit_of(spec, names, x, y, eta, sigma, sur.B, chi2_start, rmse_start, history, ev, runs0, cached0)
     return fit, sur, {"mean": eta, "sd": sd, "n": n, "u_sim": u_sim}
-
-
-def pooled_sim_uncertainty(
-    summary, scatter: list, n: np.ndarray, prior: dict | None = None, prior_dof: int = 0
-) -> np.ndarray:
-    """u_sim [C] of a point simulated with ``n`` [C] seeds from the seed scatter of several points,
-    ``scatter`` = [(sd [C], n [C]), ...]: the variance pooled per test and response with n - 1
-    degrees of freedom each, conditions that share their runs (equal sd within a point) counted
-    once, plus the spec's ``sim_sd`` prior of the response (``prior``) worth ``prior_dof``; over
-    sqrt(n). NaN where nothing is known of a response."""
-    keys = (summary["test"].astype(str) + "/" + summary["response"].astype(str)).to_numpy()
-    resp = summary["response"].astype(str).to_numpy()
-    prior = prior or {}
-    out = np.full(len(keys), np.nan)
-    for g in set(keys):
-        sel = np.flatnonzero(keys == g)
-        s0 = prior.get(resp[sel[0]])
-        ss, dof = (prior_dof * s0**2, prior_dof) if s0 is not None else (0.0, 0)
-        for sd_p, n_p in scatter:
-            seen = set()
-            for c in sel:
-                if not (n_p[c] > 1 and np.isfinite(sd_p[c])):
-                    continue
-                tag = float(f"{sd_p[c]:.12g}")
-                if tag in seen:
-                    continue
-                seen.add(tag)
-                ss += (n_p[c] - 1) * sd_p[c] ** 2
-                dof += n_p[c] - 1
-        if dof > 0:
-            out[sel] = math.sqrt(ss / dof) / np.sqrt(np.maximum(n[sel], 1))
-    return out
 
 
 def design_diagnose(
