@@ -1,13 +1,464 @@
-"""Steps 7-8 of the chain: verification by cylinder lifting and plate drawing at new moistures
-(Tables 12-13) and the throwing uniformity at 30 % (Table 14), run as one batch."""
+"""The study's honest checks, and steps 7-8 of the chain.
+
+The checks (pure functions of the data, each a :class:`Finding` that says pass or flagged, the
+figure, its threshold and why): a response surface that does not beat a constant
+(:func:`surface_findings`); piles whose instruments or views disagree beyond their scatter, one
+pile at a time or by an offset common to a step's piles (:func:`pile_agreement`,
+:func:`pile_findings`); a factor carried from the screening although not significant
+(:func:`selection_findings`). :func:`record_findings` hands them to the study's checks (report,
+console, ``summary.json``).
+
+Steps 7-8: verification by cylinder lifting and plate drawing at new moistures (Tables 12-13) and
+the throwing uniformity at 30 % (Table 14), run as one batch.
+"""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+
+import numpy as np
 
 from warpdem.report import fmt
 
 from .common import PAPER_SIGNIFICANT, SEED, collect, picture, prepare, rel_error, run_params
+
+# --- the honest checks ---------------------------------------------------------------------------
+
+MODEL_P_MAX = 0.05
+"""A response surface whose model F test has p above this does not beat a constant (Design-Expert's
+"model significant" at 0.05)."""
+ADEQ_PRECISION_MIN = 4.0
+"""Adequate precision (signal to noise of the predicted range) below this: the surface cannot be
+used to navigate the design space (Design-Expert's rule)."""
+ADJ_R2_MIN = 0.0
+"""Adjusted R^2 below this: a constant predicts the runs better than the model for its terms."""
+K_SE = 3.0
+"""Two instruments of one pile disagree when |difference| > K_SE combined standard errors. The
+standard error of each is its per-view (per-sector, per-strip) sd pooled over the step's piles,
+over sqrt(its count): a 3-view sd alone has 2 degrees of freedom and would make a 3-s.e. rule flag
+about 5 % of sound piles; pooled, the rule's false-flag rate is about 0.3 % a pile."""
+SE_FLOOR_DEG = 0.25
+"""Lower bound of the combined standard error [deg]: instruments that agree to a quarter of a
+degree are not told apart (the fitted edges' resolution), however small their scatter."""
+BIAS_MIN_PILES = 5
+"""A common offset between two instruments is judged over at least this many piles (t with 4
+degrees of freedom or more: beyond 3 it is a 4 % false flag at worst, under 1 % from 12 piles)."""
+VIEW_SD_FACTOR = 3.0
+"""A pile's silhouette views scatter implausibly when their sd exceeds this many times the largest
+sd between the physical test's repeated piles (Table 4): one pile seen from several azimuths should
+not spread more than whole repeated piles do, several times over."""
+_NOT_INSTRUMENTS = ("target", "physical", "eq2", "predicted")
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One honest check: pass or flagged, with the figure, its threshold and the reason."""
+
+    name: str
+    """What is checked, with its threshold, e.g. "box-behnken (warpdem): model p <= 0.05"."""
+    ok: bool
+    """True: pass; False: flagged."""
+    reason: str
+    """The figure against its threshold and what it means, in words."""
+    figure: str = ""
+    """The figure's name (``model_p``, ``adeq_precision``, ``adj_r2``, ``instrument_z``, ...)."""
+    value: float | None = None
+    """The figure's value (the worst run's for a pile check)."""
+    threshold: float | None = None
+    """The threshold it is held against."""
+    step: str = ""
+    """The chain's step the data come from."""
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "status": "pass" if self.ok else "flagged",
+            "ok": self.ok,
+            "reason": self.reason,
+            "figure": self.figure,
+            "value": _finite(self.value),
+            "threshold": self.threshold,
+            "step": self.step,
+        }
+
+
+def _finite(v) -> float | None:
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def surface_statistics(surface) -> dict:
+    """Model p (F test of the model against the residual), adequate precision, R^2, adj. R^2 and
+    pred. R^2 of a fitted :class:`~warpdem.doe.ResponseSurface`."""
+    an = surface.anova().set_index("source")
+    st = surface.fit_statistics()
+    model_p = float(an.loc["Model", "p"]) if "Model" in an.index else math.nan
+    return {
+        "model_p": model_p,
+        "adeq_precision": float(st["adeq_precision"]),
+        "r2": float(st["r2"]),
+        "adj_r2": float(st["adj_r2"]),
+        "pred_r2": float(st["pred_r2"]),
+    }
+
+
+def surface_findings(surface, tag: str) -> list[Finding]:
+    """Does the surface beat a constant? Three separate conditions on ``surface`` (the full
+    quadratic: its statistics are not biased by a term selection): model p > MODEL_P_MAX,
+    adequate precision < ADEQ_PRECISION_MIN, adj. R^2 < ADJ_R2_MIN each flag."""
+    f = surface_statistics(surface)
+    p, ap, adj = f["model_p"], f["adeq_precision"], f["adj_r2"]
+    ok_p = math.isfinite(p) and p <= MODEL_P_MAX
+    ok_ap = math.isfinite(ap) and ap >= ADEQ_PRECISION_MIN
+    ok_adj = math.isfinite(adj) and adj >= ADJ_R2_MIN
+    return [
+        Finding(
+            f"{tag}: model p <= {MODEL_P_MAX:g}",
+            ok_p,
+            f"model p = {p:.3g} "
+            + ("<=" if ok_p else ">")
+            + f" {MODEL_P_MAX:g}: "
+            + (
+                "the model's F test rejects a constant"
+                if ok_p
+                else "the surface does not beat a constant (its F test against the residual)"
+            ),
+            "model_p",
+            p,
+            MODEL_P_MAX,
+            tag,
+        ),
+        Finding(
+            f"{tag}: adequate precision >= {ADEQ_PRECISION_MIN:g}",
+            ok_ap,
+            f"adequate precision = {ap:.3g} "
+            + (">=" if ok_ap else "<")
+            + f" {ADEQ_PRECISION_MIN:g}: "
+            + (
+                "the predicted range stands out of the noise"
+                if ok_ap
+                else "the predicted range is within the noise of its prediction"
+            ),
+            "adeq_precision",
+            ap,
+            ADEQ_PRECISION_MIN,
+            tag,
+        ),
+        Finding(
+            f"{tag}: adj. R^2 >= {ADJ_R2_MIN:g}",
+            ok_adj,
+            f"adj. R^2 = {adj:.3g} "
+            + (">=" if ok_adj else "<")
+            + f" {ADJ_R2_MIN:g}: "
+            + (
+                "the model explains more than its terms cost"
+                if ok_adj
+                else "a constant predicts the runs better than the model for its terms"
+            ),
+            "adj_r2",
+            adj,
+            ADJ_R2_MIN,
+            tag,
+        ),
+    ]
+
+
+def significant_factors(effects, alpha: float) -> list[str]:
+    """The factors of a screening's effects table with p < alpha (NaN p: not significant)."""
+    return [str(f) for f, p in zip(effects["factor"], effects["p"], strict=True) if float(p) < alpha]
+
+
+def selection_findings(effects, selected: list[str], alpha: float, tag: str) -> list[Finding]:
+    """A factor carried on (``selected``) although its screening p is not below ``alpha``: flagged.
+    "Selected" is what the chain carries; "significant" only p < alpha."""
+    rows = {str(r.factor): r for r in effects.itertuples(index=False)}
+    weak = [c for c in selected if not float(rows[c].p) < alpha]
+    desc = ", ".join(f"{c} (rank {int(rows[c].rank)}, p = {float(rows[c].p):.3g})" for c in selected)
+    if weak:
+        reason = (
+            f"selected {desc}; "
+            + ", ".join(weak)
+            + f" {'is' if len(weak) == 1 else 'are'} not significant at alpha = {alpha:g} but "
+            "carried into the steepest ascent and the Box-Behnken design (selected to fill the "
+            "design by |effect|)"
+        )
+    else:
+        reason = f"selected {desc}: every one significant at p < {alpha:g}"
+    worst = max((float(rows[c].p) for c in selected), default=math.nan)
+    return [
+        Finding(
+            f"{tag}: every selected factor significant (p < {alpha:g})",
+            not weak,
+            reason,
+            "max_selected_p",
+            worst,
+            alpha,
+            tag,
+        )
+    ]
+
+
+def view_sd_limit(t4) -> float:
+    """VIEW_SD_FACTOR times the largest sd between Table 4's repeated physical piles [deg]."""
+    sd = t4.groupby("moisture_pct")["value"].std(ddof=1)
+    return VIEW_SD_FACTOR * float(sd.max())
+
+
+def _count(obj, n=None) -> int:
+    """How many readings an instrument's angle is the mean of (1 where it cannot be told)."""
+    if isinstance(n, (int, float)) and math.isfinite(n) and n >= 1:
+        return int(n)
+    if isinstance(obj, dict):
+        for key in ("n_sectors", "n_strips", "n_views", "n"):
+            if isinstance(obj.get(key), (int, float)) and obj[key] >= 1:
+                return int(obj[key])
+        for key in ("sectors", "strips", "views", "fits"):
+            if isinstance(obj.get(key), (list, tuple)) and obj[key]:
+                return len(obj[key])
+    if isinstance(obj, (list, tuple)) and obj:
+        return len(obj)
+    return 1
+
+
+def _silhouette_spread(result: dict) -> tuple[float | None, int]:
+    """sd and count of the silhouette's views (of the flanks of a single view)."""
+    views = [_finite(v) for v in result.get("view_angles_deg") or []]
+    views = [v for v in views if v is not None]
+    if len(views) >= 2:
+        return float(np.std(views, ddof=1)), len(views)
+    sil = result.get("silhouette") if isinstance(result.get("silhouette"), dict) else {}
+    src = sil if sil.get("sd_of") else result
+    sd, sd_of = _finite(src.get("sd_deg")), src.get("sd_of")
+    if sd is None or sd_of not in ("views", "flanks"):
+        return None, 1
+    if sd_of == "views":
+        return sd, max(2, _count(sil, sil.get("n_views")))
+    first = (sil.get("views") or [{}])[0]
+    return sd, max(2, len(first.get("flanks") or [None, None]))
+
+
+def pile_readings(result: dict) -> dict[str, tuple[float, float | None, int]]:
+    """The instruments of one pile's record (a procedure's result): name -> (angle [deg], sd of
+    its readings [deg] or None, number of readings). The silhouette is ``angle_deg`` (its views,
+    ``view_angles_deg``, or ``silhouette.sd_deg``); every other ``<name>_angle_deg`` with its
+    ``<name>_sd_deg`` and the count of its ``<name>`` entry (sectors, strips) is one more
+    (``heightmap``, and any an instrument adds, e.g. ``surface``)."""
+    out: dict[str, tuple[float, float | None, int]] = {}
+    a = _finite(result.get("angle_deg"))
+    if a is not None:
+        out["silhouette"] = (a, *_silhouette_spread(result))
+    for key, v in result.items():
+        if not key.endswith("_angle_deg") or key == "angle_deg" or _finite(v) is None:
+            continue
+        name = key[: -len("_angle_deg")]
+        if name.startswith(_NOT_INSTRUMENTS):
+            continue
+        n = _count(result.get(name), result.get(f"{name}_n"))
+        sd = _finite(result.get(f"{name}_sd_deg"))
+        out[name] = (float(v), sd if n >= 2 else None, n)
+    return out
+
+
+def _pooled_sd(readings: list[dict]) -> dict[str, float]:
+    """Per instrument, its readings' sd pooled over the piles (weights: degrees of freedom)."""
+    ss: dict[str, float] = {}
+    df: dict[str, int] = {}
+    for rd in readings:
+        for name, (_a, sd, n) in rd.items():
+            if sd is not None and n >= 2:
+                ss[name] = ss.get(name, 0.0) + (n - 1) * sd * sd
+                df[name] = df.get(name, 0) + n - 1
+    return {k: math.sqrt(ss[k] / df[k]) for k in ss if df[k] > 0}
+
+
+def pile_agreement(results: list[dict], labels: list[str], *, view_sd_max: float, k: float = K_SE) -> dict:
+    """Do one step's piles agree with themselves? ``results``: the records' result dicts (None
+    for a failed run), ``labels`` their names.
+
+    Instruments: for every pair of a pile's instruments (:func:`pile_readings`), z = |a - b| /
+    sqrt(s_a^2/n_a + s_b^2/n_b) (at least SE_FLOOR_DEG), s the instrument's sd pooled over the
+    step's piles (an instrument with no scatter of its own, such as a single side view, borrows
+    its partner's); a pile disagrees when z > ``k``. Views: a pile whose silhouette views' sd
+    exceeds ``view_sd_max``. Offset: per pair, the mean difference over the piles and its t.
+    Returns the counts, the disagreeing runs and the worst of each."""
+    readings, names = [], []
+    for res, label in zip(results, labels, strict=True):
+        if isinstance(res, dict):
+            readings.append(pile_readings(res))
+            names.append(label)
+    pooled = _pooled_sd(readings)
+    pairs, views, every = [], [], []
+    for rd, label in zip(readings, names, strict=True):
+        inst = sorted(rd, key=lambda n: (n != "silhouette", n))
+        best = None
+        for i, a in enumerate(inst):
+            for b in inst[i + 1 :]:
+                sa, sb = pooled.get(a, pooled.get(b)), pooled.get(b, pooled.get(a))
+                if sa is None or sb is None:
+                    continue
+                (va, _, na), (vb, _, nb) = rd[a], rd[b]
+                se = max(math.sqrt(sa * sa / na + sb * sb / nb), SE_FLOOR_DEG)
+                row = {
+                    "run": label,
+                    "pair": f"{a} - {b}",
+                    "a_deg": va,
+                    "b_deg": vb,
+                    "difference_deg": va - vb,
+                    "se_deg": se,
+                    "z": abs(va - vb) / se,
+                }
+                every.append(row)
+                if best is None or row["z"] > best["z"]:
+                    best = row
+        if best is not None:
+            pairs.append(best)
+        sil = rd.get("silhouette")
+        if sil is not None and sil[1] is not None and sil[2] >= 2:
+            views.append({"run": label, "sd_deg": sil[1], "n": sil[2], "angle_deg": sil[0]})
+    bad = [p for p in pairs if p["z"] > k]
+    wide = [v for v in views if v["sd_deg"] > view_sd_max]
+    return {
+        "runs": len(readings),
+        "k": k,
+        "pooled_sd_deg": pooled,
+        "bias": _bias(every),
+        "checked": len(pairs),
+        "disagree": [p["run"] for p in bad],
+        "worst": max(pairs, key=lambda p: p["z"]) if pairs else None,
+        "view_sd_max_deg": view_sd_max,
+        "views_checked": len(views),
+        "views_too_wide": [v["run"] for v in wide],
+        "worst_views": max(views, key=lambda v: v["sd_deg"]) if views else None,
+    }
+
+
+def _bias(rows: list[dict]) -> dict:
+    """Per pair of instruments, the mean difference over the step's piles [deg] and its t
+    (mean / (sd / sqrt(n))): an offset common to every pile, which no single pile shows."""
+    out = {}
+    for pair in dict.fromkeys(r["pair"] for r in rows):
+        d = np.array([r["difference_deg"] for r in rows if r["pair"] == pair])
+        sd = float(np.std(d, ddof=1)) if len(d) > 1 else math.nan
+        t = float(d.mean() / (sd / math.sqrt(len(d)))) if len(d) > 1 and sd > 0 else math.nan
+        out[pair] = {"n": len(d), "mean_difference_deg": float(d.mean()), "t": t}
+    return out
+
+
+def pile_findings(agreement: dict, step: str) -> list[Finding]:
+    """The pile checks of a step from :func:`pile_agreement`: each pile's instruments agree; no
+    offset common to the step's piles (with BIAS_MIN_PILES piles or more); the views' sd (where a
+    pile was seen from several views)."""
+    g, k = agreement, agreement["k"]
+    w = g["worst"]
+    name = f"{step}: each pile's instruments agree within {k:g} s.e."
+    if w is None:
+        out = [
+            Finding(
+                name,
+                False,
+                f"none of {g['runs']} runs has two instruments with a scatter to compare "
+                "(no height map?): the piles cannot be checked",
+                "instrument_z",
+                None,
+                k,
+                step,
+            )
+        ]
+    else:
+        n_bad = len(g["disagree"])
+        worst = (
+            f"worst {w['run']}: {w['pair']} {w['a_deg']:.1f} vs {w['b_deg']:.1f} deg, "
+            f"|difference| {abs(w['difference_deg']):.1f} deg = {w['z']:.1f} x s.e. {w['se_deg']:.2f} deg"
+        )
+        out = [
+            Finding(
+                name,
+                n_bad == 0,
+                f"{n_bad} of {g['checked']} runs disagree beyond {k:g} combined s.e."
+                + (f" ({', '.join(g['disagree'][:4])}{', ...' if n_bad > 4 else ''})" if n_bad else "")
+                + f"; {worst}"
+                + (f"; {g['runs'] - g['checked']} runs not checkable" if g["runs"] > g["checked"] else "")
+                + "".join(
+                    f"; mean {pair} over {b['n']} piles {b['mean_difference_deg']:+.1f} deg (t {b['t']:.1f})"
+                    for pair, b in g["bias"].items()
+                    if b["n"] > 1
+                ),
+                "instrument_z",
+                w["z"],
+                k,
+                step,
+            )
+        ]
+    biased = {p: b for p, b in g["bias"].items() if b["n"] >= BIAS_MIN_PILES and math.isfinite(b["t"])}
+    if biased:
+        pair, b = max(biased.items(), key=lambda kv: abs(kv[1]["t"]))
+        off = abs(b["t"]) > k
+        out.append(
+            Finding(
+                f"{step}: no common offset between instruments beyond {k:g} s.e.",
+                not off,
+                f"{pair} over {b['n']} piles: mean {b['mean_difference_deg']:+.2f} deg, t = {b['t']:.1f} "
+                + (">" if off else "<=")
+                + f" {k:g}"
+                + (
+                    ": the instruments measure different angles on every pile (the cylinder test is "
+                    "read by its silhouette, the plate test by its height map)"
+                    if off
+                    else ""
+                ),
+                "offset_t",
+                b["t"],
+                k,
+                step,
+            )
+        )
+    v = g["worst_views"]
+    if v is not None:
+        n_wide, lim = len(g["views_too_wide"]), g["view_sd_max_deg"]
+        out.append(
+            Finding(
+                f"{step}: the views' sd <= {lim:.2f} deg",
+                n_wide == 0,
+                f"{n_wide} of {g['views_checked']} piles' silhouette views scatter by more than {lim:.2f} "
+                f"deg ({VIEW_SD_FACTOR:g} x the largest sd between Table 4's physical repeats)"
+                + (
+                    f" ({', '.join(g['views_too_wide'][:4])}{', ...' if n_wide > 4 else ''})"
+                    if n_wide
+                    else ""
+                )
+                + f"; worst {v['run']}: sd {v['sd_deg']:.2f} deg over {v['n']} views (mean "
+                f"{v['angle_deg']:.1f} deg)",
+                "views_sd_deg",
+                v["sd_deg"],
+                lim,
+                step,
+            )
+        )
+    return out
+
+
+def record_findings(ctx, findings: list[Finding], section: str | None = None) -> list[dict]:
+    """Hand ``findings`` to the study's checks (report and console) and to ``summary.json``:
+    ``results.checks`` (all of them) and ``results.<section>.checks``."""
+    rows = [f.to_dict() for f in findings]
+    for f in findings:
+        ctx.check(f.name, f.ok, f.reason)
+    ctx.summary.setdefault("checks", []).extend(rows)
+    if section is not None:
+        ctx.summary.setdefault(section, {}).setdefault("checks", []).extend(rows)
+    return rows
+
+
+def findings_bullets(findings: list[Finding]) -> list[str]:
+    """Report bullets: "pass" / "**FLAGGED**", the check and its reason."""
+    return [f"{'pass' if f.ok else '**FLAGGED**'}: {f.name} ({f.reason})" for f in findings]
+
+
+# --- steps 7 and 8 ---------------------------------------------------------------------------------
 
 
 def _throw_point(ctx, d, composed) -> tuple[dict, str]:
