@@ -16,6 +16,7 @@ from warpdem.measure import (
     measure_angle_from_image,
     measure_angle_from_spheres,
     measure_angle_heightmap,
+    measure_angle_surface,
     render_silhouette,
     write_picture,
 )
@@ -196,6 +197,9 @@ def test_sphere_pile_silhouette_and_heightmap_agree(angle):
     assert abs(sil.angle_deg - hmap.angle_deg) < 2.0
     assert abs(sil.angle_deg - angle) < 1.5 and abs(hmap.angle_deg - angle) < 1.5
     assert hmap.height == pytest.approx(math.tan(math.radians(angle)) * 0.15, rel=0.1)
+    surf = measure_angle_surface(pos, rad)
+    assert surf.method == "surface" and len(surf.sectors) == 1 and surf.sd_deg == 0.0
+    assert abs(surf.angle_deg - angle) < 1.5
 
 
 def test_run_folder_through_cli(tmp_path, capsys):

@@ -4,7 +4,8 @@
 # 1. the CUDA tests (verification on the GPU, batched worlds vs separate runs),
 # 2. warpdem bench on cuda (stalk pile, sphere piles),
 # 3. the benchmark study's scaling series on cuda up to 1e7 spheres (no LIGGGHTS: it is a CPU code),
-# 4. the paper's whole Box-Behnken design at paper fidelity as one batched run, with its wall time.
+# 4. the paper's whole Box-Behnken design at paper fidelity as one batched run, with its wall time;
+# 5. the paper's 12 Plackett-Burman runs at paper fidelity beside EDEM's (pb_paper.py, one batch).
 # Everything lands in OUT (default out/gpu_session); nvidia-smi is recorded first.
 set -uo pipefail
 cd "$(dirname "$0")/../.."
@@ -17,3 +18,5 @@ warpdem bench --device cuda --json > "$OUT/bench.json" 2> "$OUT/bench.err"; tail
 python studies/benchmarks/benchmark.py --no-liggghts --device cuda --out "$OUT/benchmark" 2>&1 | tail -25
 python studies/benchmarks/bbd_batched.py --fidelity paper --device cuda --check-separate 2 \
     --out "$OUT/bbd_paper" 2>&1 | tail -25
+python studies/benchmarks/pb_paper.py --fidelity paper --device cuda --batched \
+    --out "$OUT/pb_paper" 2>&1 | tail -25

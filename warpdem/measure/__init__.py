@@ -3,6 +3,7 @@
 - :func:`measure_angle_from_spheres`: side silhouettes of a pile of spheres, the paper's line fit;
 - :func:`measure_angle_from_image`: the same pipeline on photos of a real pile (scale-free);
 - :func:`measure_angle_heightmap`: an independent 3-D check (the radial slope of a height map);
+- :func:`measure_angle_surface`: the whole pile's surface in one fit (all azimuths, the least noisy);
 - :func:`load_frame`, :func:`render_silhouette`, :func:`write_picture`: inputs and the picture.
 """
 
@@ -23,6 +24,7 @@ from warpdem.measure.repose import (
     measure_angle_from_image,
     measure_angle_from_spheres,
     measure_angle_heightmap,
+    measure_angle_surface,
     write_picture,
 )
 
@@ -41,5 +43,6 @@ __all__ = [
     "measure_angle_from_image",
     "measure_angle_from_spheres",
     "measure_angle_heightmap",
+    "measure_angle_surface",
     "write_picture",
 ]

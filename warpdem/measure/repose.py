@@ -18,7 +18,10 @@ edge contour, fits a line to it, and takes ``angle = atan(slope)``. Here:
 5. per view the mean of its flanks; over views the mean and the sample standard deviation.
 
 An independent 3-D check, :func:`measure_angle_heightmap`, fits the radial slope of the upper envelope
-of the spheres (a laser scan) in azimuthal sectors over the same height fractions.
+of the spheres (a laser scan) in azimuthal sectors over the same height fractions;
+:func:`measure_angle_surface` fits that envelope all round the pile at once (one slope from every
+cell of the whole surface): the least noisy of the three on a 500-piece cylinder pile
+(``studies/benchmarks/PERF.md``, "Pile tests").
 
 Nothing here touches the DEM engine: inputs are arrays and files.
 """
@@ -27,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +49,7 @@ __all__ = [
     "measure_angle_from_image",
     "measure_angle_from_spheres",
     "measure_angle_heightmap",
+    "measure_angle_surface",
     "height_map",
     "draw_result",
     "write_picture",
@@ -201,7 +205,7 @@ class HeightMapResult:
     hi: float
     """Upper height fraction of the fitted window."""
     method: str = "heightmap"
-    """Always ``"heightmap"``."""
+    """``"heightmap"`` (sectors) or ``"surface"`` (:func:`measure_angle_surface`: one fit)."""
 
     def to_dict(self) -> dict:
         """Plain, JSON-ready form."""
@@ -642,6 +646,40 @@ def measure_angle_heightmap(
         lo=lo,
         hi=hi,
     )
+
+
+def measure_angle_surface(
+    positions: np.ndarray,
+    radii: np.ndarray,
+    *,
+    cell: float = 1e-3,
+    lo: float = 0.2,
+    hi: float = 0.8,
+    base_z: float = 0.0,
+    z_max: float | None = None,
+    r_max: float | None = None,
+    center: tuple[float, float] | None = None,
+) -> HeightMapResult:
+    """Angle of repose from one robust fit of the whole upper envelope: ``h = a + b r`` over every
+    grid cell round the pile (all azimuths) whose radius lies in the window where the azimuthally
+    averaged profile falls from ``hi * H`` to ``lo * H``; ``angle = atan(-b)``.
+
+    The same estimator as :func:`measure_angle_heightmap` with one sector, so it reads the mean
+    slope of the surface rather than the outermost silhouette edge; its ``sd_deg`` is 0 (one fit).
+    Arguments as :func:`measure_angle_heightmap`."""
+    res = measure_angle_heightmap(
+        positions,
+        radii,
+        sectors=1,
+        cell=cell,
+        lo=lo,
+        hi=hi,
+        base_z=base_z,
+        z_max=z_max,
+        r_max=r_max,
+        center=center,
+    )
+    return replace(res, method="surface")
 
 
 # ---------------------------------------------------------------------------------------------- #

@@ -212,7 +212,7 @@ def run_cylinder_lift(
             ),
         }
         try:
-            sil, hm, hm_error = _measure(pile_p, pile_r, fid, selection)
+            sil, hm, hm_error, surf = _measure(pile_p, pile_r, fid, selection)
             measure_error = None
         except InputError as exc:
             measure_error = str(exc)
@@ -231,6 +231,8 @@ def run_cylinder_lift(
             "heightmap_sd_deg": hm.sd_deg if hm is not None else None,
             "heightmap": hm.to_dict() if hm is not None else {"error": hm_error},
             "methods_difference_deg": (sil.angle_deg - hm.angle_deg) if hm is not None else None,
+            "surface_angle_deg": surf.angle_deg if surf is not None else None,
+            "surface": surf.to_dict() if surf is not None else {"error": hm_error},
             "pile_height_m": float(np.max(pile_p[:, 2] + pile_r)),
         }
     )
@@ -252,15 +254,17 @@ run_for_runner = procedure_runner(run_cylinder_lift, "The cylinder-lifting test"
 
 
 def _measure(pos: np.ndarray, radii: np.ndarray, fid: Fidelity, selection: dict):
-    """Silhouettes (3 views) and, as a check, the height map; a failed check is reported, not fatal.
-    ``selection``: ``z_max``, ``r_max``, ``center`` of :func:`warpdem.measure.select_spheres`."""
-    from warpdem.measure import measure_angle_from_spheres, measure_angle_heightmap
+    """Silhouettes (3 views) and, as checks, the height map in sectors and the whole surface in
+    one fit; a failed check is reported, not fatal. ``selection``: ``z_max``, ``r_max``, ``center``
+    of :func:`warpdem.measure.select_spheres`. Returns ``(sil, hm, hm_error, surface)``."""
+    from warpdem.measure import measure_angle_from_spheres, measure_angle_heightmap, measure_angle_surface
 
     sil = measure_angle_from_spheres(pos, radii, views=3, pixel_size=fid.pixel_size, **selection)
     try:
-        return sil, measure_angle_heightmap(pos, radii, **selection), None
+        hm = measure_angle_heightmap(pos, radii, **selection)
+        return sil, hm, None, measure_angle_surface(pos, radii, **selection)
     except InputError as exc:
-        return sil, None, str(exc)
+        return sil, None, str(exc), None
 
 
 def _clumps_above(sim, height: float) -> int:
