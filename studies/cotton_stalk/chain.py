@@ -3,7 +3,7 @@ paper's own numbers and on warpdem's simulations, written into the study report 
 
 1. moisture -> angle: quadratic least squares on Table 4 (Eq. 2);
 2. screening: the Plackett-Burman design of Table 5 (7 factors, Table 3 levels), effects, ranking;
-3. steepest ascent on the significant factors towards 29.26 deg (Table 7);
+3. steepest ascent on the selected factors (the paper's: its significant ones) towards 29.26 deg (Table 7);
 4. Box-Behnken on 3 factors with centre points (Tables 8-10), ANOVA, reduced model;
 5. inverse: the parameter sets whose predicted angle is each moisture's physical angle (Table 11);
 6. moisture -> parameters: 1 composed with 5 (Eq. 4);

@@ -124,7 +124,23 @@ def collect(ctx, step: str, batch: dict, records: list) -> list[dict]:
         f"{len(angles)} points, angles {min(angles, default=math.nan):.1f}-"
         f"{max(angles, default=math.nan):.1f} deg" + (f"; failed: {bad[:3]}" if bad else ""),
     )
+    check_piles(ctx, step, records, batch["names"])
     return out
+
+
+def check_piles(ctx, step: str, records: list, names: list[str]) -> dict:
+    """The honest pile checks of one step's runs (``checks.pile_agreement``): instruments that
+    disagree beyond their scatter, views that scatter implausibly; into the study's checks and
+    ``results.piles.<step>`` of ``summary.json``."""
+    from .checks import pile_agreement, pile_findings, record_findings, view_sd_limit
+
+    t4 = ctx.table("moisture_angle", ["moisture_pct", "value"])
+    agreement = pile_agreement(
+        [r.result if r.ok else None for r in records], list(names), view_sd_max=view_sd_limit(t4)
+    )
+    ctx.summary.setdefault("piles", {})[step] = agreement
+    record_findings(ctx, pile_findings(agreement, step))
+    return agreement
 
 
 def simulate(ctx, d, step: str, test: str, points: list[dict], seed: int, labels: list[str]) -> list[dict]:

@@ -11,6 +11,7 @@ from warpdem.report import fmt, fmt_printed
 from warpdem.report.doe import effects_comparison
 from warpdem.study import StudyError
 
+from .checks import findings_bullets, record_findings, selection_findings, significant_factors
 from .common import CODES, PAPER_SIGNIFICANT, RULE_PATH, RULE_SELECT, SEED, picture, require, simulate
 
 
@@ -98,6 +99,16 @@ def select_factors(effects: pd.DataFrame, alpha: float, k: int) -> list[str]:
     return sorted(chosen, key=CODES.index)
 
 
+def _selection_line(side: str, selected: list[str], significant: list[str], alpha: float) -> str:
+    """'selected' for what the chain carries on, 'significant' only for p < alpha."""
+    weak = [c for c in selected if c not in significant]
+    return (
+        f"selected ({side}): {', '.join(selected)}; significant at p < {alpha:g}: "
+        + (", ".join(significant) if significant else "none")
+        + (f" (selected although not significant: {', '.join(weak)})" if weak else "")
+    )
+
+
 def _effects_rows(eff: pd.DataFrame) -> dict:
     return {row.factor: row for row in eff.itertuples(index=False)}
 
@@ -115,6 +126,7 @@ def step_screening(ctx, d) -> dict:
         raise StudyError(f"{ctx.data_path('pb')}: the coded rows differ from warpdem.doe's PB12_PAPER_TABLE5")
     paper = two_level_effects(design.coded, t5["angle_deg"], names=CODES)
     sel_paper = select_factors(paper, alpha, k)
+    sig_paper = sorted(significant_factors(paper, alpha), key=CODES.index)
     r.text(
         "The 12-run design of Table 5 (its run order; a rearrangement of a 12-run Plackett-Burman, the "
         "4 unused columns estimate the error: residual df 4). Effect = mean(+1) - mean(-1); t and p of "
@@ -128,6 +140,7 @@ def step_screening(ctx, d) -> dict:
         angles = require("plackett-burman", res, labels)
         warp = {"effects": two_level_effects(design.coded, angles, names=CODES), "angles": angles, "res": res}
         warp["selected"] = select_factors(warp["effects"], alpha, k)
+        warp["significant"] = sorted(significant_factors(warp["effects"], alpha), key=CODES.index)
     rows = []
     for i in range(design.n_runs):
         row = [str(i + 1)] + [fmt(v) for v in design.coded[i]] + [fmt(t5["angle_deg"][i], 4)]
@@ -148,9 +161,13 @@ def step_screening(ctx, d) -> dict:
             caption="Effects (Table 6): printed, the refit of Table 5, warpdem's simulations",
         )
     )
+    findings = selection_findings(paper, sel_paper, alpha, "plackett-burman (paper, refit)")
+    if warp:
+        findings += selection_findings(warp["effects"], warp["selected"], alpha, "plackett-burman (warpdem)")
     r.bullets(
-        [f"significant (paper, refit): {', '.join(sel_paper)}"]
-        + ([f"significant (warpdem): {', '.join(warp['selected'])}"] if warp else [])
+        [_selection_line("paper, refit", sel_paper, sig_paper, alpha)]
+        + ([_selection_line("warpdem", warp["selected"], warp["significant"], alpha)] if warp else [])
+        + findings_bullets(findings)
     )
     for tag, eff in (("paper", paper), ("warpdem", warp["effects"] if warp else None)):
         if eff is None:
@@ -172,21 +189,31 @@ def step_screening(ctx, d) -> dict:
                 f"EDEM {t5['angle_deg'][i]:.2f} deg)",
             )
     ctx.summary["screening"] = {
+        "alpha": alpha,
         "paper_ranking": list(paper["factor"]),
         "paper_selected": sel_paper,
+        "paper_significant": sig_paper,
+        "paper_p": dict(zip(paper["factor"], paper["p"], strict=True)),
         **(
             {
                 "warpdem_ranking": list(warp["effects"]["factor"]),
                 "warpdem_selected": warp["selected"],
+                "warpdem_significant": warp["significant"],
                 "warpdem_effects": dict(
                     zip(warp["effects"]["factor"], warp["effects"]["effect"], strict=True)
                 ),
+                "warpdem_p": dict(zip(warp["effects"]["factor"], warp["effects"]["p"], strict=True)),
             }
             if warp
             else {}
         ),
     }
-    ctx.step("plackett_burman", selected=warp["selected"] if warp else sel_paper)
+    record_findings(ctx, findings, "screening")
+    ctx.step(
+        "plackett_burman",
+        selected=warp["selected"] if warp else sel_paper,
+        significant=warp["significant"] if warp else sig_paper,
+    )
     return {"paper": paper, "paper_selected": sel_paper, "warpdem": warp}
 
 
@@ -247,7 +274,16 @@ def step_steepest(ctx, d, screening) -> dict:
     r.bullets(
         [f"paper: step {best_p + 1} is nearest the target ({rel_p[best_p]:.3f} %): centre of Table 8"]
         + (
-            [f"warpdem: step {warp['best'] + 1} is nearest the target ({warp['rel'][warp['best']]:.3f} %)"]
+            [
+                f"warpdem: step {warp['best'] + 1} is nearest the target ({warp['rel'][warp['best']]:.3f} %)",
+                "warpdem's path steps its selected factors "
+                + ", ".join(warp["selected"])
+                + "; significant of them: "
+                + (
+                    ", ".join(c for c in warp["selected"] if c in screening["warpdem"]["significant"])
+                    or "none"
+                ),
+            ]
             if warp
             else []
         )

@@ -20,6 +20,7 @@ from warpdem.report.doe import (
 )
 from warpdem.study import StudyError
 
+from .checks import findings_bullets, record_findings, surface_findings, surface_statistics
 from .common import (
     CODES,
     PAPER_SIGNIFICANT,
@@ -97,12 +98,21 @@ def step_bbd(ctx, d, steepest) -> dict:
         "Eq. 3 as printed is not consistent with Table 9; the paper's side of steps 5-6 uses the refit "
         "of Table 9."
     )
+    found_p = surface_findings(quad_p, "box-behnken (paper, Table 9)")
+    r.text("Does the refit of Table 9 beat a constant (the full quadratic's statistics)?")
+    r.bullets(findings_bullets(found_p))
     _surface_section(ctx, "paper", quad_p, red_p, anova=False)  # its ANOVA is the comparison above
     out = {"paper": {"factors": pf, "quad": quad_p, "reduced": red_p}, "warpdem": None}
+    fig_p = surface_statistics(quad_p)
     ctx.summary["bbd"] = {
         "paper_refit_r2": quad_p.fit_statistics()["r2"],
         "paper_r2_printed": d["paper"]["bbd_fit"]["r2"],
+        "paper_model_p": fig_p["model_p"],
+        "paper_adeq_precision": fig_p["adeq_precision"],
+        "paper_adj_r2": fig_p["adj_r2"],
+        "paper_centre_sd": _centre_sd(z, t9["angle_deg"]),
     }
+    record_findings(ctx, found_p, "bbd")
     warp = steepest["warpdem"]
     if warp is None:
         ctx.step("box_behnken", r2=quad_p.fit_statistics()["r2"])
@@ -177,21 +187,69 @@ def step_bbd(ctx, d, steepest) -> dict:
             caption="Fit statistics of the full quadratic: paper (printed, refit) and warpdem",
         )
     )
+    found_w = surface_findings(quad_w, "box-behnken (warpdem)")
+    centre_angles = [
+        float(rec.result["angle_deg"])
+        for i in range(len(rows9))
+        if (zc[i] == 0).all()
+        for rec in res[i]["records"]
+        if rec.ok
+    ]
+    centre_sd = _centre_sd(np.zeros((len(centre_angles), 3)), centre_angles)
+    r.text(
+        "Does warpdem's surface beat a constant? The full quadratic's statistics, before any term is "
+        "dropped (the reduced model below is chosen by its p values and so looks better than it is):"
+    )
+    r.bullets(
+        [
+            *findings_bullets(found_w),
+            f"sd of the {len(centre_angles)} centre runs: {centre_sd:.2f} deg (paper, Table 9: "
+            f"{ctx.summary['bbd']['paper_centre_sd']:.2f} deg)",
+        ]
+    )
     _surface_section(ctx, "warpdem", quad_w, red_w)
     centre_runs = [res[i]["records"][0] for i in range(len(rows9)) if (zc[i] == 0).all()]
     if centre_runs:
         picture(ctx, centre_runs[0], "pile_bbd_centre.png", "Box-Behnken centre point (warpdem)")
     out["warpdem"] = {"factors": wf, "quad": quad_w, "reduced": red_w}
+    fig_w = surface_statistics(quad_w)
     ctx.summary["bbd"].update(
         {
             "warpdem_factors": {f.name: [f.low, f.high] for f in wf},
+            "warpdem_selected": list(sel),
             "warpdem_r2": quad_w.fit_statistics()["r2"],
+            "warpdem_adj_r2": fig_w["adj_r2"],
+            "warpdem_pred_r2": fig_w["pred_r2"],
+            "warpdem_model_p": fig_w["model_p"],
+            "warpdem_adeq_precision": fig_w["adeq_precision"],
+            "warpdem_centre_sd": centre_sd,
+            "warpdem_centre_n": len(centre_angles),
             "warpdem_reduced_terms": red_w.term_names,
             "warpdem_equation_actual": red_w.equation("actual", digits=6),
         }
     )
-    ctx.step("box_behnken", r2=quad_w.fit_statistics()["r2"], terms=red_w.term_names)
+    record_findings(ctx, found_w, "bbd")
+    # the other checks on what went into this surface: the factors carried from the screening
+    # and the Box-Behnken piles themselves (recorded where they were made; listed here too)
+    ctx.summary["bbd"]["checks"] += [
+        c for c in ctx.summary.get("checks", []) if c["step"] in ("plackett-burman (warpdem)", "box-behnken")
+    ]
+    ctx.step(
+        "box_behnken",
+        r2=quad_w.fit_statistics()["r2"],
+        model_p=fig_w["model_p"],
+        adeq_precision=fig_w["adeq_precision"],
+        centre_sd=centre_sd,
+        terms=red_w.term_names,
+    )
     return out
+
+
+def _centre_sd(coded, y) -> float:
+    """Sample sd of the responses at the design's centre (coded 0), NaN with fewer than two."""
+    z = np.atleast_2d(np.asarray(coded, dtype=float))
+    yc = np.asarray(y, dtype=float)[(np.abs(z) < 1e-9).all(axis=1)]
+    return float(np.std(yc, ddof=1)) if len(yc) > 1 else math.nan
 
 
 def _solve(surface, target: float, n_samples: int = 200) -> dict:
