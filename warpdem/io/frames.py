@@ -26,12 +26,12 @@ leaves a half-written ``frames.npz``.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from warpdem.errors import InputError
+from warpdem.io.atomic import atomic_file
 
 __all__ = ["FrameRecorder", "save_frames", "load_frames", "FRAME_KEYS"]
 
@@ -103,18 +103,9 @@ class FrameRecorder:
 
 def save_frames(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> Path:
     """Write ``arrays`` as an npz file atomically (temporary file + rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    with atomic_file(path, "wb") as f:
+        np.savez_compressed(f, **arrays)
+    return Path(path)
 
 
 def load_frames(path: str | os.PathLike) -> dict[str, np.ndarray]:

@@ -14,14 +14,13 @@ text (``encoding="ascii"``). Every file is written to a temporary name and renam
 from __future__ import annotations
 
 import base64
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 
 from warpdem.errors import InputError
+from warpdem.io.atomic import write_atomically
 
 __all__ = ["write_vtp", "write_pvd", "write_frames_vtk", "read_vtp", "read_pvd", "write_text_atomically"]
 
@@ -36,19 +35,8 @@ _NP_TYPES = {v: k for k, v in _VTK_TYPES.items()}
 
 
 def write_text_atomically(path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    """Write ``text`` to ``path`` atomically, world-readable (:func:`warpdem.io.atomic.write_atomically`)."""
+    return write_atomically(path, text)
 
 
 def _data_array(name: str | None, a: np.ndarray, encoding: str) -> str:

@@ -2,7 +2,7 @@
 Markdown and as a self-contained HTML page with the same content.
 
 Paragraph text uses a small Markdown subset that both outputs render: ``**bold**``, ``*italic*``,
-```code```, and ``[text](url)`` links. Figures are files relative to the report's folder.
+```code```, and ``[text](url)`` links. Figures are files; the report links them relative to its own folder.
 """
 
 from __future__ import annotations
@@ -11,7 +11,6 @@ import html
 import math
 import os
 import re
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -159,8 +158,9 @@ class Report:
         return self
 
     def figure(self, path: str | os.PathLike, caption: str = "") -> Report:
-        """A picture; ``path`` relative to the report's folder (or absolute, made relative on write)."""
-        self.blocks.append(("figure", (str(path), caption)))
+        """A picture: ``path`` as any file argument (relative to the working directory, or
+        absolute); the report links it relative to its own folder when written."""
+        self.blocks.append(("figure", (os.path.abspath(path), caption)))
         return self
 
     def headings(self) -> list[str]:
@@ -172,13 +172,12 @@ class Report:
     # -- writing -------------------------------------------------------------------------------
 
     def _rel(self, path: str, root: Path) -> str:
-        p = Path(path)
-        if p.is_absolute():
-            try:
-                return os.path.relpath(p, root).replace(os.sep, "/")
-            except ValueError:
-                return str(p)
-        return path.replace(os.sep, "/")
+        """The link to ``path`` from a report written into ``root``: relative to ``root`` (a browser
+        resolves it against the page's folder), so the folder can be moved or served as a whole."""
+        try:
+            return os.path.relpath(os.path.abspath(path), os.path.abspath(root)).replace(os.sep, "/")
+        except ValueError:  # another drive (Windows): only an absolute link can reach it
+            return Path(os.path.abspath(path)).as_uri()
 
     def to_markdown(self, root: Path | None = None) -> str:
         root = root or Path.cwd()
@@ -257,14 +256,11 @@ class Report:
 
     def write(self, out_dir: str | os.PathLike, stem: str = "report") -> tuple[Path, Path]:
         """Write ``<stem>.md`` and ``<stem>.html`` into ``out_dir`` (atomically each)."""
+        from warpdem.io.atomic import write_atomically
+
         root = Path(out_dir)
         root.mkdir(parents=True, exist_ok=True)
         paths = []
         for suffix, text in ((".md", self.to_markdown(root)), (".html", self.to_html(root))):
-            path = root / f"{stem}{suffix}"
-            fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=root)
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(text)
-            os.replace(tmp, path)
-            paths.append(path)
+            paths.append(write_atomically(root / f"{stem}{suffix}", text))
         return paths[0], paths[1]

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from warpdem.errors import WarpDemError
+from warpdem.io.atomic import write_atomically
 from warpdem.procedures.settle import json_ready
 from warpdem.report import Table, fmt
 from warpdem.study.config import load_study
@@ -244,7 +245,7 @@ def run_study(
         "environment": env,
     }
     summary = json_ready(summary)
-    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    write_atomically(out / "summary.json", json.dumps(summary, indent=1) + "\n")
     if interrupted:
         raise KeyboardInterrupt(f"study interrupted; partial report {md}")
     return summary
