@@ -6,6 +6,11 @@ import warp as wp
 sys.path.insert(0, os.path.dirname(__file__))
 wp.config.quiet = True
 
+from warpdem.calib.spec_check import trust_procedures  # noqa: E402
+
+# the analytic stand-in simulator of tests/test_calib.py is named by the tests' specifications
+trust_procedures("test_calib")
+
 
 import pytest  # noqa: E402
 

@@ -3,11 +3,34 @@ what is allowed, so the CLI can print it without a traceback."""
 
 from __future__ import annotations
 
-__all__ = ["WarpDemError", "SceneError", "SimulationError", "InputError"]
+__all__ = [
+    "WarpDemError",
+    "SceneError",
+    "SimulationError",
+    "InputError",
+    "RunsFailedError",
+    "error_object",
+    "did_you_mean",
+]
 
 
 class WarpDemError(Exception):
     """Base class of every error warpdem raises deliberately."""
+
+    exit_code = 2
+    """The ``warpdem`` command's exit status for this error (2: the input is wrong)."""
+
+    def details(self) -> dict:
+        """Machine-readable fields of the error beyond its message (``--json``)."""
+        return {}
+
+
+def did_you_mean(value, known) -> str:
+    """``"; did you mean 'x'?"`` for the known name closest to ``value``, or ``""``."""
+    import difflib
+
+    close = difflib.get_close_matches(str(value), [str(k) for k in known], n=1, cutoff=0.75)
+    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 class SceneError(WarpDemError, ValueError):
@@ -37,3 +60,39 @@ class SimulationError(WarpDemError, RuntimeError):
         if detail:
             msg += f": {detail}"
         super().__init__(msg)
+
+
+class RunsFailedError(WarpDemError, RuntimeError):
+    """Some of the simulations a verdict needs failed: no verdict is given. ``failures``: one dict
+    per failed run (``test``, ``conditions``, ``seed``, ``key``, ``error``); ``total``: the runs of
+    the batch."""
+
+    exit_code = 3
+
+    def __init__(self, failures: list[dict], total: int, what: str = "the model"):
+        self.failures, self.total = list(failures), int(total)
+        lines = [
+            f"{len(self.failures)} of {total} runs of {what} failed: no verdict "
+            "(fix the cause; a failed run stays failed in the run cache until it is retried)"
+        ]
+        for f in self.failures[:10]:
+            conds = ", ".join(f"{k} {v:g}" for k, v in f.get("conditions", {}).items())
+            lines.append(
+                f"  {f.get('test')}{' ' + conds if conds else ''} seed {f.get('seed')}: {f.get('error')}"
+            )
+        if len(self.failures) > 10:
+            lines.append(f"  ... and {len(self.failures) - 10} more")
+        super().__init__("\n".join(lines))
+
+    def details(self) -> dict:
+        return {"runs_failed": len(self.failures), "runs": self.total, "failed": self.failures}
+
+
+def error_object(exc: BaseException, command: str | None = None) -> dict:
+    """The ``--json`` form of an error: ``{"error": {"type", "message", "exit_code", "command",
+    ...details}}`` (:meth:`WarpDemError.details`), printed on stdout instead of the result."""
+    code = getattr(exc, "exit_code", 2)
+    body = {"type": type(exc).__name__, "message": str(exc), "exit_code": code, "command": command}
+    if isinstance(exc, WarpDemError):
+        body |= exc.details()
+    return {"error": body}

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from warpdem.calib.spec import Evaluator, ModelSpec, Point
+from warpdem.errors import InputError, did_you_mean
 
 __all__ = ["Fit", "residuals", "jacobian", "calibrate", "waterfall_step", "rmse"]
 
@@ -116,6 +117,12 @@ def calibrate(
     ev = evaluator or Evaluator(spec, summary, cache=cache, progress=progress)
     ev.spec = spec
     names = list(spec.free) if free is None else list(free)
+    for k in names:
+        if k not in spec.free:
+            raise InputError(
+                f"--free {','.join(names)}: {k!r} is not a free coefficient of {spec._name()}; "
+                f"its [free] table has {sorted(spec.free)}" + did_you_mean(k, spec.free)
+            )
     y = ev.summary["mean"].to_numpy(float)
     u_meas = ev.summary["u"].to_numpy(float)
     theta = spec.values()

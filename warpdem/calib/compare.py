@@ -40,6 +40,11 @@ class Comparison:
     def failing(self) -> int:
         return int(self.table["fails"].sum())
 
+    @property
+    def without_run(self) -> int:
+        """Conditions whose runs all failed: with any, the comparison gives no verdict."""
+        return int(self.table["simulated"].isna().sum())
+
     def to_dict(self) -> dict:
         rows = self.table.replace({np.nan: None}).to_dict(orient="records")
         return {
@@ -50,6 +55,7 @@ class Comparison:
             "dof": self.dof,
             "chi2_dof": self.chi2_dof,
             "failing": self.failing,
+            "without_run": self.without_run,
             "bias": self.bias,
             "runs": self.runs,
             "runs_cached": self.runs_cached,
@@ -81,7 +87,17 @@ class Comparison:
             f"{self.failing}/{len(t)} conditions fail (|E| > 2 u_val)"
         )
         where = t[t["fails"]]
-        if len(where):
+        no_run = t[t["simulated"].isna()]
+        if len(no_run):
+            lines.append(
+                f"no verdict: {len(no_run)} of {len(t)} condition(s) without a finished run (their runs "
+                "failed; see the run cache): "
+                + "; ".join(
+                    f"{r['test']} " + ", ".join(f"{c} {r[c]:g}" for c in conds if not _nan(r[c]))
+                    for _, r in no_run.iterrows()
+                )
+            )
+        elif len(where):
             lines.append(
                 "the model fails at: "
                 + "; ".join(
@@ -91,15 +107,6 @@ class Comparison:
             )
         else:
             lines.append("the model agrees with every measurement within 2 u_val")
-        no_run = t[t["simulated"].isna()]
-        if len(no_run):
-            lines.append(
-                f"{len(no_run)} condition(s) without a finished run (their runs failed; see the run cache): "
-                + "; ".join(
-                    f"{r['test']} " + ", ".join(f"{c} {r[c]:g}" for c in conds if not _nan(r[c]))
-                    for _, r in no_run.iterrows()
-                )
-            )
         lines.append(f"runs: {self.runs} ({self.runs_cached} from the cache)")
         return "\n".join(lines)
 

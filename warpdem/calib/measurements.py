@@ -146,8 +146,26 @@ def load_measurements(path: str | Path, *, tests=None, responses=None) -> Measur
         records.append(rec)
     if not records:
         raise InputError(f"{where}: no measurement rows")
+    _check_blank_conditions(records, conditions, lineno[1:], where)
     frame = pd.DataFrame(records, columns=["test", *conditions, "response", "value", "replicate", "sd", "n"])
     return Measurements(path, frame, conditions, _units(comments), comments)
+
+
+def _check_blank_conditions(records: list[dict], conditions: list[str], lines: list[int], where: str) -> None:
+    """A condition left blank on one row of a test and response but given on its other rows is a
+    missing value, not "does not apply": InputError naming the line and the column."""
+    for c in conditions:
+        given: dict[tuple, int] = {}
+        for rec, line in zip(records, lines):
+            if not math.isnan(rec[c]):
+                given.setdefault((rec["test"], rec["response"]), line)
+        for rec, line in zip(records, lines):
+            key = (rec["test"], rec["response"])
+            if math.isnan(rec[c]) and key in given:
+                raise InputError(
+                    f"{where}, line {line}, column {c!r}: blank, but the other {rec['test']} / "
+                    f"{rec['response']} rows give a {c} (line {given[key]}); expected a number"
+                )
 
 
 def _number(text: str, at: str, column: str, allowed: str, empty: bool = False) -> float:
@@ -225,9 +243,11 @@ def summarize(meas: Measurements, *, pool: bool = True):
 
 def write_measurements(path: str | Path, rows: list[dict], conditions: list[str], comments=()) -> Path:
     """Write rows (test, conditions..., response, value, replicate or sd) in the §2 format."""
+    from warpdem.io.atomic import atomic_file
+
     path = Path(path)
     cols = ["test", *conditions, "response", "value", "replicate", "sd"]
-    with path.open("w", newline="") as fh:
+    with atomic_file(path, "w", newline="") as fh:
         for c in comments:
             fh.write(f"# {c}\n")
         w = csv.writer(fh)

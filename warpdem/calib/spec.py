@@ -54,7 +54,8 @@ from typing import Any
 import numpy as np
 import tomllib
 
-from warpdem.errors import InputError
+from warpdem.calib.spec_check import check_spec, import_procedure_file, procedure_file
+from warpdem.errors import InputError, RunsFailedError
 
 __all__ = [
     "ADAPTER_VERSION",
@@ -316,6 +317,9 @@ class ModelSpec:
         }
         if self.fidelity_overrides:
             out["fidelity_overrides"] = dict(self.fidelity_overrides)
+        own = procedure_file(t.procedure, self.path.parent if self.path else None)
+        if own is not None:  # a module of the spec's folder: its code is part of the run's key
+            out["procedure_file"] = [str(own.resolve()), _file_digest(own)]
         return out
 
     def _name(self) -> str:
@@ -369,9 +373,9 @@ class ModelSpec:
         return dump_toml(doc)
 
     def write(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.write_text(self.to_toml())
-        return path
+        from warpdem.io.atomic import write_atomically
+
+        return write_atomically(path, self.to_toml())
 
 
 @functools.lru_cache(maxsize=64)
@@ -533,6 +537,10 @@ def spec_from_dict(doc: dict, path: Path | None = None, *, register_effects: boo
             raise bad(
                 f"[free].{k}", f, "value, bounds and step must be numbers (bounds two of them)"
             ) from None
+        if lo > hi:
+            raise bad(
+                f"[free].{k}.bounds", [lo, hi], f"reversed: expected [low, high], here [{hi:g}, {lo:g}]"
+            )
         if not lo <= value <= hi:
             raise bad(f"[free].{k}.value", value, f"must lie inside bounds [{lo:g}, {hi:g}]")
         if step is not None and step <= 0:
@@ -580,20 +588,7 @@ def spec_from_dict(doc: dict, path: Path | None = None, *, register_effects: boo
     )
     if register_effects:
         spec.load_effect_files()
-        from warpdem import effects as registry
-
-        for e in spec.effects:
-            if e.name not in registry.names():
-                raise bad("[[effects]].name", e.name, f"unknown effect; registered: {registry.names()}")
-            eff = registry.get(e.name)
-            allowed = {p.name for p in eff.parameters}
-            for k in e.params:
-                if k not in allowed:
-                    raise bad(
-                        f"[[effects]] {e.name}.{k}",
-                        e.params[k].source,
-                        f"unknown parameter; {sorted(allowed)}",
-                    )
+    check_spec(spec, effects=register_effects)
     return spec
 
 
@@ -679,7 +674,10 @@ def run_condition(params: dict, fidelity: str, seed: int, out_dir, device: str) 
 
     for path, _digest in params.get("effect_files", []):
         registry.load_file(path)
-    proc = resolve_procedure(params["procedure"])
+    if params.get("procedure_file"):  # a module of the spec's folder, loaded from its file
+        proc = import_procedure_file(params["procedure"], params["procedure_file"][0])
+    else:
+        proc = resolve_procedure(params["procedure"])
     if params.get("fidelity_overrides"):
         from warpdem.procedures.fidelity import with_overrides
 
@@ -724,8 +722,20 @@ class Evaluator:
     of one call are run in one batch (parallel). Seeds are shared between points (common random
     numbers), so differences between points are sharper than their scatter."""
 
-    def __init__(self, spec: ModelSpec, summary, *, cache=None, progress: bool = False, executor=None):
+    def __init__(
+        self,
+        spec: ModelSpec,
+        summary,
+        *,
+        cache=None,
+        progress: bool = False,
+        executor=None,
+        strict: bool = False,
+    ):
         self.spec = spec
+        self.strict = strict
+        """Raise :class:`~warpdem.errors.RunsFailedError` when a run of a batch fails (the commands:
+        no verdict on missing runs); False: a failed run's value is NaN (design studies)."""
         self.summary = summary.reset_index(drop=True)
         self.cache = Path(cache) if cache else spec.cache_root()
         self.progress = progress
@@ -830,6 +840,30 @@ class Evaluator:
                     if rec.status == "done":
                         out[i, j, k] = float(result_value(rec.result, field_))
         self.failed += sum(r.status != "done" for r in by_key.values())
+        if self.strict and any(r.status != "done" for r in by_key.values()):
+            raise RunsFailedError(self._failures(grid, summary, by_key), len(by_key), self.spec._name())
+        return out
+
+    def _failures(self, grid, summary, by_key) -> list[dict]:
+        """One entry per failed run: its test, the conditions of its first row, seed, key, error."""
+        out, seen = [], set()
+        for per_point in grid:
+            for j, per_cond in enumerate(per_point):
+                for s in per_cond:
+                    rec = by_key[s.key()]
+                    if rec.status == "done" or s.key() in seen:
+                        continue
+                    seen.add(s.key())
+                    row = summary.loc[j]
+                    out.append(
+                        {
+                            "test": str(row["test"]),
+                            "conditions": self._conditions(row),
+                            "seed": s.seed,
+                            "key": s.key(),
+                            "error": rec.error or rec.status,
+                        }
+                    )
         return out
 
     def _seeds(self, point: Point) -> int:

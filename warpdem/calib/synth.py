@@ -35,10 +35,18 @@ __all__ = ["synth"]
 
 
 def synth(
-    truth: ModelSpec, out: str | Path, *, cache=None, progress: bool = False, records: dict | None = None
+    truth: ModelSpec,
+    out: str | Path,
+    *,
+    cache=None,
+    progress: bool = False,
+    records: dict | None = None,
+    strict: bool = False,
 ) -> dict:
     """Write synthetic measurements of ``truth`` to ``out``; returns a short summary (no truth).
-    ``records``: a dict that receives the runs (key -> record), e.g. for a study's inventory."""
+    ``records``: a dict that receives the runs (key -> record), e.g. for a study's inventory.
+    ``strict``: a failed run raises :class:`~warpdem.errors.RunsFailedError` instead of leaving its
+    row out."""
     cfg = truth.extra.get("synth")
     name = truth._name()
     if not isinstance(cfg, dict):
@@ -84,7 +92,7 @@ def synth(
                 cond = {c: math.nan for c in conds} | dict(zip(lv, map(float, combo)))
                 rows.append({"test": test} | cond | {"response": resp})
     summary = pd.DataFrame(rows).assign(n=1, mean=np.nan, sd=np.nan, u=np.nan)
-    ev = Evaluator(_with_seeds(truth, reps), summary, cache=cache, progress=progress)
+    ev = Evaluator(_with_seeds(truth, reps), summary, cache=cache, progress=progress, strict=strict)
     values = ev.values([Point(truth.values())])[0]  # [C, replicates]: one simulation each
     if records is not None:
         records.update(ev.records)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from warpdem.commands.options import DEVICE_HELP, local_device
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -16,7 +18,7 @@ def register(sub) -> None:
         "(the clump pile) and 'results', the list of every scene's figures.",
     )
     p.add_argument("--json", action="store_true")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", type=local_device, help=DEVICE_HELP)
     p.add_argument(
         "--sizes", default="1000,10000,100000", help="sphere-pile sizes (comma-separated; '' = none)"
     )

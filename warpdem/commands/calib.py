@@ -8,16 +8,22 @@ import argparse
 import json
 import sys
 
-COMPARE_EPILOG = """\
+from warpdem.commands.options import DEVICE_HELP, device_name
+
+COMPARE_EPILOG = (
+    """\
 Simulates every measured condition (cached in the spec's run cache; a killed command resumes) with
 the spec's seeds, and prints per condition: measured ± u_meas, simulated ± u_sim, E, u_val and
 FAILS where |E| > 2 u_val; per-test bias; RMSE and chi2/dof.
 --json keys: conditions [{test, <conditions>, response, measured, u_meas, simulated, u_sim, E,
-u_val, E_over_uval, fails}], rmse, chi2, dof, chi2_dof, failing, bias {test/response: {n, mean_E,
-u_mean_E, rmse, failing}}, runs, runs_cached, plots.
+u_val, E_over_uval, fails}], rmse, chi2, dof, chi2_dof, failing, without_run, bias {test/response:
+{n, mean_E, u_mean_E, rmse, failing}}, runs, runs_cached, plots.
 """
+    + "\n"
+)
 
-DIAGNOSE_EPILOG = """\
+DIAGNOSE_EPILOG = (
+    """\
 For every registered effect not already enabled (or --candidates): the sensitivity of every
 response, projected on what the free coefficients cannot absorb, the score (LM) statistic, refits
 of the best ones over simulations (Delta chi2, AIC, BIC, cross-validated RMSE, fitted phi and its
@@ -28,8 +34,11 @@ fitted, fitted_sd, fitted_ci, parameter_range, plausible_range, plausible, admis
 ranked best first, separating_tests [{test, response, cos}], baseline {chi2, dof, chi2_dof, p_fit, rmse,
 conditions_failing}, cosines, runs, runs_cached, plots.
 """
+    + "\n"
+)
 
-CALIBRATE_EPILOG = """\
+CALIBRATE_EPILOG = (
+    """\
 Fits the spec's free coefficients (--free to choose) by Levenberg-Marquardt over simulations
 (finite differences with common random numbers; each iteration one batch of 1 + p points). --add
 EFFECT first enables a candidate effect with its scalar phi free (the diagnosis' parametrisation).
@@ -38,6 +47,19 @@ per calibration step, appended.
 --json keys: values, sd, chi2, dof, chi2_dof, rmse, rmse_start, iterations, runs, runs_cached,
 out, waterfall [{step, effects, n_free, rmse, chi2_dof, max_abs_e_over_uval}], plots.
 """
+    + "\n"
+)
+
+
+RUNS_FAILED_EPILOG = """\
+A run that fails gives no verdict: the command stops, lists the failed runs with their errors and
+exits 3. With --json it prints instead {"error": {"type": "RunsFailedError", "message", "exit_code": 3,
+"command", "runs", "runs_failed", "failed": [{test, conditions, seed, key, error}]}} on stdout. A bad
+specification or measurement file is refused before any run (exit 2; with --json {"error": {...}}).
+"""
+COMPARE_EPILOG += RUNS_FAILED_EPILOG
+DIAGNOSE_EPILOG += RUNS_FAILED_EPILOG
+CALIBRATE_EPILOG += RUNS_FAILED_EPILOG
 
 
 def _common(p: argparse.ArgumentParser, meas: bool = True) -> None:
@@ -49,7 +71,7 @@ def _common(p: argparse.ArgumentParser, meas: bool = True) -> None:
     p.add_argument("--cache", help="run cache folder (default: the spec's, or runs/ next to it)")
     p.add_argument("--executor", choices=["local", "serial", "dask", "batched"], help="how runs are executed")
     p.add_argument("--workers", type=int, help="worker processes (default one per core)")
-    p.add_argument("--device", help="Warp device (cpu, cuda)")
+    p.add_argument("--device", type=device_name, help=DEVICE_HELP + " (default: the spec's)")
     p.add_argument("--json", action="store_true", help="print a JSON object (keys below)")
     p.add_argument("--plots", metavar="DIR", help="write PNG plots into DIR")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -105,6 +127,10 @@ def _load(args, meas: bool = True):
     from warpdem.calib.spec import load_spec
 
     spec = load_spec(args.spec)
+    if args.fidelity is not None:
+        from warpdem.calib.spec_check import check_fidelity
+
+        check_fidelity(args.fidelity, "--fidelity")
     for k in ("fidelity", "seeds", "cache", "executor", "workers", "device"):
         v = getattr(args, k, None)
         if v is not None:
@@ -140,7 +166,7 @@ def _log(args):
 def _evaluator(spec, summary, args):
     from warpdem.calib.spec import Evaluator
 
-    return Evaluator(spec, summary, progress=not (args.quiet or args.json))
+    return Evaluator(spec, summary, progress=not (args.quiet or args.json), strict=True)
 
 
 def _print_json(obj) -> None:
@@ -366,7 +392,7 @@ def _synth(args) -> int:
     from warpdem.calib.synth import synth
 
     spec, _ = _load(args, meas=False)
-    info = synth(spec, args.out, progress=not (args.quiet or args.json))
+    info = synth(spec, args.out, progress=not (args.quiet or args.json), strict=True)
     if args.json:
         _print_json(info)
     else:

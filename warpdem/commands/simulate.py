@@ -16,6 +16,8 @@ import sys
 import time
 from pathlib import Path
 
+from warpdem.commands.options import DEVICE_HELP, local_device
+
 __all__ = ["simulate", "register"]
 
 FORMATS = ("npz", "usd", "vtk")
@@ -52,7 +54,7 @@ def register(sub) -> None:
         "quick 1e7 Pa, paper 0.69 GPa) and, at smoke, the pieces per factory (200); prints what it "
         "changes and records it in run.json; --set wins over it (default: the stage as written)",
     )
-    p.add_argument("--device", default="cpu", help='Warp device: "cpu" (default), "cuda", "cuda:0"')
+    p.add_argument("--device", default="cpu", type=local_device, help=DEVICE_HELP)
     p.add_argument("--seed", type=int, default=None, help="run seed (default: the scene's warpdem:seed)")
     p.add_argument("--formats", default=",".join(FORMATS), help="frame formats to write: npz,usd,vtk")
     p.add_argument("--json", action="store_true", help="print run.json instead of a human summary")

@@ -7,6 +7,8 @@ import argparse
 import json
 import sys
 
+from warpdem.commands.options import DEVICE_HELP, device_name
+
 __all__ = ["register"]
 
 EPILOG = """\
@@ -59,7 +61,7 @@ def register(subparsers) -> None:
         "queue as worlds of one model: the default with --device cuda)",
     )
     p.add_argument("--scheduler", default=None, metavar="ADDR", help="Dask scheduler address (implies dask)")
-    p.add_argument("--device", default="cpu", help='Warp device of the runs: "cpu" (default) or "cuda"')
+    p.add_argument("--device", default="cpu", type=device_name, help=DEVICE_HELP + " of the runs")
     p.add_argument(
         "--from-paper",
         action="store_true",

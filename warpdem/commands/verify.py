@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from warpdem.commands.options import DEVICE_HELP, local_device
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -18,7 +20,7 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--tests", default="", help="comma-separated Chung-Ooi test numbers (default: all 1-8)")
     p.add_argument("--no-classic", action="store_true", help="skip the MFiX bounce and slide-to-roll checks")
-    p.add_argument("--device", default="cpu", help="Warp device (cpu, cuda, cuda:0)")
+    p.add_argument("--device", default="cpu", type=local_device, help=DEVICE_HELP)
     p.set_defaults(func=_run)
 
 
