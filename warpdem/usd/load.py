@@ -31,6 +31,7 @@ is not touched): ``/Abs/Prim.attr`` or ``PrimName.attr``, where ``attr`` may be 
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -40,7 +41,7 @@ import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics
 
 from warpdem.clumps import ClumpTemplate
-from warpdem.errors import InputError, SceneError
+from warpdem.errors import InputError, SceneError, did_you_mean
 from warpdem.scene import (
     Box,
     CylinderShell,
@@ -57,6 +58,7 @@ from warpdem.usd.motion import wall_motion
 from warpdem.usd.stage import (
     AXES,
     AXIS_QUAT,
+    SCHEMA_NAMES,
     StageReader,
     _specs,
     apply_overrides,
@@ -742,12 +744,20 @@ def _colliders(rd: StageReader, desc: StageDescription, mats: dict[str, str], ro
 def load_stage(path, overrides=()) -> StageDescription:
     """Read the stage at ``path`` (with ``overrides`` in its session layer) into a description."""
     file = os.fspath(path)
+    if os.path.isdir(file):
+        scenes = sorted(n for n in os.listdir(file) if n.endswith((".usda", ".usdc", ".usd")))
+        raise InputError(
+            f"{file}: is a folder, not a USD file; give a scene file"
+            + (f" (this folder has {scenes})" if scenes else " (this folder has no .usda/.usdc/.usd file)")
+        )
     stage = open_stage(file)
+    _check_composition(stage, file)
     rd = StageReader(stage, file)
     rd.check_units()
     applied = apply_overrides(rd, overrides)
     rd.check_namespace()
     notes: list[str] = []
+    _check_api_schemas(rd, notes)
     sp = _physics_scene(rd, notes)
     if sp is not None:
         settings, extra = _settings(rd, sp)
@@ -779,6 +789,64 @@ def load_stage(path, overrides=()) -> StageDescription:
                 f"{mw.path}: physics:approximation = {mw.approximation!r}; warpdem uses the exact triangles"
             )
     return desc
+
+
+_ASSET_ERROR = re.compile(r"Could not open asset @([^@]*)@ for (\w+) introduced by @[^@]*@<([^>]*)>")
+
+
+def _check_composition(stage, file: str) -> None:
+    """A reference, payload or sublayer USD could not open (a missing or misspelt file) is named as
+    such, before its absence shows up as an unbound material or a missing prim."""
+    errors = stage.GetCompositionErrors()
+    if not errors:
+        return
+    msg = " ".join(str(errors[0]).split())
+    m = _ASSET_ERROR.search(msg)
+    if m:
+        asset, arc, prim = m.groups()
+        folder = os.path.dirname(asset) or "."
+        beside = sorted(n for n in os.listdir(folder) if n.endswith((".usda", ".usdc", ".usd")))
+        hint = did_you_mean(os.path.basename(asset), beside)
+        raise InputError(
+            f"{file}: {prim} {arc} = @{asset}@: no such file (a missing or misspelt referenced file)"
+            + (hint or (f"; that folder has {beside}" if beside else ""))
+        )
+    raise InputError(
+        f"{file}: the stage does not compose: {msg}"
+        + (f" (and {len(errors) - 1} more)" if len(errors) > 1 else "")
+    )
+
+
+@functools.cache
+def _known_api_schemas() -> frozenset[str]:
+    from pxr import Tf
+
+    types = Tf.Type.Find(Usd.APISchemaBase).GetAllDerivedTypes()
+    names = {Usd.SchemaRegistry.GetSchemaTypeName(t) for t in types}
+    return frozenset(n for n in names if n) | frozenset(SCHEMA_NAMES)
+
+
+def _check_api_schemas(rd: StageReader, notes: list[str]) -> None:
+    """An ``apiSchemas`` name USD does not know is a typo when it is close to a known one or claims
+    warpdem's or UsdPhysics' prefix: refused (USD would silently ignore it, and with it the prim's
+    role). Other unknown names (another application's schemas) are noted."""
+    known = _known_api_schemas()
+    for prim in rd.stage.Traverse():
+        ops = prim.GetMetadata("apiSchemas")
+        if not ops:
+            continue
+        for name in [*ops.explicitItems, *ops.prependedItems, *ops.appendedItems]:
+            if name.split(":")[0] in known:
+                continue
+            hint = did_you_mean(name, known)
+            if hint or name.startswith(("WarpDem", "Physics")):
+                raise rd.fail(
+                    prim,
+                    "apiSchemas",
+                    name,
+                    f"is not a registered API schema{hint or ''} (see warpdem/usd/schema)",
+                )
+            notes.append(f"{prim.GetPath()}: apiSchemas {name!r} is not a schema warpdem knows (ignored)")
 
 
 def _interaction(desc: StageDescription, a: str, b: str) -> dict:
