@@ -259,6 +259,8 @@ def pile_readings(result: dict) -> dict[str, tuple[float, float | None, int]]:
             continue
         n = _count(result.get(name), result.get(f"{name}_n"))
         sd = _finite(result.get(f"{name}_sd_deg"))
+        if sd is None and isinstance(result.get(name), dict):
+            sd = _finite(result[name].get("sd_deg"))
         out[name] = (float(v), sd if n >= 2 else None, n)
     return out
 
@@ -381,12 +383,7 @@ def pile_findings(agreement: dict, step: str) -> list[Finding]:
                 f"{n_bad} of {g['checked']} runs disagree beyond {k:g} combined s.e."
                 + (f" ({', '.join(g['disagree'][:4])}{', ...' if n_bad > 4 else ''})" if n_bad else "")
                 + f"; {worst}"
-                + (f"; {g['runs'] - g['checked']} runs not checkable" if g["runs"] > g["checked"] else "")
-                + "".join(
-                    f"; mean {pair} over {b['n']} piles {b['mean_difference_deg']:+.1f} deg (t {b['t']:.1f})"
-                    for pair, b in g["bias"].items()
-                    if b["n"] > 1
-                ),
+                + (f"; {g['runs'] - g['checked']} runs not checkable" if g["runs"] > g["checked"] else ""),
                 "instrument_z",
                 w["z"],
                 k,
@@ -405,8 +402,8 @@ def pile_findings(agreement: dict, step: str) -> list[Finding]:
                 + (">" if off else "<=")
                 + f" {k:g}"
                 + (
-                    ": the instruments measure different angles on every pile (the cylinder test is "
-                    "read by its silhouette, the plate test by its height map)"
+                    ": the two instruments read different angles on the same piles (the study reads the "
+                    "cylinder test by its silhouette, the plate test by its height map)"
                     if off
                     else ""
                 ),
