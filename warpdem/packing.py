@@ -32,9 +32,11 @@ def clumps_in_cylinder(
 ):
     """``count`` clumps inside the cylinder rho + r <= radius, z_min <= z -+ r <= z_max (axis z).
 
-    Orientations are uniformly random (``max_tilt_deg`` = 90) or, with a smaller ``max_tilt_deg``, a
-    random heading with the template's x axis tilted at most that much from horizontal (rods lie
-    down as they would after a pour, and pack much more densely into a narrow tube).
+    Orientations are uniformly random (``max_tilt_deg`` = 90) or, with a smaller ``max_tilt_deg``,
+    the extrinsic z-y-x rotation of a uniform heading, a uniform tilt in +-``max_tilt_deg`` and a
+    uniform turn about the world x axis. That last turn lifts rods that head along y, so the rods'
+    elevation is *not* bounded by ``max_tilt_deg``: at 20 deg its median is about 20 deg and its
+    90th percentile about 50 deg (measured; every recorded fill was made so).
     Returns (template index (N,), positions (N, 3), orientations (N, 4) x y z w). Raises
     SceneError when the region is too small to take them (after ``max_attempts`` per clump)."""
     rng = np.random.default_rng(seed)

@@ -177,7 +177,8 @@ def pack_column(
     templates, count: int, radius: float, z_min: float, *, seed: int, max_tilt_deg: float = 20.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """``count`` clumps without overlap in the vertical column ``rho < radius``, ``z > z_min``
-    (random sequential addition, rods within ``max_tilt_deg`` of horizontal, 20 % of each template).
+    (random sequential addition, 20 % of each template; ``max_tilt_deg`` as in
+    :func:`warpdem.packing.clumps_in_cylinder`, which does not bound the rods' elevation by it).
     The column is made as short as random addition allows: its top starts at a loose-packing
     estimate and grows by 25 % until the clumps fit. Returns (template index, positions,
     orientations x y z w, column top [m])."""
