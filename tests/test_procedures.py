@@ -386,3 +386,23 @@ def test_quick_lift_ranks_plackett_burman_runs_5_and_9_like_the_paper(tmp_path):
     flat = run_cylinder_lift(coded_parameters(PB12_PAPER_TABLE5[8]), fidelity="quick", out_dir=tmp_path / "9")
     assert steep.angle_deg > flat.angle_deg + 8.0
     assert 15.0 < flat.angle_deg < 40.0 and 35.0 < steep.angle_deg < 65.0
+
+
+def test_lift_ending_when_clear_leaves_the_full_length_pile():
+    """The lift ends once the tube is clear of the pile (lever 3 of issue 13): against the
+    full-length procedure (the tube always lifted 250 mm) the same seeds give the same pile within
+    a fraction of the seed scatter (measured at this 100-piece smoke preset on 8 seeds: silhouette
+    7.8 deg, height map 2.7 deg; studies/benchmarks/PERF.md), for less than half the simulated time."""
+    from warpdem.procedures import CylinderRig
+    from warpdem.procedures.fidelity import with_overrides
+
+    fid = with_overrides("smoke", {"clump_count": 100})
+    for seed in (0, 1):
+        early = run_cylinder_lift(None, fid, seed, None, "cpu")
+        full = run_cylinder_lift(None, fid, seed, None, "cpu", rig=CylinderRig(stop_when_clear=False))
+        e, f = early.to_dict(), full.to_dict()
+        assert e["stages"][2]["info"]["clear_of_pieces"] and not f["stages"][2]["info"]["clear_of_pieces"]
+        assert f["stages"][2]["info"]["distance_m"] == pytest.approx(0.25, abs=1e-3)
+        assert abs(early.angle_deg - full.angle_deg) < 2.5
+        assert abs(e["heightmap_angle_deg"] - f["heightmap_angle_deg"]) < 2.0
+        assert e["simulated_seconds"] < 0.6 * f["simulated_seconds"]

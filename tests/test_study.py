@@ -200,10 +200,19 @@ def test_smoke_report_has_every_section_and_figure(smoke):
 
 
 def test_smoke_study_sanity_checks(smoke):
-    """The study's own checks pass: positive angles everywhere; a uniformity outside 0-100 % is flagged."""
+    """The study's sanity checks pass: positive angles everywhere; a uniformity outside 0-100 % is
+    flagged. The statistical checks (results["checks"]: a surface that does not beat a constant,
+    piles whose instruments disagree, a factor selected though not significant) are computed from
+    the data: at smoke they may flag (its piles are noise), and each carries its figure."""
     checks = smoke["second"]["checks"]
     assert any("pile has a slope" in c["name"] for c in checks)
+    honest = {c["name"] for c in smoke["second"]["results"]["checks"]}
+    assert any("model p" in n for n in honest), honest
+    for c in smoke["second"]["results"]["checks"]:
+        assert c["status"] in ("pass", "flagged") and c["reason"], c
     for c in checks:
+        if c["name"] in honest:
+            continue
         if c["name"].startswith("throwing: uniformity between"):
             assert c["ok"] or "below 0" in c["detail"] or c["detail"]
         else:

@@ -22,6 +22,12 @@ mean within-pile sd of the views or sectors; the instrument's share of the varia
         --set rayleigh_fraction=0.3 --seeds 8 --out runs/pile_fidelity/cyl-quick200
 
 A killed campaign resumes: seeds whose ``result.json`` exists are measured, not run again.
+
+    python studies/benchmarks/pile_fidelity.py --table runs/pile_fidelity/*/summary.json \
+        [--paper runs/pile_fidelity/cyl-paper/summary.json]
+
+prints the campaigns' summaries as one Markdown table (the one in ``PERF.md``), with the bias of
+each instrument against the ``--paper`` campaign of the same test.
 """
 
 from __future__ import annotations
@@ -139,7 +145,51 @@ def summarise(rows: list[dict], test: str) -> dict:
     return summ
 
 
+def _fid_of(doc: dict):
+    from warpdem.procedures.fidelity import with_overrides
+
+    return with_overrides(doc["fidelity"], doc["overrides"])
+
+
+def table(paths: list[str], paper: str | None = None) -> str:
+    """One Markdown row per campaign summary: pieces, G, dt, CPU s a run, seeds, per instrument the
+    mean +- seed sd and (with ``paper``) the bias of the mean against the paper campaign's."""
+    ref = json.loads(Path(paper).read_text()) if paper else None
+    lines = [
+        "| test | fidelity (changes) | params | pieces | G [Pa] | dt [us] | CPU s / run | seeds | "
+        "instrument: mean ± seed sd [deg] (bias vs paper) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for path in paths:
+        doc = json.loads(Path(path).read_text())
+        fid, s = _fid_of(doc), doc["summary"]
+        keys = [k for k in s if isinstance(s[k], dict) and "mean" in s[k]]
+        cells = []
+        for k in keys:
+            cell = f"{k} {s[k]['mean']:.1f} ± {s[k]['sd']:.2f}" if s[k]["sd"] is not None else f"{k} {s[k]['mean']:.1f}"
+            if ref is not None and ref["test"] == doc["test"] and k in ref["summary"] and path != paper:
+                cell += f" ({s[k]['mean'] - ref['summary'][k]['mean']:+.1f})"
+            cells.append(cell)
+        pieces = fid.clump_count if doc["test"] == "cylinder" else fid.plate_clump_count
+        params = ", ".join(f"{k}={v:g}" for k, v in doc.get("params", {}).items()) or "centre"
+        changes = ", ".join(f"{k}={v:g}" for k, v in doc["overrides"].items()) or "-"
+        lines.append(
+            f"| {doc['test']} | {doc['fidelity']} ({changes}) | {params} | {pieces} | {fid.shear_modulus:.3g} | "
+            f"{fid.time_step() * 1e6:.1f} | {s['cpu_s_mean']:.0f} | {s['runs']} | " + "; ".join(cells) + " |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
+    if argv is None:
+        argv = sys.argv[1:]
+    if argv and argv[0] == "--table":
+        ap = argparse.ArgumentParser(prog="pile_fidelity.py --table")
+        ap.add_argument("summaries", nargs="+")
+        ap.add_argument("--paper", default=None)
+        t = ap.parse_args(argv[1:])
+        print(table(t.summaries, t.paper))
+        return 0
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--test", choices=("cylinder", "plate"), required=True)
     ap.add_argument("--fidelity", default="quick", help="preset: smoke, quick or paper")

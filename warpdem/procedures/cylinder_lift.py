@@ -68,6 +68,10 @@ class CylinderRig:
     """Lifting speed [m/s] (50 mm/s)."""
     max_lift: float = 0.25
     """Longest lift [m] (the LIGGGHTS peer's 250 mm); the lift ends earlier once the tube is clear."""
+    stop_when_clear: bool = True
+    """End the lift once the tube is clear of the pile (True) or always lift ``max_lift`` (False:
+    the full-length procedure; once clear the tube touches nothing, so the pile is the same within
+    the seed scatter, ``tests/test_procedures.py``)."""
     platform_radius: float = 0.30
     """Reach of a real test-bench platform from the axis [m] (the LIGGGHTS peer's 0.6 x 0.6 m
     domain has its edges at 0.3 m). The simulated platform is infinite: pieces farther out are
@@ -188,7 +192,7 @@ def run_cylinder_lift(
             lambda motion: tube(rig.height, motion),
             rig.lift_speed,
             max_distance=rig.max_lift,
-            done=clear,
+            done=clear if rig.stop_when_clear else (lambda p, lifted: False),
         )
 
         # 4. final settle
