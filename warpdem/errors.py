@@ -73,7 +73,7 @@ class RunsFailedError(WarpDemError, RuntimeError):
         self.failures, self.total = list(failures), int(total)
         lines = [
             f"{len(self.failures)} of {total} runs of {what} failed: no verdict "
-            "(fix the cause; a failed run stays failed in the run cache until it is retried)"
+            "(fix the cause and run again: a changed specification or procedure gives new runs)"
         ]
         for f in self.failures[:10]:
             conds = ", ".join(f"{k} {v:g}" for k, v in f.get("conditions", {}).items())
