@@ -17,7 +17,6 @@ import json
 import math
 import os
 import platform
-import tempfile
 import time
 import warnings
 from collections.abc import Callable
@@ -621,19 +620,14 @@ def bed_height(pos: np.ndarray, radii: np.ndarray, inside: np.ndarray, cell: flo
 
 
 def write_json(path: str | os.PathLike, data: dict) -> Path:
-    """Write ``data`` as indented JSON atomically (temporary file + rename)."""
+    """Write ``data`` as indented JSON atomically (:mod:`warpdem.io.atomic`: world-readable, never
+    half-written)."""
+    from warpdem.io.atomic import atomic_file
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(json_ready(data), f, indent=1)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_file(path) as f:
+        json.dump(json_ready(data), f, indent=1)
+        f.write("\n")
     return path
 
 
