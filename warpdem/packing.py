@@ -51,6 +51,7 @@ def clumps_in_cylinder(
     quat = np.zeros((count, 4))
     for k in range(count):
         tpl = templates[choice[k]]
+        offsets, radii = np.array(tpl.offsets), [float(v) for v in tpl.radii]
         extent = float(np.max(np.linalg.norm(tpl.offsets, axis=1) + tpl.radii))
         for _ in range(max_attempts):
             rho = (radius - extent) * math.sqrt(rng.random())
@@ -65,15 +66,20 @@ def clumps_in_cylinder(
                 rot = Rotation.from_euler(
                     "zyx", [2 * math.pi * rng.random(), tilt, 2 * math.pi * rng.random()]
                 )
-            c = p + rot.apply(np.array(tpl.offsets))
+            c = (p + rot.apply(offsets)).tolist()
+            # plain-float arithmetic: the same operations (and roundings) as NumPy's on 3-vectors,
+            # so the same decisions, without an array call per neighbour
             ok = True
-            for ci, ri in zip(c, tpl.radii):
-                key = tuple(np.floor(ci / cell).astype(int))
+            for (cx, cy, cz), ri in zip(c, radii):
+                kx, ky, kz = math.floor(cx / cell), math.floor(cy / cell), math.floor(cz / cell)
                 for dx in (-1, 0, 1):
                     for dy in (-1, 0, 1):
                         for dz in (-1, 0, 1):
-                            for m in table.get((key[0] + dx, key[1] + dy, key[2] + dz), ()):
-                                if np.sum((placed_c[m] - ci) ** 2) < (placed_r[m] + ri) ** 2:
+                            for m in table.get((kx + dx, ky + dy, kz + dz), ()):
+                                qx, qy, qz = placed_c[m]
+                                ex, ey, ez = qx - cx, qy - cy, qz - cz
+                                rr = placed_r[m] + ri
+                                if ex * ex + ey * ey + ez * ez < rr * rr:
                                     ok = False
                                     break
                             if not ok:
@@ -85,9 +91,10 @@ def clumps_in_cylinder(
                 if not ok:
                     break
             if ok:
-                for ci, ri in zip(c, tpl.radii):
-                    table.setdefault(tuple(np.floor(ci / cell).astype(int)), []).append(len(placed_c))
-                    placed_c.append(ci)
+                for (cx, cy, cz), ri in zip(c, radii):
+                    key = (math.floor(cx / cell), math.floor(cy / cell), math.floor(cz / cell))
+                    table.setdefault(key, []).append(len(placed_c))
+                    placed_c.append((cx, cy, cz))
                     placed_r.append(ri)
                 pos[k] = p
                 quat[k] = rot.as_quat()
