@@ -66,7 +66,10 @@ def _run_one(
     fid = with_overrides(fidelity, overrides)
     run = run_cylinder_lift if test == "cylinder" else run_plate_draw
     c0 = time.process_time()
-    run(params or None, fid, seed, folder, device)
+    try:
+        run(params or None, fid, seed, folder, device)
+    except Exception as exc:  # noqa: BLE001 - reported by the caller, the seed left out
+        return {"seed": seed, "cpu_s": time.process_time() - c0, "error": f"{type(exc).__name__}: {exc}"}
     return {"seed": seed, "cpu_s": time.process_time() - c0}
 
 
@@ -215,6 +218,9 @@ def main(argv=None) -> int:
             for k, f in enumerate(as_completed(futs), 1):
                 try:
                     res = f.result()
+                    if "error" in res:
+                        print(f"[{k}/{len(futs)}] seed {res['seed']} failed: {res['error']}", flush=True)
+                        continue
                     print(f"[{k}/{len(futs)}] seed {res['seed']}: {res['cpu_s']:.1f} CPU s "
                           f"({time.time() - t0:.0f} s wall so far)", flush=True)
                 except Exception as exc:  # noqa: BLE001 - a failed seed is reported and left out

@@ -104,6 +104,13 @@ class Fidelity:
     """Pixel size of the rendered silhouettes [m/px]."""
     rayleigh_fraction: float = 0.2
     """Time step as a fraction of the Rayleigh time (EDEM's default 20 %)."""
+    max_overlap_fraction: float = 0.25
+    """The runaway guard (:class:`~warpdem.scene.SolverSettings` ``max_overlap_fraction``): a run
+    stops when a contact overlaps by more than this fraction of the smaller radius. Softened
+    stalks overlap more in the fill's impacts (pieces fall up to a metre into the tube): at
+    G = 3e6 Pa and restitution 0.7, 500 pieces peak between 0.25 and 0.3 r and then settle normally
+    (measured on a Plackett-Burman corner), so a soft preset may raise it; a run that blows up
+    numerically overlaps far beyond either."""
 
     def __post_init__(self):
         pre = "Fidelity"
@@ -119,6 +126,10 @@ class Fidelity:
                 raise SceneError(f"{pre}.{k}", v, "must be an integer >= 1")
         if not 0 < self.rayleigh_fraction <= 1:
             raise SceneError(f"{pre}.rayleigh_fraction", self.rayleigh_fraction, "must lie in (0, 1]")
+        if not 0 < self.max_overlap_fraction <= 0.5:
+            raise SceneError(
+                f"{pre}.max_overlap_fraction", self.max_overlap_fraction, "must lie in (0, 0.5] (the runaway guard)"
+            )
 
     def time_step(self, density: float = _DENSITY_CENTRE) -> float:
         """The time step of this preset [s] for stalk spheres of ``density`` [kg/m^3]."""
@@ -165,6 +176,10 @@ class Fidelity:
             "piece templates (10 mm spheres, 30-50 mm, 20 % each), lift/draw speed 50 mm/s, "
             "Hertz-Mindlin (no slip) with standard rolling friction, steel G 79.4 GPa"
         )
+        if self.max_overlap_fraction != 0.25:
+            lines.append(
+                f"  changed: runaway guard at {self.max_overlap_fraction:g} x the sphere radius instead of 0.25"
+            )
         lines.append(
             f"  stopping rules: at rest when KE per clump < {self.settle_ke_ratio:g} m g d at "
             f"{self.settle_checks} checks in a row, every {self.check_interval:g} s; "

@@ -321,6 +321,7 @@ class ProcedureRun:
             shear_modulus=self.fid.shear_modulus,
             seed=self.seed,
             rayleigh_fraction=self.fid.rayleigh_fraction,
+            max_overlap_fraction=self.fid.max_overlap_fraction,
         )
         self.template_index = np.asarray(tpl)
         """Scene template index of each stalk length."""

@@ -197,12 +197,18 @@ def stalk_scene(
     seed: int = 0,
     rolling_model: str = "standard",
     rayleigh_fraction: float = 0.2,
+    max_overlap_fraction: float = 0.25,
 ) -> tuple[Scene, list[int]]:
     """A scene with the stalk and steel materials, their pairs and the five stalk templates; no
     bodies or walls yet. Returns ``(scene, template indices)``. Time step: ``rayleigh_fraction`` of
-    the Rayleigh time of the stalk spheres (EDEM's 20 % by default)."""
+    the Rayleigh time of the stalk spheres (EDEM's 20 % by default); ``max_overlap_fraction``: the
+    runaway guard of :class:`~warpdem.scene.SolverSettings`."""
     full = resolve_parameters(params)
-    settings = SolverSettings(rolling_model=rolling_model, rayleigh_fraction=rayleigh_fraction)
+    settings = SolverSettings(
+        rolling_model=rolling_model,
+        rayleigh_fraction=rayleigh_fraction,
+        max_overlap_fraction=max_overlap_fraction,
+    )
     scene = Scene(settings=settings, seed=seed)
     add_stalk_materials(scene, full, shear_modulus)
     return scene, [scene.add_template(t) for t in stalk_templates()]
