@@ -25,9 +25,12 @@ RULE_PATH = (
     "other, by a fifth of the range per step; the other factors at their centre"
 )
 RULE_BBD = (
-    "centre = the steepest-ascent step nearest the target, +-1 = one path step either side (the "
-    "paper's Table 8 is this rule applied to its step 3), kept inside the factor's physical range; "
-    "the design rows and run order are Table 9's"
+    "centre = the steepest-ascent step nearest the target, +-1 = m path steps either side (the "
+    "paper's Table 8 is this rule with m = 1 applied to its step 3), kept inside the factor's "
+    "physical range; m is the smallest of 1..5 whose Box-Behnken design, on the Plackett-Burman "
+    "effects (linear), expects a model F of at least F(0.01; 9, 7) against the fidelity's stated "
+    "seed sd of one pile (pile_sd_deg; m = 1 when none is stated): a box one step wide is noise "
+    "when a pile scatters by degrees; the design rows and run order are Table 9's"
 )
 RULE_INVERSE = (
     "on the reduced model, inside the design box; the chosen solution is the point of the level set "

@@ -256,6 +256,7 @@ def step_steepest(ctx, d, screening) -> dict:
         angles = require("steepest ascent", res, labels)
         rel_w, best_w = path_relative_errors(angles, target)
         warp = {"selected": sel, "path": path, "angles": angles, "rel": rel_w, "best": best_w, "res": res}
+        warp["pb_effects"] = screening["warpdem"]["effects"]
     rows = []
     for i in range(len(t7)):
         row = [str(i + 1)] + [fmt(t7[c][i], 3) for c in PAPER_SIGNIFICANT]

@@ -120,13 +120,16 @@ def step_bbd(ctx, d, steepest) -> dict:
     from warpdem.procedures import PAPER_FACTORS
 
     sel, path, best = warp["selected"], warp["path"], warp["best"]
+    m_steps, power = _steps_for_power(ctx, d, warp)
+    ctx.summary.setdefault("bbd", {})["warpdem_level_steps"] = m_steps
+    ctx.summary["bbd"]["warpdem_level_power"] = power
     wf = []
     for c in sel:
         f = d["factor"][c]
         phys = PAPER_FACTORS[d["name"][c]]
         mid = float(path[c][best])
         step = float(path[c][1] - path[c][0]) if len(path) > 1 else (f.high - f.low) / 5.0
-        half = abs(step) if step else (f.high - f.low) / 5.0
+        half = m_steps * (abs(step) if step else (f.high - f.low) / 5.0)
         half = min(
             half,
             mid - phys.minimum if phys.min_inclusive else 0.999 * (mid - phys.minimum),
@@ -166,6 +169,15 @@ def step_bbd(ctx, d, steepest) -> dict:
             caption="warpdem's Box-Behnken levels",
         )
     )
+    if "expected_model_f" in power:
+        r.text(
+            f"Box half-width: {m_steps} path step(s). With the Plackett-Burman effects as a linear "
+            f"response and a pile's seed sd of {power['pile_sd_deg']:.2g} deg (the fidelity's "
+            f"pile_sd_deg), this box expects a model F of {power['expected_model_f']:.3g} against "
+            f"F(0.01; 9, 7) = {power['f_crit']:.3g}"
+            + ("" if power["reached"] else " (not reached even at 5 steps: expect a surface in the noise)")
+            + "."
+        )
     rows = []
     for i, rw in rows9.iterrows():
         rows.append(
@@ -243,6 +255,42 @@ def step_bbd(ctx, d, steepest) -> dict:
         terms=red_w.term_names,
     )
     return out
+
+
+def _steps_for_power(ctx, d, warp) -> tuple[int, dict]:
+    """The half-width of warpdem's Box-Behnken box in path steps (RULE_BBD): the smallest m in
+    1..5 for which the expected model mean square of the full quadratic on Table 9's 17 rows, with
+    the Plackett-Burman effects of the selected factors as a linear response (coded coefficient
+    b_j = effect_j / (Table 3 range_j) x m x step_j), reaches F(0.01; 9, 7) times the pile's seed
+    variance. Returns (m, the figures behind it for the report and summary.json)."""
+    from scipy.stats import f as f_dist
+
+    sd = ctx.settings.get("pile_sd_deg")
+    if sd is None or "pb_effects" not in warp:
+        return 1, {"rule": "one path step (no pile_sd_deg stated)"}
+    eff = warp["pb_effects"].set_index("factor")["effect"]
+    path = warp["path"]
+    slope_steps = []
+    for c in warp["selected"]:
+        f = d["factor"][c]
+        step = float(path[c][1] - path[c][0]) if len(path) > 1 else (f.high - f.low) / 5.0
+        slope_steps.append(float(eff[c]) / (f.high - f.low) * abs(step))
+    f_crit = float(f_dist.ppf(0.99, 9, 7))
+    # a Box-Behnken design's linear terms: 8 non-zero rows each, so SS_j = 8 b_j^2
+    ss_one = 8.0 * float(np.sum(np.square(slope_steps)))
+    m = 5
+    for k in range(1, 6):
+        if ss_one * k * k / 9.0 >= f_crit * float(sd) ** 2:
+            m = k
+            break
+    expected_f = ss_one * m * m / 9.0 / float(sd) ** 2
+    return m, {
+        "pile_sd_deg": float(sd),
+        "f_crit": f_crit,
+        "expected_model_f": expected_f,
+        "coded_effect_per_step_deg": dict(zip(warp["selected"], slope_steps, strict=True)),
+        "reached": expected_f >= f_crit,
+    }
 
 
 def _centre_sd(coded, y) -> float:
