@@ -271,3 +271,34 @@ def test_offset_common_to_the_steps_piles_is_flagged(checks):
     assert _by_figure(checks.pile_findings(g, "s"))["offset_t"].ok
     few = checks.pile_agreement(low[:3], ["a", "b", "c"], view_sd_max=10.0)
     assert "offset_t" not in _by_figure(checks.pile_findings(few, "s"))  # too few piles to judge
+
+
+def test_box_behnken_box_is_sized_for_power(study):
+    """RULE_BBD: the box is the fewest path steps (1..5) whose Box-Behnken design, on the
+    Plackett-Burman effects, expects a model F >= F(0.01; 9, 7) against the stated pile sd; one
+    step without a stated sd; 5 (and 'not reached') when even the widest box stays in the noise;
+    a pile_sd_deg that is not a positive number is refused."""
+    from types import SimpleNamespace
+
+    from warpdem.study import StudyError
+
+    surface = importlib.import_module(f"{study.package}.surface")
+    d = {"factor": {c: Factor(c, 0.0, 1.0) for c in ("x1", "x2")}}
+    path = pd.DataFrame({"x1": [0.1, 0.2, 0.3, 0.4, 0.5], "x2": [0.5, 0.4, 0.3, 0.2, 0.1]})
+    effects = pd.DataFrame({"factor": ["x1", "x2"], "effect": [20.0, -10.0]})
+    warp = {"selected": ["x1", "x2"], "path": path, "pb_effects": effects}
+
+    def steps(sd):
+        return surface._steps_for_power(SimpleNamespace(settings={"pile_sd_deg": sd}), d, warp)
+
+    # per step: b = 2.0 and -1.0 deg, SS of one step 8 x 5 = 40; m^2 x 40 / 9 >= 6.72 sd^2
+    m, power = steps(1.0)
+    assert m == 2 and power["reached"] and power["expected_model_f"] == pytest.approx(40 * 4 / 9)
+    m, power = steps(3.0)
+    assert m == 4 and power["reached"]
+    m, power = steps(20.0)
+    assert m == 5 and not power["reached"]
+    assert surface._steps_for_power(SimpleNamespace(settings={}), d, warp)[0] == 1
+    for bad in (0.0, -1.0, "3", float("nan")):
+        with pytest.raises(StudyError, match="pile_sd_deg"):
+            steps(bad)

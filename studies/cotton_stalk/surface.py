@@ -268,6 +268,10 @@ def _steps_for_power(ctx, d, warp) -> tuple[int, dict]:
     sd = ctx.settings.get("pile_sd_deg")
     if sd is None or "pb_effects" not in warp:
         return 1, {"rule": "one path step (no pile_sd_deg stated)"}
+    if isinstance(sd, bool) or not isinstance(sd, (int, float)) or not math.isfinite(sd) or sd <= 0:
+        raise StudyError(
+            f"study.toml: pile_sd_deg = {sd!r} is not allowed: expected one pile's seed sd in deg, a number > 0"
+        )
     eff = warp["pb_effects"].set_index("factor")["effect"]
     path = warp["path"]
     slope_steps = []
