@@ -84,8 +84,13 @@ def main(argv=None) -> int:
 
         fid = with_overrides(a.fidelity, overrides)
         jobs = [
-            {"params": params[i], "fidelity": fid, "seed": s, "device": a.device,
-             "out_dir": out / f"run{i + 1:02d}-seed{s}"}
+            {
+                "params": params[i],
+                "fidelity": fid,
+                "seed": s,
+                "device": a.device,
+                "out_dir": out / f"run{i + 1:02d}-seed{s}",
+            }
             for i, s in todo
         ]
         for (i, s), r in zip(todo, run_batched(run_cylinder_lift, jobs)):
@@ -96,8 +101,14 @@ def main(argv=None) -> int:
         with ProcessPoolExecutor(max_workers=a.workers) as pool:
             futs = {
                 pool.submit(
-                    _run_one, "cylinder", a.fidelity, overrides, params[i], s,
-                    str(out / f"run{i + 1:02d}-seed{s}"), a.device
+                    _run_one,
+                    "cylinder",
+                    a.fidelity,
+                    overrides,
+                    params[i],
+                    s,
+                    str(out / f"run{i + 1:02d}-seed{s}"),
+                    a.device,
                 ): (i, s)
                 for i, s in todo
             }
@@ -106,8 +117,11 @@ def main(argv=None) -> int:
                 try:
                     res = f.result()
                     left = (time.time() - t0) / k * (len(futs) - k)
-                    print(f"[{k}/{len(futs)}] run {i + 1} seed {s}: {res['cpu_s']:.0f} CPU s; "
-                          f"about {left / 60:.0f} min left", flush=True)
+                    print(
+                        f"[{k}/{len(futs)}] run {i + 1} seed {s}: {res['cpu_s']:.0f} CPU s; "
+                        f"about {left / 60:.0f} min left",
+                        flush=True,
+                    )
                 except Exception as exc:  # noqa: BLE001 - reported, left out
                     print(f"[{k}/{len(futs)}] run {i + 1} seed {s} failed: {exc}", flush=True)
     rows = []
@@ -128,8 +142,10 @@ def main(argv=None) -> int:
     print(f"fidelity {a.fidelity} {overrides or ''}, seeds {seeds}: {len(rows)} of 12 runs done")
     print(" run   EDEM   sil3  sil36  surface   diff  CPU s")
     for r in rows:
-        print(f"{r['run']:4d} {r['edem_deg']:6.2f} {r['sil3']:6.2f} {r['sil36']:6.2f} {r['surface']:8.2f} "
-              f"{r['diff_sil3']:+6.2f} {r['cpu_s']:6.0f}")
+        print(
+            f"{r['run']:4d} {r['edem_deg']:6.2f} {r['sil3']:6.2f} {r['sil36']:6.2f} {r['surface']:8.2f} "
+            f"{r['diff_sil3']:+6.2f} {r['cpu_s']:6.0f}"
+        )
     if len(rows) == 12:
         diff = np.array([r["diff_sil3"] for r in rows])
         doc["rmse_sil3_deg"] = float(np.sqrt(np.mean(diff**2)))
@@ -140,7 +156,10 @@ def main(argv=None) -> int:
             e = two_level_effects(z, [r[key] for r in rows], CODES)
             eff[key] = [{"factor": f, "effect": float(v)} for f, v in zip(e["factor"], e["effect"])]
         doc["effects"] = eff
-        print(f"RMSE (sil3 - EDEM) {doc['rmse_sil3_deg']:.2f} deg, mean difference {doc['mean_diff_sil3_deg']:+.2f}")
+        print(
+            f"RMSE (sil3 - EDEM) {doc['rmse_sil3_deg']:.2f} deg, "
+            f"mean difference {doc['mean_diff_sil3_deg']:+.2f}"
+        )
         for key, e in eff.items():
             print(f"effects by |size| ({key}): " + ", ".join(f"{x['factor']} {x['effect']:+.2f}" for x in e))
     (out / "summary.json").write_text(json.dumps(doc, indent=1))

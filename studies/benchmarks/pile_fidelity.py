@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -169,7 +168,9 @@ def table(paths: list[str], paper: str | None = None) -> str:
         keys = [k for k in s if isinstance(s[k], dict) and "mean" in s[k]]
         cells = []
         for k in keys:
-            cell = f"{k} {s[k]['mean']:.1f} ± {s[k]['sd']:.2f}" if s[k]["sd"] is not None else f"{k} {s[k]['mean']:.1f}"
+            cell = f"{k} {s[k]['mean']:.1f}"
+            if s[k]["sd"] is not None:
+                cell += f" ± {s[k]['sd']:.2f}"
             if ref is not None and ref["test"] == doc["test"] and k in ref["summary"] and path != paper:
                 cell += f" ({s[k]['mean'] - ref['summary'][k]['mean']:+.1f})"
             cells.append(cell)
@@ -177,7 +178,8 @@ def table(paths: list[str], paper: str | None = None) -> str:
         params = ", ".join(f"{k}={v:g}" for k, v in doc.get("params", {}).items()) or "centre"
         changes = ", ".join(f"{k}={v:g}" for k, v in doc["overrides"].items()) or "-"
         lines.append(
-            f"| {doc['test']} | {doc['fidelity']} ({changes}) | {params} | {pieces} | {fid.shear_modulus:.3g} | "
+            f"| {doc['test']} | {doc['fidelity']} ({changes}) | {params} | {pieces} | "
+            f"{fid.shear_modulus:.3g} | "
             f"{fid.time_step() * 1e6:.1f} | {s['cpu_s_mean']:.0f} | {s['runs']} | " + "; ".join(cells) + " |"
         )
     return "\n".join(lines)
@@ -221,8 +223,11 @@ def main(argv=None) -> int:
                     if "error" in res:
                         print(f"[{k}/{len(futs)}] seed {res['seed']} failed: {res['error']}", flush=True)
                         continue
-                    print(f"[{k}/{len(futs)}] seed {res['seed']}: {res['cpu_s']:.1f} CPU s "
-                          f"({time.time() - t0:.0f} s wall so far)", flush=True)
+                    print(
+                        f"[{k}/{len(futs)}] seed {res['seed']}: {res['cpu_s']:.1f} CPU s "
+                        f"({time.time() - t0:.0f} s wall so far)",
+                        flush=True,
+                    )
                 except Exception as exc:  # noqa: BLE001 - a failed seed is reported and left out
                     print(f"[{k}/{len(futs)}] failed: {exc}", flush=True)
     measure = measure_cylinder if a.test == "cylinder" else measure_plate

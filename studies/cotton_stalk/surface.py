@@ -270,7 +270,8 @@ def _steps_for_power(ctx, d, warp) -> tuple[int, dict]:
         return 1, {"rule": "one path step (no pile_sd_deg stated)"}
     if isinstance(sd, bool) or not isinstance(sd, (int, float)) or not math.isfinite(sd) or sd <= 0:
         raise StudyError(
-            f"study.toml: pile_sd_deg = {sd!r} is not allowed: expected one pile's seed sd in deg, a number > 0"
+            f"study.toml: pile_sd_deg = {sd!r} is not allowed: expected one pile's seed sd in deg, "
+            "a number > 0"
         )
     eff = warp["pb_effects"].set_index("factor")["effect"]
     path = warp["path"]

@@ -7,7 +7,8 @@ size, 0.6 x 0.6 m) are counted and not measured.
 
 Sequence (as the LIGGGHTS peer ``../shared/peers/liggghts/in.cylinder_lift``):
 
-1. **fill**: the pieces are placed without overlap (headings uniform, see :func:`~warpdem.packing.clumps_in_cylinder`), in a column
+1. **fill**: the pieces are placed without overlap (orientations as
+   :func:`~warpdem.packing.clumps_in_cylinder` draws them), in a column
    inside a *fill tube* of the same radius but taller than the 240 mm cylinder (500 loosely placed
    stalks stand about 1.2 m high; settled they overfill 240 mm, ``rigs.md`` section 2), and fall
    and settle (rest criterion of :mod:`warpdem.procedures.settle`);

@@ -128,7 +128,9 @@ class Fidelity:
             raise SceneError(f"{pre}.rayleigh_fraction", self.rayleigh_fraction, "must lie in (0, 1]")
         if not 0 < self.max_overlap_fraction <= 0.5:
             raise SceneError(
-                f"{pre}.max_overlap_fraction", self.max_overlap_fraction, "must lie in (0, 0.5] (the runaway guard)"
+                f"{pre}.max_overlap_fraction",
+                self.max_overlap_fraction,
+                "must lie in (0, 0.5] (the runaway guard)",
             )
 
     def time_step(self, density: float = _DENSITY_CENTRE) -> float:
@@ -178,7 +180,8 @@ class Fidelity:
         )
         if self.max_overlap_fraction != 0.25:
             lines.append(
-                f"  changed: runaway guard at {self.max_overlap_fraction:g} x the sphere radius instead of 0.25"
+                f"  changed: runaway guard at {self.max_overlap_fraction:g} x the sphere radius "
+                "instead of 0.25"
             )
         lines.append(
             f"  stopping rules: at rest when KE per clump < {self.settle_ke_ratio:g} m g d at "
