@@ -256,7 +256,9 @@ def test_bad_input_missing_frames(tmp_path, capsys):
     with pytest.raises(InputError, match="frames.npz"):
         uniformity_from_run(tmp_path)
     assert main(["measure", "uniformity", str(tmp_path), "--json"]) == 2
-    assert "frames.npz" in capsys.readouterr().err
+    # with --json the error is one JSON object on stdout (warpdem --help)
+    err = json.loads(capsys.readouterr().out)["error"]
+    assert err["type"] == "InputError" and err["exit_code"] == 2 and "frames.npz" in err["message"]
 
 
 def test_bad_input_truncated_or_incomplete_frames(tmp_path):
