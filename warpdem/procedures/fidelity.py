@@ -16,7 +16,7 @@ preset   stalk G   pieces (cyl. / plate)   dt       reps  one run (cylinder / pl
 =======  ========  ======================  =======  ====  ======================================
 smoke    3e6 Pa    200 / 500               83 us    1     16 / 41 CPU s (see below)
 quick    1e7 Pa    500 / 500               36.4 us  1     65-140 s / 60 s
-paper    0.69 GPa  500 / 500               4.38 us  5     10 min per replicate (cylinder)
+paper    0.69 GPa  500 / 500               4.38 us  5     13 CPU min per replicate (cylinder)
 =======  ========  ======================  =======  ====  ======================================
 
 ``smoke`` was G = 1e6 Pa at 20 % of the Rayleigh time (115 us; 10 s / 16 s a run): with
