@@ -171,7 +171,8 @@ def table(paths: list[str], paper: str | None = None) -> str:
             cell = f"{k} {s[k]['mean']:.1f}"
             if s[k]["sd"] is not None:
                 cell += f" ± {s[k]['sd']:.2f}"
-            if ref is not None and ref["test"] == doc["test"] and k in ref["summary"] and path != paper:
+            same = ref is not None and ref["test"] == doc["test"] and ref.get("params") == doc.get("params")
+            if same and k in ref["summary"] and path != paper:
                 cell += f" ({s[k]['mean'] - ref['summary'][k]['mean']:+.1f})"
             cells.append(cell)
         pieces = fid.clump_count if doc["test"] == "cylinder" else fid.plate_clump_count
