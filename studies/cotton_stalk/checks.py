@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from warpdem.report import fmt
+from warpdem.study import StudyContext
 
 from .common import PAPER_SIGNIFICANT, SEED, collect, picture, prepare, rel_error, run_params
 
@@ -83,12 +84,8 @@ class Finding:
         }
 
 
-def _finite(v) -> float | None:
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
+_finite = StudyContext.finite
+"""A finite float, or None (the study context's own conversion)."""
 
 
 def surface_statistics(surface) -> dict:
