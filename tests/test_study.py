@@ -219,6 +219,12 @@ def test_smoke_study_sanity_checks(smoke):
             assert c["ok"], c
     results = smoke["second"]["results"]
     assert len(results["screening"]["warpdem_ranking"]) == 7
+    # the Box-Behnken box sized for power against the smoke preset's stated pile sd (7.8 deg)
+    bbd = results["bbd"]
+    assert 1 <= bbd["warpdem_level_steps"] <= 5
+    assert bbd["warpdem_level_power"]["pile_sd_deg"] == 7.8
+    for key in ("warpdem_model_p", "warpdem_adeq_precision", "warpdem_centre_sd"):
+        assert key in bbd
     assert len(results["throwing"]["warpdem_points"]) == 3
 
 
