@@ -72,7 +72,7 @@ def _run_one(
     return {"seed": seed, "cpu_s": time.process_time() - c0}
 
 
-def _final_pile(folder: Path, test: str):
+def _final_pile(folder: Path):
     from warpdem.io.frames import load_frames
 
     fr = load_frames(folder / "frames.npz")
@@ -83,7 +83,7 @@ def _final_pile(folder: Path, test: str):
 def measure_cylinder(folder: Path) -> dict:
     from warpdem.measure import measure_angle_from_spheres, measure_angle_heightmap
 
-    p, r, fr, rec = _final_pile(folder, "cylinder")
+    p, r, fr, rec = _final_pile(folder)
     sel = rec["measure_selection"]
     sel = {"z_max": sel["z_max"], "r_max": sel["r_max"], "center": tuple(sel["center"])}
     keep = p[:, 2] <= sel["z_max"]
@@ -112,7 +112,7 @@ def measure_cylinder(folder: Path) -> dict:
 def measure_plate(folder: Path) -> dict:
     from warpdem.procedures.plate_draw import PlateRig, measure_box_slope
 
-    p, r, fr, rec = _final_pile(folder, "plate")
+    p, r, fr, rec = _final_pile(folder)
     rig = PlateRig(**{k: v for k, v in rec["rig"].items() if k in PlateRig.__dataclass_fields__})
     body_p = fr["body_pos"][-1]
     in_box = (body_p[:, 0] > 0) & (body_p[:, 0] < rig.length) & (np.abs(body_p[:, 1]) < rig.width / 2)

@@ -648,38 +648,20 @@ def measure_angle_heightmap(
     )
 
 
-def measure_angle_surface(
-    positions: np.ndarray,
-    radii: np.ndarray,
-    *,
-    cell: float = 1e-3,
-    lo: float = 0.2,
-    hi: float = 0.8,
-    base_z: float = 0.0,
-    z_max: float | None = None,
-    r_max: float | None = None,
-    center: tuple[float, float] | None = None,
-) -> HeightMapResult:
+def measure_angle_surface(positions: np.ndarray, radii: np.ndarray, **options) -> HeightMapResult:
     """Angle of repose from one robust fit of the whole upper envelope: ``h = a + b r`` over every
     grid cell round the pile (all azimuths) whose radius lies in the window where the azimuthally
     averaged profile falls from ``hi * H`` to ``lo * H``; ``angle = atan(-b)``.
 
     The same estimator as :func:`measure_angle_heightmap` with one sector, so it reads the mean
     slope of the surface rather than the outermost silhouette edge; its ``sd_deg`` is 0 (one fit).
-    Arguments as :func:`measure_angle_heightmap`."""
-    res = measure_angle_heightmap(
-        positions,
-        radii,
-        sectors=1,
-        cell=cell,
-        lo=lo,
-        hi=hi,
-        base_z=base_z,
-        z_max=z_max,
-        r_max=r_max,
-        center=center,
-    )
-    return replace(res, method="surface")
+    ``options``: those of :func:`measure_angle_heightmap` (``cell``, ``lo``, ``hi``, ``base_z``,
+    ``z_max``, ``r_max``, ``center``), all but ``sectors``."""
+    if "sectors" in options:
+        raise InputError(
+            f"sectors = {options['sectors']!r}: the surface fit is one fit all round (no sectors)"
+        )
+    return replace(measure_angle_heightmap(positions, radii, sectors=1, **options), method="surface")
 
 
 # ---------------------------------------------------------------------------------------------- #
