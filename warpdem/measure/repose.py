@@ -30,13 +30,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from warpdem.errors import InputError
-from warpdem.measure.images import read_image, render_silhouette, select_spheres
+from warpdem.measure.fits import MIN_FLANK_POINTS, check_fractions, edge_line
+from warpdem.measure.images import read_image, render_silhouette
 
 __all__ = [
     "FlankFit",
@@ -60,9 +61,6 @@ VERTICAL_DEG = 80.0
 
 MIN_HEIGHT_PX = 20
 """Smallest pile height [px] the fit accepts; below it the picture has no pile worth the name."""
-
-MIN_FLANK_POINTS = 5
-"""Fewest edge points [rows] a flank fit accepts."""
 
 
 @dataclass(frozen=True)
@@ -164,68 +162,9 @@ class ReposeResult:
         return out
 
 
-@dataclass(frozen=True)
-class SectorFit:
-    """The radial slope of the height map in one azimuthal sector."""
-
-    azimuth_from_deg: float
-    """Sector start [deg], counter-clockwise from +x."""
-    azimuth_to_deg: float
-    """Sector end [deg]."""
-    angle_deg: float
-    """Slope angle of ``h = a + b r`` against the horizontal, ``atan(-b)`` [deg]."""
-    slope: float
-    """Fitted ``b`` [m/m] (negative on a pile)."""
-    r_from: float
-    """Inner radius of the fitted window [m]."""
-    r_to: float
-    """Outer radius of the fitted window [m]."""
-    n_points: int
-    """Grid cells in the fit."""
-
-
-@dataclass(frozen=True)
-class HeightMapResult:
-    """Angle of repose from the upper envelope of the spheres (a 3-D check of the silhouettes)."""
-
-    angle_deg: float
-    """Mean of the sector angles [deg]."""
-    sd_deg: float
-    """Sample standard deviation of the sector angles [deg]."""
-    sectors: tuple[SectorFit, ...]
-    """Per-sector fits (sectors with too few points are left out)."""
-    height: float
-    """Pile height above the platform [m]."""
-    center: tuple[float, float]
-    """Pile axis (x, y) the radii are measured from [m]."""
-    cell: float
-    """Grid spacing of the height map [m]."""
-    lo: float
-    """Lower height fraction of the fitted window."""
-    hi: float
-    """Upper height fraction of the fitted window."""
-    method: str = "heightmap"
-    """``"heightmap"`` (sectors) or ``"surface"`` (:func:`measure_angle_surface`: one fit)."""
-
-    def to_dict(self) -> dict:
-        """Plain, JSON-ready form."""
-        out = asdict(self)
-        out["center"] = list(self.center)
-        out["n_sectors"] = len(self.sectors)
-        return out
-
-
 # ---------------------------------------------------------------------------------------------- #
 # Binarising and flank fitting
 # ---------------------------------------------------------------------------------------------- #
-
-
-def _check_fractions(lo: float, hi: float) -> None:
-    """The fitted part of a flank, as fractions of the pile height, must be an interval in [0, 1]."""
-    if not 0 <= lo < hi <= 1:
-        raise InputError(
-            f"height fractions lo = {lo!r}, hi = {hi!r} are not allowed: expected 0 <= lo < hi <= 1"
-        )
 
 
 def _to_gray(image: np.ndarray, name: str) -> np.ndarray:
@@ -313,19 +252,6 @@ def _largest_blob(mask: np.ndarray, name: str) -> np.ndarray:
     return blob
 
 
-def _fit_edge(t: np.ndarray, x: np.ndarray) -> tuple[float, float, float]:
-    """Robust fit of ``x = a + b t``: returns ``(a, b, rms)``."""
-    from scipy.optimize import least_squares
-
-    b0, a0 = np.polyfit(t, x, 1)
-    res0 = x - (a0 + b0 * t)
-    scale = max(1.0, 1.4826 * float(np.median(np.abs(res0 - np.median(res0)))))
-    sol = least_squares(lambda p: p[0] + p[1] * t - x, x0=[a0, b0], loss="soft_l1", f_scale=scale)
-    a, b = (float(v) for v in sol.x)
-    rms = float(np.sqrt(np.mean((x - (a + b * t)) ** 2)))
-    return a, b, rms
-
-
 def measure_mask(
     mask: np.ndarray,
     *,
@@ -341,7 +267,7 @@ def measure_mask(
     ``flanks``: ``"auto"`` (both, less any that is a vertical wall or cut by the image border),
     ``"both"``, ``"left"`` or ``"right"``.
     """
-    _check_fractions(lo, hi)
+    check_fractions(lo, hi)
     if flanks not in ("auto", "both", "left", "right"):
         raise InputError(f"flanks = {flanks!r} is not allowed: expected 'auto', 'both', 'left' or 'right'")
     m = np.where(np.asarray(mask) > 0, 255, 0).astype(np.uint8)
@@ -385,7 +311,7 @@ def measure_mask(
         if flanks == "auto" and at_border.mean() > 0.5:
             dropped[side] = "cut by the image border"
             continue
-        a, b, rms = _fit_edge(t[ok], x[ok])
+        a, b, rms = edge_line(t[ok], x[ok])
         angle = math.degrees(math.atan2(1.0, abs(b)))
         if flanks == "auto" and angle > VERTICAL_DEG:
             dropped[side] = f"vertical ({angle:.1f} deg > {VERTICAL_DEG:g} deg): a wall, not a slope"
@@ -511,277 +437,12 @@ def measure_angle_from_spheres(
     return _combine(out, lo=lo, hi=hi, pixel_size=float(pixel_size), method="silhouette")
 
 
-# ---------------------------------------------------------------------------------------------- #
-# Height map (3-D check)
-# ---------------------------------------------------------------------------------------------- #
-
-
-def height_map(
-    positions: np.ndarray, radii: np.ndarray, *, cell: float = 1e-3, center: tuple[float, float] = (0.0, 0.0)
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Upper envelope of the spheres on a square grid about ``center`` (like a laser scan).
-
-    ``h(X, Y) = max_p z_p + sqrt(R_p^2 - (X - x_p)^2 - (Y - y_p)^2)``, NaN where no sphere covers the
-    grid point. Returns ``(X, Y, h)`` [m], each of shape [n, n], X and Y relative to ``center``.
-    """
-    pos = np.asarray(positions, dtype=np.float64)
-    rad = np.asarray(radii, dtype=np.float64)
-    x, y, z = pos[:, 0] - center[0], pos[:, 1] - center[1], pos[:, 2]
-    half = float(np.max(np.maximum(np.abs(x), np.abs(y)) + rad))
-    n = int(math.ceil(half / cell))
-    g = np.arange(-n, n + 1) * cell
-    size = g.size
-    h = np.full(size * size, -np.inf)
-    width = int(math.ceil(2 * float(rad.max()) / cell)) + 2
-    off = np.arange(width)
-    step = max(1, 2_000_000 // (width * width))
-    for k0 in range(0, len(x), step):
-        xk, yk = x[k0 : k0 + step, None, None], y[k0 : k0 + step, None, None]
-        zk, rk = z[k0 : k0 + step, None, None], rad[k0 : k0 + step, None, None]
-        i = np.floor((xk - rk) / cell).astype(np.int64) + n + off[None, :, None]
-        j = np.floor((yk - rk) / cell).astype(np.int64) + n + off[None, None, :]
-        q = rk * rk - (g[np.clip(i, 0, size - 1)] - xk) ** 2 - (g[np.clip(j, 0, size - 1)] - yk) ** 2
-        ok = (q >= 0) & (i >= 0) & (i < size) & (j >= 0) & (j < size)
-        cap = zk + np.sqrt(np.where(ok, q, 0.0))
-        idx = np.broadcast_to(i * size + j, ok.shape)
-        np.maximum.at(h, idx[ok], np.broadcast_to(cap, ok.shape)[ok])
-    h = h.reshape(size, size)
-    h[~np.isfinite(h)] = np.nan
-    X, Y = np.meshgrid(g, g, indexing="ij")
-    return X, Y, h
-
-
-def _radial_window(r: np.ndarray, h: np.ndarray, lo_h: float, hi_h: float, bin_w: float):
-    """Radii where the binned mean profile falls from ``hi_h`` to ``lo_h`` (window on r, not on h)."""
-    k = (r / bin_w).astype(np.int64)
-    cnt = np.bincount(k)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.bincount(k, weights=h) / cnt
-    valid = cnt > 0
-    below_hi = np.flatnonzero(valid & (mean < hi_h))
-    if below_hi.size == 0:
-        return None
-    ka = below_hi[0]
-    below_lo = np.flatnonzero(valid & (mean < lo_h) & (np.arange(mean.size) > ka))
-    kb = below_lo[0] if below_lo.size else mean.size - 1
-    return (ka + 0.5) * bin_w, (kb + 0.5) * bin_w
-
-
-def measure_angle_heightmap(
-    positions: np.ndarray,
-    radii: np.ndarray,
-    *,
-    sectors: int = 8,
-    cell: float = 1e-3,
-    lo: float = 0.2,
-    hi: float = 0.8,
-    base_z: float = 0.0,
-    z_max: float | None = None,
-    r_max: float | None = None,
-    center: tuple[float, float] | None = None,
-) -> HeightMapResult:
-    """Angle of repose from the radial slope of the spheres' upper envelope, in azimuthal sectors.
-
-    The height map (grid ``cell`` [m]) is split into ``sectors`` about ``center`` (default: the
-    centroid of the selected spheres). In each, the window is the radial range where the binned mean
-    profile lies between ``lo * H`` and ``hi * H`` (``H``: pile height above ``base_z``); ``h = a + b r``
-    is fitted robustly to all cells in it and ``angle = atan(-b)``. Independent of the silhouettes: 3-D,
-    no projection, no image.
-    """
-    from scipy.optimize import least_squares
-
-    _check_fractions(lo, hi)
-    if not cell > 0 or int(sectors) < 1:
-        raise InputError(f"cell = {cell!r} m, sectors = {sectors!r}: expected cell > 0 and at least 1 sector")
-    pos, rad, center = select_spheres(positions, radii, z_max=z_max, r_max=r_max, center=center)
-    X, Y, h = height_map(pos, rad, cell=cell, center=center)
-    ok = np.isfinite(h) & (h > base_z)
-    r, hh = np.hypot(X, Y)[ok], h[ok] - base_z
-    phi = np.mod(np.arctan2(Y, X)[ok], 2 * np.pi)
-    height = float(hh.max())
-    sec = np.minimum((phi / (2 * np.pi / sectors)).astype(int), sectors - 1)
-    bin_w = max(2 * cell, float(np.mean(rad)))
-    fits = []
-    for k in range(int(sectors)):
-        m = sec == k
-        window = _radial_window(r[m], hh[m], lo * height, hi * height, bin_w) if m.any() else None
-        if window is None:
-            continue
-        rs, hs = r[m], hh[m]
-        w = (rs >= window[0]) & (rs <= window[1])
-        if w.sum() < MIN_FLANK_POINTS:
-            continue
-        b0, a0 = np.polyfit(rs[w], hs[w], 1)
-        sol = least_squares(
-            lambda p, rr=rs[w], zz=hs[w]: p[0] + p[1] * rr - zz,
-            x0=[a0, b0],
-            loss="soft_l1",
-            f_scale=float(np.mean(rad)) / 2,
-        )
-        b = float(sol.x[1])
-        fits.append(
-            SectorFit(
-                azimuth_from_deg=360.0 * k / sectors,
-                azimuth_to_deg=360.0 * (k + 1) / sectors,
-                angle_deg=math.degrees(math.atan(-b)),
-                slope=b,
-                r_from=float(window[0]),
-                r_to=float(window[1]),
-                n_points=int(w.sum()),
-            )
-        )
-    if not fits:
-        raise InputError(
-            f"height map of {len(pos)} spheres: no sector has a flank between {lo:g} H and {hi:g} H "
-            "(expected a pile)"
-        )
-    angles = np.array([f.angle_deg for f in fits])
-    return HeightMapResult(
-        angle_deg=float(angles.mean()),
-        sd_deg=float(np.std(angles, ddof=1)) if len(fits) > 1 else 0.0,
-        sectors=tuple(fits),
-        height=height,
-        center=(float(center[0]), float(center[1])),
-        cell=float(cell),
-        lo=lo,
-        hi=hi,
-    )
-
-
-def measure_angle_surface(positions: np.ndarray, radii: np.ndarray, **options) -> HeightMapResult:
-    """Angle of repose from one robust fit of the whole upper envelope: ``h = a + b r`` over every
-    grid cell round the pile (all azimuths) whose radius lies in the window where the azimuthally
-    averaged profile falls from ``hi * H`` to ``lo * H``; ``angle = atan(-b)``.
-
-    The same estimator as :func:`measure_angle_heightmap` with one sector, so it reads the mean
-    slope of the surface rather than the outermost silhouette edge; its ``sd_deg`` is 0 (one fit).
-    ``options``: those of :func:`measure_angle_heightmap` (``cell``, ``lo``, ``hi``, ``base_z``,
-    ``z_max``, ``r_max``, ``center``), all but ``sectors``."""
-    if "sectors" in options:
-        raise InputError(
-            f"sectors = {options['sectors']!r}: the surface fit is one fit all round (no sectors)"
-        )
-    return replace(measure_angle_heightmap(positions, radii, sectors=1, **options), method="surface")
-
-
-# ---------------------------------------------------------------------------------------------- #
-# Picture
-# ---------------------------------------------------------------------------------------------- #
-
-
-def _draw_view(view: ViewAngle, target_h: int, lo: float, hi: float) -> np.ndarray:
-    """One view as a BGR image of height ``target_h``: pile, fit window, fitted lines, angles."""
-    import cv2
-
-    mask = view.image
-    f = target_h / mask.shape[0]
-    width = max(1, int(round(mask.shape[1] * f)))
-    small = cv2.resize(mask, (width, target_h), interpolation=cv2.INTER_AREA)
-    img = np.full((target_h, width, 3), 255, dtype=np.uint8)
-    img[small > 127] = (150, 150, 150)
-    thick = max(1, int(round(target_h / 250)))
-    sh = 4  # fractional bits of cv2's drawing coordinates
-
-    def pt(x: float, t: float) -> tuple[int, int]:
-        return int(round(x * f * 16)), int(round((view.base_row + 1 - t) * f * 16))
-
-    for frac in (lo, hi):
-        y = pt(0, frac * view.height_px)[1]
-        cv2.line(img, (0, y), (width * 16, y), (230, 180, 120), 1, cv2.LINE_AA, sh)
-    for fit in view.flanks:
-        t0, t1 = 0.0, view.height_px
-        cv2.line(
-            img,
-            pt(fit.x_at_base + fit.dx_dt * t0, t0),
-            pt(fit.x_at_base + fit.dx_dt * t1, t1),
-            (60, 60, 230),
-            max(1, thick // 2),
-            cv2.LINE_AA,
-            sh,
-        )
-        t0, t1 = lo * view.height_px, hi * view.height_px
-        cv2.line(
-            img,
-            pt(fit.x_at_base + fit.dx_dt * t0, t0),
-            pt(fit.x_at_base + fit.dx_dt * t1, t1),
-            (0, 0, 200),
-            thick + 1,
-            cv2.LINE_AA,
-            sh,
-        )
-    if view.azimuth_deg is not None:
-        label = f"view {view.azimuth_deg:g} deg"
-    else:
-        label = Path(view.source).name if view.source else "image"
-    parts = ", ".join(f"{fl.side[0].upper()} {fl.angle_deg:.1f}" for fl in view.flanks)
-    scale = max(0.4, target_h / 700)
-    for k, text in enumerate((label, f"{view.angle_deg:.2f} deg ({parts})")):
-        cv2.putText(
-            img,
-            text,
-            (8, int((k + 1) * 28 * scale)),
-            cv2.FONT_HERSHEY_SIMPLEX,
-            scale,
-            (20, 20, 20),
-            max(1, int(round(scale * 1.5))),
-            cv2.LINE_AA,
-        )
-    return img
-
-
-def draw_result(result: ReposeResult, *, height_px: int = 480) -> np.ndarray:
-    """The measured silhouettes side by side (BGR uint8), with the fitted lines and the angles."""
-    import cv2
-
-    if any(v.image is None for v in result.views):
-        raise InputError("the result holds no images to draw (views built without their masks)")
-    target = int(min(height_px, max(v.image.shape[0] for v in result.views)))
-    target = max(target, 120)
-    tiles = [_draw_view(v, target, result.lo, result.hi) for v in result.views]
-    per_row = min(3, len(tiles))
-    tile_w = max(t.shape[1] for t in tiles)
-    gap = 6
-    grid_rows = -(-len(tiles) // per_row)
-    grid = np.full((grid_rows * (target + gap) - gap, per_row * (tile_w + gap) - gap, 3), 60, dtype=np.uint8)
-    for k, tile in enumerate(tiles):
-        y, x = (k // per_row) * (target + gap), (k % per_row) * (tile_w + gap)
-        grid[y : y + target, x : x + tile_w] = 255
-        grid[y : y + target, x : x + tile.shape[1]] = tile
-    band_h = max(30, target // 10)
-    band = np.full((band_h, grid.shape[1], 3), 235, dtype=np.uint8)
-    spread = f" +- {result.sd_deg:.2f} (sd over {result.sd_of})" if result.sd_of != "none" else ""
-    text = (
-        f"angle of repose {result.angle_deg:.2f}{spread} deg, {len(result.views)} view(s), "
-        f"fit {result.lo:g}-{result.hi:g} H"
-    )
-    scale = band_h / 45
-    cv2.putText(
-        band,
-        text,
-        (8, int(band_h * 0.7)),
-        cv2.FONT_HERSHEY_SIMPLEX,
-        scale,
-        (0, 0, 0),
-        max(1, int(round(scale * 1.5))),
-        cv2.LINE_AA,
-    )
-    return np.vstack([band, grid])
-
-
-def write_picture(result: ReposeResult, path: str | Path, *, height_px: int = 480) -> Path:
-    """Write :func:`draw_result` to ``path`` (png, jpg, ...); returns the path."""
-    import cv2
-
-    p = Path(path)
-    if not p.parent.is_dir():
-        raise InputError(
-            f"{p}: folder {p.parent} does not exist (expected an existing folder for the picture)"
-        )
-    try:
-        ok, buf = cv2.imencode(p.suffix or ".png", draw_result(result, height_px=height_px))
-    except cv2.error:
-        ok = False
-    if not ok:
-        raise InputError(f"{p}: cannot encode a picture with suffix {p.suffix!r} (expected .png or .jpg)")
-    buf.tofile(str(p))
-    return p
+# The height map and the picture live in their own modules; their names stay importable from here.
+from warpdem.measure.heightmap import (  # noqa: E402
+    HeightMapResult,
+    SectorFit,
+    height_map,
+    measure_angle_heightmap,
+    measure_angle_surface,
+)
+from warpdem.measure.picture import draw_result, write_picture  # noqa: E402

@@ -13,7 +13,7 @@ to the column's height so that no piece leaves, then settled to about 80 mm, ``r
 **trim** (walls cut to 250 mm, settled), **draw** (the front plate rises at 50 mm/s until its bottom
 edge is one sphere diameter above every piece under or beside it, or 300 mm, then is held),
 **final** (settle), then **measure** the slope of the spheres left inside the box (centre
-0 < x < L), with :func:`measure_box_slope`:
+0 < x < L), with :func:`warpdem.measure.box.measure_box_slope`:
 
 * silhouette: the side view normal to the side walls (where a photo through the window looks),
   rendered like the cylinder's views; the rows below the *cut height* (where the slope passes
@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from warpdem.errors import InputError
+from warpdem.measure.box import measure_box_slope
 from warpdem.procedures.fidelity import Fidelity
 from warpdem.procedures.settle import (
     ProcedureResult,
@@ -214,128 +215,3 @@ def run_plate_draw(
 
 
 run_for_runner = procedure_runner(run_plate_draw, "The plate-drawing test")
-
-
-def measure_box_slope(
-    pos: np.ndarray,
-    radii: np.ndarray,
-    rig: PlateRig,
-    *,
-    pixel_size: float = 5e-4,
-    lo: float = 0.2,
-    hi: float = 0.8,
-    strips: int = 3,
-    cell: float = 1e-3,
-) -> dict:
-    """Angle of the slope of the spheres left in the box (``pos``, ``radii``: those spheres only).
-
-    The slope runs from the undisturbed top near the back wall down to the front, where it either
-    meets the floor inside the box or passes under the drawn plate at the *cut height* ``h_c`` (the
-    surface height over the last sphere diameter before the front). The fit window is ``lo`` to
-    ``hi`` of the slope's height above the cut, ``h_c + f (H - h_c)``; below ``h_c`` the edge is the
-    box front, not a slope. Two estimates: the side silhouette (rows below ``h_c`` cropped, then the
-    paper's flank fit) and the height map in ``strips`` strips across the width."""
-    from scipy.optimize import least_squares
-
-    from warpdem.measure import ReposeResult, render_silhouette
-    from warpdem.measure.repose import height_map, measure_mask
-
-    if len(pos) == 0:
-        raise InputError("no piece is left in the box: expected a slope inside it")
-    d = 2 * float(radii.max())
-    L = rig.length
-
-    # side silhouette: azimuth 90 looks along +y, image right = -x, so the front is the left flank
-    sil = render_silhouette(pos, radii, azimuth_deg=90.0, pixel_size=pixel_size)
-    img = sil.image
-    col_x = -(sil.s0 + (np.arange(img.shape[1]) + 0.5) * pixel_size)
-    filled = img.any(axis=0)
-    col_h = np.where(filled, img.shape[0] - np.argmax(img > 0, axis=0), 0) * pixel_size
-    front = filled & (col_x > L - d)
-    h_cut_sil = float(np.median(col_h[front])) if front.any() else 0.0
-    keep_rows = img.shape[0] - int(round(h_cut_sil / pixel_size))
-    view = measure_mask(img[:keep_rows], lo=lo, hi=hi, flanks="left", name="side view", azimuth_deg=90.0)
-    silhouette = ReposeResult(
-        angle_deg=view.angle_deg,
-        sd_deg=0.0,
-        sd_of="none",
-        views=(view,),
-        lo=lo,
-        hi=hi,
-        pixel_size=pixel_size,
-        method="silhouette",
-    )
-
-    # height map: mean profile across the width, in strips clear of the side walls
-    X, Y, h = height_map(pos, radii, cell=cell, center=(L / 2, 0.0))
-    X = X + L / 2
-    h = np.where(np.isfinite(h), h, 0.0)
-    band = rig.width / 2 - d
-    inside = (X > 0) & (X < L) & (np.abs(Y) < band)
-    edges = np.linspace(-band, band, strips + 1)
-    fits = []
-    for k in range(strips):
-        m = inside & (Y >= edges[k]) & (Y < edges[k + 1])
-        xs, hs = X[m], h[m]
-        if xs.size == 0:
-            continue
-        bin_w = d / 2
-        col = np.floor(xs / bin_w).astype(np.int64)
-        cnt = np.bincount(col)
-        valid = cnt > 0
-        prof = np.bincount(col, weights=hs) / np.maximum(cnt, 1)
-        x_bins = (np.arange(prof.size) + 0.5) * bin_w
-        h_top = float(prof[valid].max())
-        near_front = valid & (x_bins > L - d)
-        h_cut = float(np.mean(prof[near_front])) if near_front.any() else 0.0
-        span = h_top - h_cut
-        if span <= d:
-            continue
-        # window on x (a cut on h would bias the slope), found from the front backwards: from
-        # where the profile first rises above the lower fraction to where it first rises above
-        # the upper one (the rough plateau near the back wall never enters)
-        order = np.flatnonzero(valid)[::-1]
-        above_lo = order[prof[order] > h_cut + lo * span]
-        above_hi = order[prof[order] > h_cut + hi * span]
-        if above_lo.size == 0 or above_hi.size == 0:
-            continue
-        x_a, x_b = x_bins[above_hi[0]], x_bins[above_lo[0]]
-        w = (xs >= x_a) & (xs <= x_b)
-        if w.sum() < 20 or x_b - x_a < d:
-            continue
-        x_mid = 0.5 * (x_a + x_b)
-        b0, a0 = np.polyfit(xs[w] - x_mid, hs[w], 1)
-        sol = least_squares(
-            lambda q, xx=xs[w] - x_mid, zz=hs[w]: q[0] + q[1] * xx - zz,
-            x0=[a0, b0],
-            loss="soft_l1",
-            f_scale=float(np.mean(radii)) / 2,
-        )
-        fits.append(
-            {
-                "y_from_m": float(edges[k]),
-                "y_to_m": float(edges[k + 1]),
-                "x_from_m": float(x_a),
-                "x_to_m": float(x_b),
-                "top_m": h_top,
-                "cut_m": h_cut,
-                "slope": float(sol.x[1]),
-                "angle_deg": math.degrees(math.atan(-float(sol.x[1]))),
-                "n_points": int(w.sum()),
-            }
-        )
-    if not fits:
-        raise InputError("height map of the box: no strip has a slope to fit (expected a slope in the box)")
-    angles = np.array([f["angle_deg"] for f in fits])
-    return {
-        "silhouette": silhouette,
-        "heightmap_angle_deg": float(angles.mean()),
-        "heightmap_sd_deg": float(np.std(angles, ddof=1)) if len(fits) > 1 else 0.0,
-        "heightmap": {"strips": fits, "cell": cell},
-        "window": {
-            "lo": lo,
-            "hi": hi,
-            "silhouette_cut_height_m": h_cut_sil,
-            "silhouette_top_m": float(col_h.max()),
-        },
-    }
