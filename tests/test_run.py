@@ -373,7 +373,7 @@ def test_worker_crash_fails_only_its_run(tmp_path):
 def test_submit_to_a_pool_a_worker_just_broke_counts_as_a_crash(tmp_path):
     """A run submitted after a worker died but before the driver noticed gets a failed handle (a
     crash of the batch in flight), not an exception out of run_all."""
-    from warpdem.run.executors import _LocalBackend, _WorkerDied
+    from warpdem.run.backends import _LocalBackend, _WorkerDied
 
     backend = _LocalBackend(1)
     try:

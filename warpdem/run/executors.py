@@ -19,39 +19,34 @@ rest. A procedure that raises marks its run failed with the error text and the b
 worker process that dies takes the runs it had in flight with it, which are retried one at a time
 so that the culprit alone is marked failed.
 
+The driver is here; where a run happens is :mod:`warpdem.run.backends`, what a worker does with
+one run :mod:`warpdem.run.worker`.
+
 Scripts using ``local`` or ``dask`` must guard their entry point with
 ``if __name__ == "__main__":`` (spawned workers import the main module).
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-import copy
-import importlib
 import importlib.util
-import json
-import multiprocessing
-import os
 import shutil
-import socket
-import tempfile
 import threading
 import time
-import traceback
-import warnings
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping
-from concurrent.futures.process import BrokenProcessPool
-from pathlib import Path, PurePath
+from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 from warpdem.errors import InputError, WarpDemError
+from warpdem.run.backends import BATCH_WORLDS, ExecutorUnavailable, _WorkerDied, make_backend
 from warpdem.run.cache import Owner, RunCache, RunRecord
 from warpdem.run.progress import Progress
 from warpdem.run.spec import RunSpec
+from warpdem.run.worker import _failure, execute, resolve_procedure
 
 __all__ = [
     "EXECUTORS",
+    "BATCH_WORLDS",
     "RunFailures",
     "ExecutorUnavailable",
     "run_all",
@@ -61,8 +56,6 @@ __all__ = [
 ]
 
 EXECUTORS = ("local", "serial", "dask", "batched")
-BATCH_WORLDS = 64
-"""Most runs the ``batched`` executor packs into one model (``workers`` overrides it)."""
 POLL_S = 0.5
 """How often the driver looks at its runs when none finishes [s]."""
 BUSY_RECHECK_S = 2.0
@@ -82,333 +75,6 @@ class RunFailures(WarpDemError):
         where = f" ({cache_root})" if cache_root is not None else ""
         lines.append(f"Errors and tracebacks are kept in the run cache{where}; retry with retry_failed=True.")
         super().__init__("\n".join(lines))
-
-
-class ExecutorUnavailable(WarpDemError, ImportError):
-    """The chosen executor needs a package that is not installed."""
-
-
-# --- the worker side --------------------------------------------------------------------------
-
-_PROCEDURES: dict[str, Callable] = {}
-
-
-def resolve_procedure(name: str) -> Callable:
-    """The function a ``"package.module:function"`` name refers to (imported once per process)."""
-    fn = _PROCEDURES.get(name)
-    if fn is None:
-        module_name, _, func_name = name.partition(":")
-        module = importlib.import_module(module_name)
-        fn = getattr(module, func_name, None)
-        if not callable(fn):
-            raise InputError(f"procedure {name!r}: module {module_name!r} has no function {func_name!r}")
-        _PROCEDURES[name] = fn
-    return fn
-
-
-def _json_default(obj: Any) -> Any:
-    if type(obj).__module__ == "numpy" and hasattr(obj, "tolist"):
-        return obj.tolist()
-    if isinstance(obj, PurePath):
-        return str(obj)
-    raise TypeError(f"{type(obj).__name__} {obj!r} is not JSON-serialisable")
-
-
-def execute(
-    procedure: str, params: Mapping[str, Any], fidelity: str, seed: int, out_dir: str | Path, device: str
-) -> dict[str, Any]:
-    """Call the procedure once and report what happened, never raising for the procedure's own
-    errors (KeyboardInterrupt excepted): ``ok``, ``result`` (JSON text) or ``error`` and
-    ``traceback``, ``started``/``finished`` (Unix time), ``wall_s``, ``host``, ``pid``."""
-    out: dict[str, Any] = {"host": socket.gethostname(), "pid": os.getpid(), "started": time.time()}
-    t0 = time.perf_counter()
-    caught: list = []
-    try:
-        fn = resolve_procedure(procedure)
-        # a run's warnings go with its record (``warnings``; the procedures also keep them in their
-        # result), not onto the console once per run of a design
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            result = fn(copy.deepcopy(dict(params)), fidelity, seed, Path(out_dir), device)
-        if not isinstance(result, Mapping):
-            raise TypeError(f"procedure {procedure} returned {type(result).__name__}, expected a dict")
-        try:
-            text = json.dumps(result, default=_json_default, sort_keys=True)
-        except (TypeError, ValueError) as exc:
-            raise TypeError(f"the result of {procedure} is not JSON-serialisable: {exc}") from exc
-        out.update(ok=True, result=text)
-    except (Exception, SystemExit) as exc:
-        # SimulationError's message names the step, the time and the body.
-        out.update(ok=False, error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
-    out["warnings"] = sorted({f"{w.category.__name__}: {w.message}" for w in caught})
-    out["wall_s"] = time.perf_counter() - t0
-    out["finished"] = time.time()
-    return out
-
-
-def execute_shipped(
-    procedure: str, params: Mapping[str, Any], fidelity: str, seed: int, device: str
-) -> dict[str, Any]:
-    """:func:`execute` in a temporary folder whose files come back as ``files`` (relative path ->
-    bytes): for workers that do not share the cache's file system."""
-    with tempfile.TemporaryDirectory(prefix="warpdem-run-") as tmp:
-        out = execute(procedure, params, fidelity, seed, tmp, device)
-        root = Path(tmp)
-        out["files"] = {
-            p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
-        }
-    return out
-
-
-def _failure(error: str, started: float) -> dict[str, Any]:
-    now = time.time()
-    return {
-        "ok": False,
-        "error": error,
-        "traceback": None,
-        "started": started,
-        "finished": now,
-        "wall_s": now - started,
-        "host": socket.gethostname(),
-    }
-
-
-# --- backends: where a run happens ------------------------------------------------------------
-
-
-class _WorkerDied(Exception):
-    """The process running a run died (crash, out of memory, os._exit)."""
-
-
-class _SerialBackend:
-    def __init__(self):
-        self.name = "serial (in this process)"
-
-    def capacity(self) -> int:
-        return 1
-
-    def submit(self, spec: RunSpec, staging: Path) -> cf.Future:
-        fut: cf.Future = cf.Future()
-        fut.set_result(execute(spec.procedure, spec.params, spec.fidelity, spec.seed, staging, spec.device))
-        return fut
-
-    def wait(self, handles: list, timeout: float, *, every: bool = False) -> list:
-        return [h for h in handles if h.done()]
-
-    def outcome(self, handle: cf.Future, staging: Path) -> dict:
-        return handle.result()
-
-    def restart(self) -> None:
-        pass
-
-    def close(self, *, cancel: bool = False) -> None:
-        pass
-
-
-class _LocalBackend:
-    def __init__(self, workers: int):
-        self.workers = workers
-        self.name = f"local ({workers} worker process{'es' if workers > 1 else ''})"
-        self.pool = self._new_pool()
-
-    def _new_pool(self) -> cf.ProcessPoolExecutor:
-        spawn = multiprocessing.get_context("spawn")  # Warp is not fork-safe
-        return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=spawn)
-
-    def capacity(self) -> int:
-        return self.workers
-
-    def submit(self, spec: RunSpec, staging: Path) -> cf.Future:
-        args = (spec.procedure, spec.params, spec.fidelity, spec.seed, str(staging), spec.device)
-        try:
-            return self.pool.submit(execute, *args)
-        except BrokenProcessPool as exc:
-            # a worker died since the driver last looked: this run joins the ones in flight with it
-            # (outcome() -> _WorkerDied; the driver retries them one at a time)
-            fut: cf.Future = cf.Future()
-            fut.set_exception(exc)
-            return fut
-
-    def wait(self, handles: list, timeout: float, *, every: bool = False) -> list:
-        mode = cf.ALL_COMPLETED if every else cf.FIRST_COMPLETED
-        done, _ = cf.wait(handles, timeout=timeout, return_when=mode)
-        return list(done)
-
-    def outcome(self, handle: cf.Future, staging: Path) -> dict:
-        try:
-            return handle.result()
-        except BrokenProcessPool as exc:
-            raise _WorkerDied(str(exc)) from exc
-
-    def restart(self) -> None:
-        self.close(cancel=True)
-        self.pool = self._new_pool()
-
-    def close(self, *, cancel: bool = False) -> None:
-        if not cancel:
-            self.pool.shutdown(wait=True)
-            return
-        terminate = getattr(self.pool, "terminate_workers", None)  # Python >= 3.14
-        if terminate is not None:
-            terminate()
-        else:
-            # Before 3.14 the pool has no public way to stop a running worker; without this a
-            # cancelled batch would leave its workers computing until their current run ends.
-            procs = list((getattr(self.pool, "_processes", None) or {}).values())
-            for proc in procs:
-                proc.terminate()
-            for proc in procs:
-                proc.join(timeout=2.0)
-        self.pool.shutdown(wait=False, cancel_futures=True)
-
-
-def execute_batched(jobs: list[tuple]) -> list[dict[str, Any]]:
-    """:func:`execute` for several runs at once, as the worlds of one batched model per time step
-    (:func:`warpdem.procedures.batched.run_batched`): ``jobs`` are :func:`execute`'s positional
-    arguments per run; returns one outcome per job. A run whose procedure does not build its
-    simulation through :class:`~warpdem.procedures.settle.ProcedureRun` runs on its own, in turn."""
-    from warpdem.procedures.batched import run_batched
-
-    keys = ("procedure", "params", "fidelity", "seed", "out_dir", "device")
-    t0 = time.time()
-    outcomes = run_batched(execute, [dict(zip(keys, job)) for job in jobs])
-    for out in outcomes:
-        if isinstance(out, BaseException):  # execute() never raises but for KeyboardInterrupt
-            raise out
-        out["batched"] = {"runs": len(jobs), "started": t0}
-    return outcomes
-
-
-class _BatchedBackend(_LocalBackend):
-    """All runs of the queue in one worker process as batched worlds (the GPU path: a whole design
-    advances in one launch sequence). Runs submitted while a batch computes form the next one."""
-
-    def __init__(self, max_batch: int):
-        super().__init__(1)
-        self.max_batch = max_batch
-        self.name = f"batched (one process, up to {max_batch} worlds per batch)"
-        self._unsent: list[tuple[cf.Future, RunSpec, Path]] = []
-
-    def capacity(self) -> int:
-        return self.max_batch
-
-    def submit(self, spec: RunSpec, staging: Path) -> cf.Future:
-        fut: cf.Future = cf.Future()
-        self._unsent.append((fut, spec, staging))
-        return fut
-
-    def _send(self) -> None:
-        if not self._unsent:
-            return
-        group, self._unsent = self._unsent, []
-        jobs = [(s.procedure, s.params, s.fidelity, s.seed, str(st), s.device) for _, s, st in group]
-        whole = self.pool.submit(execute_batched, jobs)
-
-        def deliver(done: cf.Future, group=group) -> None:
-            try:
-                outcomes = done.result()
-            except BaseException as exc:  # noqa: BLE001 - the worker died: every run of the batch
-                for fut, _, _ in group:
-                    fut.set_exception(exc)
-                return
-            for (fut, _, _), out in zip(group, outcomes, strict=True):
-                fut.set_result(out)
-
-        whole.add_done_callback(deliver)
-
-    def wait(self, handles: list, timeout: float, *, every: bool = False) -> list:
-        self._send()
-        return super().wait(handles, timeout, every=every)
-
-
-class _DaskBackend:
-    def __init__(self, workers: int | None, scheduler: str | None):
-        try:
-            from dask.distributed import Client, LocalCluster
-        except ImportError as exc:
-            raise ExecutorUnavailable(
-                "executor='dask' needs dask.distributed, which is not installed: pip install 'warpdem[dask]'"
-            ) from exc
-        self.cluster = None
-        if scheduler:
-            self.client = Client(scheduler)
-            where = scheduler
-        else:
-            n = workers or os.cpu_count() or 1
-            self.cluster = LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
-            )
-            self.client = Client(self.cluster)
-            self.client.wait_for_workers(n)
-            where = f"a LocalCluster of {n} worker process{'es' if n > 1 else ''}"
-        self.name = f"dask ({where}; dashboard {self.client.dashboard_link})"
-        self._threads, self._threads_t = 1, -1.0
-        self.futures: set = set()
-
-    def capacity(self) -> int:
-        now = time.monotonic()
-        if now - self._threads_t > 5.0:  # the cluster may grow or shrink (adaptive deployments)
-            self._threads = max(1, sum(self.client.nthreads().values()))
-            self._threads_t = now
-        return self._threads
-
-    def submit(self, spec: RunSpec, staging: Path):
-        fut = self.client.submit(
-            execute_shipped,
-            spec.procedure,
-            spec.params,
-            spec.fidelity,
-            spec.seed,
-            spec.device,
-            pure=False,
-            key=f"warpdem-run-{spec.key()[:16]}-{os.urandom(4).hex()}",
-        )
-        self.futures.add(fut)
-        return fut
-
-    def wait(self, handles: list, timeout: float, *, every: bool = False) -> list:
-        from dask.distributed import wait
-
-        try:
-            wait(handles, timeout=timeout, return_when="ALL_COMPLETED" if every else "FIRST_COMPLETED")
-        except TimeoutError:
-            pass
-        return [h for h in handles if h.done()]
-
-    def outcome(self, handle, staging: Path) -> dict:
-        self.futures.discard(handle)
-        started = time.time()
-        try:
-            out = handle.result()
-        except KeyboardInterrupt:
-            raise
-        except Exception as exc:  # KilledWorker, CancelledError, a worker without warpdem, ...
-            return _failure(f"{type(exc).__name__} from the dask cluster: {exc}", started)
-        for rel, data in out.pop("files", {}).items():
-            path = staging / rel
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_bytes(data)
-        return out
-
-    def restart(self) -> None:
-        pass
-
-    def close(self, *, cancel: bool = False) -> None:
-        if cancel and self.futures:
-            self.client.cancel(list(self.futures))
-        self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
-
-
-def _backend(executor: str, workers: int | None, scheduler: str | None, n_runs: int):
-    if executor == "serial":
-        return _SerialBackend()
-    if executor == "local":
-        return _LocalBackend(max(1, min(workers or os.cpu_count() or 1, n_runs)))
-    if executor == "batched":
-        return _BatchedBackend(max(1, min(workers or BATCH_WORLDS, n_runs)))
-    return _DaskBackend(workers, scheduler)
 
 
 # --- the driver -------------------------------------------------------------------------------
@@ -644,7 +310,7 @@ def run_all(
         if todo:
             _check_procedures(unique[k] for k in todo)
             cache.add_pending(unique[k] for k in todo)
-            backend = _backend(executor, workers, scheduler, len(todo))
+            backend = make_backend(executor, workers, scheduler, len(todo))
             bar.log(
                 f"warpdem.run: {len(unique)} runs, {len(records)} from the cache, {len(todo)} to run "
                 f"on {backend.name}; cache {cache.root}"

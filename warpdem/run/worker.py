@@ -1,0 +1,123 @@
+"""The worker side of :mod:`warpdem.run.executors`: what a worker process (local pool, Dask
+worker, or this process) does with one run: import the procedure, call it in a run folder, catch
+its errors and warnings, and report the outcome as plain data (``ok``, ``result`` as JSON text or
+``error`` and ``traceback``, times, host). Nothing here touches the run cache.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib
+import json
+import os
+import socket
+import tempfile
+import time
+import traceback
+import warnings
+from collections.abc import Callable, Mapping
+from pathlib import Path, PurePath
+from typing import Any
+
+from warpdem.errors import InputError
+
+__all__ = ["execute", "execute_shipped", "execute_batched", "resolve_procedure"]
+
+_PROCEDURES: dict[str, Callable] = {}
+
+
+def resolve_procedure(name: str) -> Callable:
+    """The function a ``"package.module:function"`` name refers to (imported once per process)."""
+    fn = _PROCEDURES.get(name)
+    if fn is None:
+        module_name, _, func_name = name.partition(":")
+        module = importlib.import_module(module_name)
+        fn = getattr(module, func_name, None)
+        if not callable(fn):
+            raise InputError(f"procedure {name!r}: module {module_name!r} has no function {func_name!r}")
+        _PROCEDURES[name] = fn
+    return fn
+
+
+def _json_default(obj: Any) -> Any:
+    if type(obj).__module__ == "numpy" and hasattr(obj, "tolist"):
+        return obj.tolist()
+    if isinstance(obj, PurePath):
+        return str(obj)
+    raise TypeError(f"{type(obj).__name__} {obj!r} is not JSON-serialisable")
+
+
+def execute(
+    procedure: str, params: Mapping[str, Any], fidelity: str, seed: int, out_dir: str | Path, device: str
+) -> dict[str, Any]:
+    """Call the procedure once and report what happened, never raising for the procedure's own
+    errors (KeyboardInterrupt excepted): ``ok``, ``result`` (JSON text) or ``error`` and
+    ``traceback``, ``started``/``finished`` (Unix time), ``wall_s``, ``host``, ``pid``."""
+    out: dict[str, Any] = {"host": socket.gethostname(), "pid": os.getpid(), "started": time.time()}
+    t0 = time.perf_counter()
+    caught: list = []
+    try:
+        fn = resolve_procedure(procedure)
+        # a run's warnings go with its record (``warnings``; the procedures also keep them in their
+        # result), not onto the console once per run of a design
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = fn(copy.deepcopy(dict(params)), fidelity, seed, Path(out_dir), device)
+        if not isinstance(result, Mapping):
+            raise TypeError(f"procedure {procedure} returned {type(result).__name__}, expected a dict")
+        try:
+            text = json.dumps(result, default=_json_default, sort_keys=True)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"the result of {procedure} is not JSON-serialisable: {exc}") from exc
+        out.update(ok=True, result=text)
+    except (Exception, SystemExit) as exc:
+        # SimulationError's message names the step, the time and the body.
+        out.update(ok=False, error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
+    out["warnings"] = sorted({f"{w.category.__name__}: {w.message}" for w in caught})
+    out["wall_s"] = time.perf_counter() - t0
+    out["finished"] = time.time()
+    return out
+
+
+def execute_shipped(
+    procedure: str, params: Mapping[str, Any], fidelity: str, seed: int, device: str
+) -> dict[str, Any]:
+    """:func:`execute` in a temporary folder whose files come back as ``files`` (relative path ->
+    bytes): for workers that do not share the cache's file system."""
+    with tempfile.TemporaryDirectory(prefix="warpdem-run-") as tmp:
+        out = execute(procedure, params, fidelity, seed, tmp, device)
+        root = Path(tmp)
+        out["files"] = {
+            p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+        }
+    return out
+
+
+def _failure(error: str, started: float) -> dict[str, Any]:
+    now = time.time()
+    return {
+        "ok": False,
+        "error": error,
+        "traceback": None,
+        "started": started,
+        "finished": now,
+        "wall_s": now - started,
+        "host": socket.gethostname(),
+    }
+
+
+def execute_batched(jobs: list[tuple]) -> list[dict[str, Any]]:
+    """:func:`execute` for several runs at once, as the worlds of one batched model per time step
+    (:func:`warpdem.procedures.batched.run_batched`): ``jobs`` are :func:`execute`'s positional
+    arguments per run; returns one outcome per job. A run whose procedure does not build its
+    simulation through :class:`~warpdem.procedures.settle.ProcedureRun` runs on its own, in turn."""
+    from warpdem.procedures.batched import run_batched
+
+    keys = ("procedure", "params", "fidelity", "seed", "out_dir", "device")
+    t0 = time.time()
+    outcomes = run_batched(execute, [dict(zip(keys, job)) for job in jobs])
+    for out in outcomes:
+        if isinstance(out, BaseException):  # execute() never raises but for KeyboardInterrupt
+            raise out
+        out["batched"] = {"runs": len(jobs), "started": t0}
+    return outcomes
