@@ -262,12 +262,22 @@ def test_bad_input_missing_frames(tmp_path, capsys):
 
 
 def test_bad_input_truncated_or_incomplete_frames(tmp_path):
-    """A truncated frames file or one missing body_vel is an InputError, not a traceback."""
+    """A truncated frames file, one missing the frames contract's keys or one missing body_vel is an
+    InputError naming the file and what is missing, not a traceback (read through warpdem.io.frames)."""
     (tmp_path / "frames.npz").write_bytes(b"PK\x03\x04 truncated")
-    with pytest.raises(InputError, match="cannot be read"):
+    with pytest.raises(InputError, match="frames.npz: not a readable frames file"):
         uniformity_from_run(tmp_path)
     np.savez(tmp_path / "frames.npz", body_pos=np.zeros((2, 1, 3)), sphere_radius=np.ones(1))
-    with pytest.raises(InputError, match="body_vel"):
+    with pytest.raises(InputError, match=r"missing arrays \['time', 'sphere_pos'\]"):
+        uniformity_from_run(tmp_path)
+    np.savez(
+        tmp_path / "frames.npz",
+        time=np.zeros(2),
+        sphere_pos=np.zeros((2, 1, 3)),
+        body_pos=np.zeros((2, 1, 3)),
+        sphere_radius=np.ones(1),
+    )
+    with pytest.raises(InputError, match="field 'body_vel' is missing"):
         uniformity_from_run(tmp_path)
 
 

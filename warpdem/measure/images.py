@@ -14,7 +14,6 @@ the last row is the platform.
 from __future__ import annotations
 
 import math
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,6 +69,11 @@ class Frame:
     """The frames file."""
     body_speed: np.ndarray | None = None
     """Speed of each body in the frame [m/s], shape [body_count]; None when the file has no body_vel."""
+    body_pos: np.ndarray | None = None
+    """Centre of mass of each body in the frame [m], shape [body_count, 3]; None when the file has
+    no body_pos."""
+    sphere_body: np.ndarray | None = None
+    """Body index of each sphere, shape [sphere_count]; None when the file has no sphere_body."""
 
 
 def ground_connected(
@@ -236,31 +240,22 @@ def read_image(path: str | Path) -> np.ndarray:
 def load_frame(run_dir: str | Path, frame: int = -1) -> Frame:
     """Read the spheres of frame ``frame`` (default the last) from ``RUN/frames.npz``.
 
-    The file holds ``time (F,)``, ``sphere_pos (F, S, 3)`` and ``sphere_radius (S,)`` (and body
-    arrays this function does not need). A missing, truncated or inconsistent file, or a frame index
-    out of range, raises :class:`InputError` naming the file.
+    The file is read with :func:`warpdem.io.frames.load_frames` (the frames contract): ``time (F,)``,
+    ``sphere_pos (F, S, 3)``, ``sphere_radius (S,)`` and, when present, ``body_vel`` (the speeds).
+    A missing, truncated or inconsistent file, or a frame index out of range, raises
+    :class:`InputError` naming the file.
     """
+    from warpdem.io.frames import load_frames
+
     run = Path(run_dir)
     path = run / "frames.npz" if run.is_dir() else run
     if not path.is_file():
         raise InputError(f"{run}: no frames.npz in this folder (expected a run folder written by warpdem)")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in ("sphere_pos", "sphere_radius") if k not in data.files]
-            if missing:
-                raise InputError(
-                    f"{path}: arrays {missing} are missing (expected time, sphere_pos, sphere_radius)"
-                )
-            pos_all = data["sphere_pos"]
-            radius = np.asarray(data["sphere_radius"], dtype=np.float64)
-            times = np.asarray(data["time"], dtype=np.float64) if "time" in data.files else None
-            vel = data["body_vel"] if "body_vel" in data.files else None
-    except InputError:
-        raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise InputError(
-            f"{path}: cannot be read as a frames file ({exc}); expected an .npz archive"
-        ) from exc
+    data = load_frames(path)
+    pos_all = data["sphere_pos"]
+    radius = np.asarray(data["sphere_radius"], dtype=np.float64)
+    times = np.asarray(data["time"], dtype=np.float64)
+    vel = data.get("body_vel")
     if pos_all.ndim != 3 or pos_all.shape[2] != 3 or pos_all.shape[1] != radius.shape[0]:
         raise InputError(
             f"{path}: sphere_pos has shape {pos_all.shape} and sphere_radius {radius.shape}: "
@@ -281,6 +276,13 @@ def load_frame(run_dir: str | Path, frame: int = -1) -> Frame:
     speed = None
     if vel is not None and vel.ndim == 3 and vel.shape[0] == count and vel.shape[2] == 3:
         speed = np.linalg.norm(np.asarray(vel[index], dtype=np.float64), axis=1)
+    body_pos, sphere_body = data.get("body_pos"), data.get("sphere_body")
+    if body_pos is not None and body_pos.ndim == 3 and body_pos.shape[0] == count:
+        body_pos = np.asarray(body_pos[index], dtype=np.float64)
+    else:
+        body_pos = None
+    if sphere_body is not None and sphere_body.shape != radius.shape:
+        sphere_body = None
     return Frame(
         sphere_pos=pos,
         sphere_radius=radius,
@@ -289,4 +291,6 @@ def load_frame(run_dir: str | Path, frame: int = -1) -> Frame:
         frame_count=count,
         path=path,
         body_speed=speed,
+        body_pos=body_pos,
+        sphere_body=sphere_body,
     )

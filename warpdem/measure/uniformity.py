@@ -17,18 +17,28 @@ pieces per cell it had (with M the sum, Y would be ~97 % for any spread). Y is 1
 and has no lower bound: it is negative whenever s > m_bar, e.g. (1 - sqrt(5)) * 100 = -123.6 % when
 all the mass lies in one of five cells.
 
-Everything here is a function of where the pieces came to rest (:func:`find_landings` reads that
-from a run's frames); nothing touches the engine.
+Everything here is a function of where the pieces came to rest (:mod:`warpdem.measure.landings`
+reads that from a run's frames; :mod:`warpdem.measure.landing_map` draws it); nothing touches the
+engine.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from warpdem.errors import InputError
+from warpdem.measure.landings import (
+    DEFAULT_DENSITY,
+    DEFAULT_SPEED_THRESHOLD,
+    Landing,
+    check_mass,
+    find_landings,
+    finite_array,
+    frames_path,
+    landings_from_run,
+)
 
 __all__ = [
     "Landing",
@@ -44,17 +54,9 @@ __all__ = [
     "DEFAULT_DENSITY",
 ]
 
-DEFAULT_SPEED_THRESHOLD = 0.05
-"""Speed below which a piece on the ground counts as at rest [m/s]: far below throw speeds (~10 m/s)
-and the machine's 2.2 m/s, above the residual jitter of a settled DEM contact."""
-
 DEFAULT_SPREAD_QUANTILES = (0.025, 0.975)
 """Mass quantiles that bound the spread (lateral) and the landed extent (along travel): the central
 95 % of the mass, so that a few far bouncers do not widen the strips into empty edge cells."""
-
-DEFAULT_DENSITY = 1170.0
-"""Stalk density used only when a run has no ``body_mass`` [kg/m^3] (the paper's centre value);
-Y does not depend on it, the cell masses in kg do."""
 
 _TRAVEL_AXES = ("x", "y")
 
@@ -80,136 +82,6 @@ def uniformity_index(cell_mass) -> float:
     if mean <= 0:
         raise InputError("cell_mass are all 0 kg: the measuring point holds no pieces, Y is undefined")
     return float((1.0 - m.std(ddof=1) / mean) * 100.0)
-
-
-# --------------------------------------------------------------------------------------------------
-# Where the pieces came to rest
-
-
-@dataclass(frozen=True)
-class Landing:
-    """Where each body of a run came to rest on the ground."""
-
-    position: np.ndarray
-    """Ground position (x, y) of each body where it came to rest [m], shape [body_count, 2]; NaN where
-    the body never landed."""
-    landed: np.ndarray
-    """Whether the body ends the run on the ground, shape [body_count] (bool)."""
-    moving: np.ndarray
-    """Landed bodies still faster than the speed threshold at the last frame, shape [body_count]
-    (bool); their position is the last frame's."""
-    frame: np.ndarray
-    """Frame index of the landing, shape [body_count] (int); -1 where the body never landed."""
-    mass: np.ndarray
-    """Body mass [kg], shape [body_count]."""
-    height: float
-    """Height threshold used: a body is on the ground while its centre is below it [m]."""
-    speed: float
-    """Speed threshold used: a body on the ground is at rest while slower than it [m/s]."""
-    mass_source: str = "given"
-    """Where the masses came from ("body_mass", "sphere volume x density", or "given")."""
-
-    @property
-    def n_airborne(self) -> int:
-        """Bodies not on the ground at the last frame (still in the machine or in the air)."""
-        return int(np.count_nonzero(~self.landed))
-
-    @property
-    def n_moving(self) -> int:
-        """Bodies on the ground at the last frame but not yet at rest."""
-        return int(np.count_nonzero(self.moving))
-
-
-def find_landings(
-    body_pos,
-    body_vel,
-    *,
-    height: float,
-    speed: float = DEFAULT_SPEED_THRESHOLD,
-    ground_z: float = 0.0,
-    mass=None,
-) -> Landing:
-    """Find where each body came to rest, from its centre positions and velocities over the frames.
-
-    A body is *on the ground* in a frame while its centre is less than ``height`` above ``ground_z``
-    and *at rest* while it is also slower than ``speed``. Its landing is the first frame after which
-    it stays at rest to the end (a bounce or a later kick resets it); a body that ends on the ground
-    but still moving lands at its last-frame position and is flagged ``moving``. A body not on the
-    ground at the last frame has not landed (``n_airborne``).
-
-    ``body_pos``, ``body_vel``: [m], [m/s], shape [frame_count, body_count, 3], z up.
-    """
-    pos = _finite_array(body_pos, "body_pos", ndim=3, last=3)
-    vel = _finite_array(body_vel, "body_vel", ndim=3, last=3)
-    if vel.shape != pos.shape:
-        raise InputError(f"body_vel has shape {vel.shape}: expected body_pos's shape {pos.shape}")
-    if not (np.isfinite(height) and height > 0):
-        raise InputError(f"height = {height!r} is not allowed: a height threshold > 0 m")
-    if not (np.isfinite(speed) and speed > 0):
-        raise InputError(f"speed = {speed!r} is not allowed: a speed threshold > 0 m/s")
-    n_frames, n_bodies, _ = pos.shape
-    if n_frames == 0 or n_bodies == 0:
-        raise InputError(f"body_pos has shape {pos.shape}: expected at least one frame and one body")
-    m = np.ones(n_bodies) if mass is None else _check_mass(mass, n_bodies, "mass")
-
-    low = (pos[:, :, 2] - ground_z) < height
-    rest = low & (np.linalg.norm(vel, axis=2) < speed)
-    # The landing frame is one past the last frame that was not at rest.
-    not_rest = ~rest
-    last_not_rest = np.where(not_rest.any(axis=0), n_frames - 1 - np.argmax(not_rest[::-1], axis=0), -1)
-    at_rest = rest[-1]
-    moving = low[-1] & ~at_rest
-    landed = at_rest | moving
-    frame = np.where(at_rest, last_not_rest + 1, np.where(moving, n_frames - 1, -1))
-    position = np.full((n_bodies, 2), np.nan)
-    idx = np.flatnonzero(landed)
-    position[idx] = pos[frame[idx], idx, :2]
-    return Landing(
-        position=position,
-        landed=landed,
-        moving=moving,
-        frame=frame,
-        mass=m,
-        height=float(height),
-        speed=float(speed),
-    )
-
-
-def landings_from_run(
-    run,
-    *,
-    height: float | None = None,
-    speed: float = DEFAULT_SPEED_THRESHOLD,
-    ground_z: float = 0.0,
-    density: float = DEFAULT_DENSITY,
-) -> Landing:
-    """Read ``RUN/frames.npz`` and find where each body came to rest (:func:`find_landings`).
-
-    ``height`` defaults to 2x the largest sphere radius: a clump lying on the ground (centre at about
-    one radius) or on one layer of others is counted, one in the machine is not. Masses come from
-    ``body_mass`` when the run has it, otherwise from the summed sphere volumes x ``density``.
-    """
-    path, data = _open_frames(run)
-    with data:
-        body_pos = _read(data, path, "body_pos")
-        body_vel = _read(data, path, "body_vel")
-        radius = _finite_array(_read(data, path, "sphere_radius"), f"{path}: sphere_radius", ndim=1)
-        if radius.size == 0 or np.any(radius <= 0):
-            raise InputError(f"{path}: sphere_radius must hold at least one radius, all > 0 m")
-        n_bodies = np.shape(body_pos)[1] if np.ndim(body_pos) == 3 else 0
-        if "body_mass" in data.files:
-            mass = _check_mass(data["body_mass"], n_bodies, f"{path}: body_mass")
-            source = "body_mass"
-        else:
-            mass = _mass_from_spheres(_read(data, path, "sphere_body"), radius, n_bodies, density, path)
-            source = f"sphere volume x {density:g} kg/m^3 (no body_mass in the run)"
-    if height is None:
-        height = 2.0 * float(radius.max())
-    try:
-        landing = find_landings(body_pos, body_vel, height=height, speed=speed, ground_z=ground_z, mass=mass)
-    except InputError as exc:
-        raise InputError(f"{path}: {exc}") from None
-    return replace(landing, mass_source=source)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -332,8 +204,8 @@ def throwing_uniformity(
     would). ``outlet``: lateral coordinate of the machine's outlet or centreline [m]; the throw
     distance is ``|lateral - outlet|``. ``n_airborne``/``n_moving`` are carried into the result.
     """
-    xy = _finite_array(landing_xy, "landing_xy", ndim=2, last=2)
-    m = _check_mass(mass, xy.shape[0], "mass")
+    xy = finite_array(landing_xy, "landing_xy", ndim=2, last=2)
+    m = check_mass(mass, xy.shape[0], "mass")
     if travel_axis not in _TRAVEL_AXES:
         raise InputError(f"travel_axis = {travel_axis!r} is not allowed: one of {_TRAVEL_AXES}")
     if xy.shape[0] == 0:
@@ -371,7 +243,7 @@ def throwing_uniformity(
             raise InputError(f"n_points = {n_points!r} is not allowed: an integer >= 1 (the paper uses 3)")
         t_lo, t_hi = _weighted_quantile(along, m, [q_lo, q_hi])
         centres = t_lo + (t_hi - t_lo) * np.arange(1, n_points + 1) / (n_points + 1)
-    centres = np.sort(_finite_array(centres, "centres", ndim=1))
+    centres = np.sort(finite_array(centres, "centres", ndim=1))
     if centres.size == 0:
         raise InputError("centres is empty: give at least one measuring point")
     if centres.size > 1 and np.min(np.diff(centres)) < point_length * (1.0 - 1e-9):
@@ -483,7 +355,7 @@ def uniformity_from_run(
     landing = landings_from_run(run, height=height, speed=speed, ground_z=ground_z, density=density)
     if not landing.landed.any():
         raise InputError(
-            f"{_frames_path(run)}: none of the {landing.landed.size} pieces is on the ground at the last "
+            f"{frames_path(run)}: none of the {landing.landed.size} pieces is on the ground at the last "
             f"frame (centre below {landing.height:g} m): the run has not finished throwing"
         )
     if options.get("point_length") == "auto":
@@ -501,174 +373,7 @@ def uniformity_from_run(
 
 
 # --------------------------------------------------------------------------------------------------
-# The picture
-
-
-def landing_map(
-    result: UniformityResult, path, *, bin_size: float | None = None, title: str | None = None
-) -> Path:
-    """Write a landing map to ``path`` (PNG): landed mass per ground cell as a heat map, travel
-    left to right, with the measuring points, their cells and each point's Y drawn on it.
-
-    ``bin_size``: side of the square map cells [m]; by default half a measuring cell's width (so the
-    map resolves what the cells average), coarsened if the map would exceed 400 cells a side.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
-    from mpl_toolkits.axes_grid1 import make_axes_locatable
-
-    if result.positions is None or result.masses is None:
-        raise InputError("result holds no landing positions: compute it with throwing_uniformity()")
-    n_cells = result.cell_mass.shape[1]
-    cell_w = result.spread_width / n_cells
-    if bin_size is None:
-        bin_size = 0.5 * cell_w
-    if not (np.isfinite(bin_size) and bin_size > 0):
-        raise InputError(f"bin_size = {bin_size!r} is not allowed: a map cell size > 0 m")
-    t, lat = result.positions[:, 0], result.positions[:, 1]
-    half = 0.5 * result.point_length
-    t_lo = min(t.min(), result.point_centres[0] - half)
-    t_hi = max(t.max(), result.point_centres[-1] + half)
-    l_lo = min(lat.min(), result.spread[0], result.outlet)
-    l_hi = max(lat.max(), result.spread[1], result.outlet)
-    bin_size = max(bin_size, (t_hi - t_lo) / 400, (l_hi - l_lo) / 400)
-    t_edges = np.arange(t_lo - bin_size, t_hi + 2 * bin_size, bin_size)
-    l_edges = np.arange(l_lo - bin_size, l_hi + 2 * bin_size, bin_size)
-    hist, _, _ = np.histogram2d(t, lat, bins=[t_edges, l_edges], weights=result.masses)
-
-    span_t, span_l = t_edges[-1] - t_edges[0], l_edges[-1] - l_edges[0]
-    fig_w = 11.0
-    fig_h = float(np.clip(fig_w * span_l / span_t + 1.6, 3.0, 9.0))
-    fig, ax = plt.subplots(figsize=(fig_w, fig_h), dpi=110)
-    try:
-        mesh = ax.pcolormesh(
-            t_edges, l_edges, np.ma.masked_equal(hist.T, 0.0), cmap="viridis", shading="flat"
-        )
-        cax = make_axes_locatable(ax).append_axes("right", size="2%", pad=0.1)  # as tall as the map
-        cbar = fig.colorbar(mesh, cax=cax)
-        cbar.set_label(f"landed mass per {bin_size:.3g} x {bin_size:.3g} m cell [kg]")
-        lateral_axis = "y" if result.travel_axis == "x" else "x"
-        for k, (c, y) in enumerate(zip(result.point_centres, result.points, strict=True)):
-            x0 = c - half
-            ax.add_patch(
-                Rectangle(
-                    (x0, result.spread[0]),
-                    result.point_length,
-                    result.spread_width,
-                    fill=False,
-                    ec="red",
-                    lw=1.6,
-                )
-            )
-            for j in range(1, n_cells):
-                yy = result.spread[0] + j * cell_w
-                ax.plot([x0, x0 + result.point_length], [yy, yy], color="red", lw=0.8)
-            ax.text(
-                c,
-                result.spread[1] + 0.02 * span_l,
-                f"P{k + 1}: Y = {y:.1f} %",
-                ha="center",
-                va="bottom",
-                color="red",
-                fontsize=9,
-                bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none", "pad": 1.5},
-            )
-        ax.axhline(result.outlet, color="0.4", ls="--", lw=0.8)
-        ax.text(t_edges[0], result.outlet, " outlet", color="0.3", fontsize=8, va="bottom")
-        ax.set_xlim(t_edges[0], t_edges[-1])
-        ax.set_ylim(l_edges[0], l_edges[-1] + 0.08 * span_l)
-        ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel(f"{result.travel_axis} (travel) [m]")
-        ax.set_ylabel(f"{lateral_axis} (lateral) [m]")
-        ax.set_title(
-            title
-            or f"Landing map: mean Y = {result.mean_pct:.1f} %, spread {result.spread_width:.2f} m, "
-            f"{result.n_landed} landed, {result.n_airborne} excluded (not landed)",
-            fontsize=10,
-        )
-        out = Path(path)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out, bbox_inches="tight")
-    finally:
-        plt.close(fig)
-    return out
-
-
-# --------------------------------------------------------------------------------------------------
 # Helpers
-
-
-def _frames_path(run) -> Path:
-    p = Path(run)
-    return p if p.suffix == ".npz" else p / "frames.npz"
-
-
-def _open_frames(run):
-    path = _frames_path(run)
-    if not path.is_file():
-        raise InputError(f"{path}: no such file: a run folder holds frames.npz (written by the engine)")
-    try:
-        return path, np.load(path, allow_pickle=False)
-    except Exception as exc:  # a truncated or foreign file: name it, do not traceback
-        raise InputError(
-            f"{path}: cannot be read as an .npz frames file ({type(exc).__name__}: {exc})"
-        ) from None
-
-
-def _read(data, path, key):
-    if key not in data.files:
-        raise InputError(f"{path}: field {key!r} is missing; the file has {sorted(data.files)}")
-    try:
-        return data[key]
-    except Exception as exc:
-        raise InputError(f"{path}: field {key!r} cannot be read ({type(exc).__name__}: {exc})") from None
-
-
-def _finite_array(value, name, *, ndim, last=None) -> np.ndarray:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} cannot be read as numbers") from None
-    if a.ndim != ndim or (last is not None and a.shape[-1] != last):
-        want = f"{ndim}-D" + (f" with last axis {last}" if last is not None else "")
-        raise InputError(f"{name} has shape {a.shape}: expected a {want} array")
-    bad = ~np.isfinite(a)
-    if bad.any():
-        where = tuple(int(i) for i in np.argwhere(bad)[0])
-        raise InputError(
-            f"{name} holds {int(bad.sum())} non-finite value(s) (first at index {where}): "
-            "expected finite numbers"
-        )
-    return a
-
-
-def _check_mass(mass, n, name) -> np.ndarray:
-    m = _finite_array(mass, name, ndim=1)
-    if m.shape[0] != n:
-        raise InputError(f"{name} has {m.shape[0]} entries: expected one per piece ({n})")
-    if np.any(m <= 0):
-        i = int(np.flatnonzero(m <= 0)[0])
-        raise InputError(f"{name}[{i}] = {m[i]!r} kg is not allowed: masses must be > 0 kg")
-    return m
-
-
-def _mass_from_spheres(sphere_body, radius, n_bodies, density, path) -> np.ndarray:
-    body = np.asarray(sphere_body)
-    if body.shape != radius.shape or not np.issubdtype(body.dtype, np.integer):
-        raise InputError(f"{path}: sphere_body must be integers of sphere_radius's shape {radius.shape}")
-    if body.size and (body.min() < 0 or body.max() >= n_bodies):
-        raise InputError(f"{path}: sphere_body holds ids outside 0..{n_bodies - 1}")
-    if not (np.isfinite(density) and density > 0):
-        raise InputError(f"density = {density!r} is not allowed: > 0 kg/m^3")
-    # Overlapping spheres of one clump are counted whole: the masses are then proportional to the
-    # pieces' lengths for a fixed sphere spacing, which is all Y needs.
-    mass = np.bincount(body, weights=4.0 / 3.0 * np.pi * radius**3, minlength=n_bodies) * density
-    if np.any(mass <= 0):
-        raise InputError(f"{path}: body {int(np.flatnonzero(mass <= 0)[0])} has no sphere and no body_mass")
-    return mass
 
 
 def _check_quantiles(q) -> tuple[float, float]:
@@ -700,3 +405,7 @@ def _random_floor(m, n_cells) -> float:
         return float("nan")
     cv2 = float(np.var(m) / np.mean(m) ** 2)
     return float((1.0 - np.sqrt((1.0 + cv2) * n_cells / m.size)) * 100.0)
+
+
+# The landing map lives in its own module; its name stays importable from here.
+from warpdem.measure.landing_map import landing_map  # noqa: E402
