@@ -17,8 +17,9 @@ from scipy.spatial.transform import Rotation
 
 from warpdem.clumps import mass_properties
 from warpdem.engine.compose import effect_kernels
+from warpdem.engine.contact import ROLL_CDT, ROLL_EPSD, ROLL_NONE, ROLL_STANDARD
 from warpdem.engine.model import Model, State
-from warpdem.engine.walls import MESH_SLOTS, WALL_KINDS
+from warpdem.engine.wall_geometry import MESH_SLOTS, WALL_KINDS
 from warpdem.errors import SceneError
 from warpdem.materials import (
     damping_ratio,
@@ -34,6 +35,15 @@ __all__ = ["build", "upload_walls", "scene_time_step", "scene_rayleigh_time", "T
 
 class TimeStepWarning(UserWarning):
     """The chosen time step is larger than DEM practice recommends."""
+
+
+ROLLING_CODES = {
+    "none": int(ROLL_NONE),
+    "standard": int(ROLL_STANDARD),
+    "epsd": int(ROLL_EPSD),
+    "cdt": int(ROLL_CDT),
+}
+"""``SolverSettings.rolling_model`` -> the kernels' ``contact.ROLL_*`` code."""
 
 
 def _pair_tables(scene: Scene):
@@ -344,7 +354,7 @@ def build(scene: Scene, device: str = "cpu") -> tuple[Model, State]:
         material_count=len(scene.materials),
         dt=dt,
         gravity=scene.gravity,
-        rolling_model={"none": 0, "standard": 1, "epsd": 2, "cdt": 3}[st.rolling_model],
+        rolling_model=ROLLING_CODES[st.rolling_model],
         clip_attractive=int(st.clip_attractive),
         max_overlap_fraction=float(st.max_overlap_fraction),
         skin=float(skin),

@@ -7,7 +7,9 @@ towards body j, or from the sphere into the wall), relative velocity v = v_i - v
 point [m/s]:
 
 * F_n   = 4/3 E* sqrt(R*) delta^1.5 - 2 sqrt(5/6) beta sqrt(S_n m*) v_n,  S_n = 2 E* sqrt(R* delta)  [N]
-* F_t   = -S_t delta_t - 2 sqrt(5/6) beta sqrt(S_t m*) v_t,               S_t = 8 G* sqrt(R* delta)  [N]
+* F_t   = -S_t delta_t + 2 sqrt(5/6) beta sqrt(S_t m*) v_t,               S_t = 8 G* sqrt(R* delta)  [N]
+  (beta = ln e / sqrt(ln^2 e + pi^2) <= 0: both damping terms oppose the relative motion; physics.md
+  writes them with EDEM's relative velocity of j with respect to i, -v, hence its signs)
 * |F_t| <= mu_s F_n,el with the elastic normal force F_n,el = 4/3 E* sqrt(R*) delta^1.5 (physics.md's
   F_n; it is never negative, and since the damping force integrates to zero over a contact,
   integral F_n,el dt is the normal impulse, so a sliding impact transmits exactly mu_s times the
@@ -178,6 +180,55 @@ def cdt_torque(n: wp.vec3, f_n: float, w_rel: wp.vec3, r_eff: float, mu_r: float
 
 
 @wp.func
+def forget_springs(shear: wp.array(dtype=wp.vec3), roll: wp.array(dtype=wp.vec3), h: int, rolling_model: int):
+    """A contact that is over (or apart): zero its tangential spring (written only if needed: most
+    stay 0) and, for EPSD, its rolling spring."""
+    if wp.length_sq(shear[h]) > 0.0:
+        shear[h] = wp.vec3(0.0)
+    if rolling_model == ROLL_EPSD:
+        roll[h] = wp.vec3(0.0)
+
+
+@wp.func
+def contact_response(
+    n: wp.vec3,
+    delta: float,
+    v_rel: wp.vec3,
+    w_rel: wp.vec3,
+    shear_in: wp.vec3,
+    roll_in: wp.vec3,
+    r_eff: float,
+    m_eff: float,
+    e_eff: float,
+    g_eff: float,
+    beta: float,
+    mu: float,
+    mu_r: float,
+    eta_r: float,
+    inertia_r: float,
+    rolling_model: int,
+    clip: int,
+    dt: float,
+):
+    """One overlapping contact (delta > 0), pair or wall: the Hertz–Mindlin force on body i [N],
+    the rolling torque on i of the cdt and EPSD models [N m] (0 otherwise), the updated tangential
+    [m] and rolling [rad] springs (roll_in unless EPSD), and the standard model's torque per unit
+    lever arm mu_r F_n,el [N] (0 otherwise; the caller adds it times each body's arm to the body's
+    rolling sum). w_rel = omega_i - omega_j; inertia_r: EPSD's I_r (module docstring)."""
+    f, s, f_n = hertz_mindlin(n, delta, v_rel, shear_in, r_eff, m_eff, e_eff, g_eff, beta, mu, dt, clip)
+    m = wp.vec3(0.0)
+    th = roll_in
+    fr = float(0.0)
+    if rolling_model == ROLL_STANDARD and mu_r > 0.0:
+        fr = mu_r * f_n
+    elif rolling_model == ROLL_CDT and mu_r > 0.0:
+        m = cdt_torque(n, f_n, w_rel, r_eff, mu_r)
+    elif rolling_model == ROLL_EPSD and mu_r > 0.0:
+        m, th = epsd_torque(n, delta, f_n, w_rel, roll_in, r_eff, e_eff, mu_r, eta_r, inertia_r, dt)
+    return f, m, s, th, fr
+
+
+@wp.func
 def no_extra_normal(delta: float, r_eff: float, e_eff: float, v_n: float, prm: wp.array(dtype=wp.vec4)):
     """The default: no effect adds a normal force."""
     return 0.0
@@ -246,19 +297,13 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
             if dd > far * far * 1.00001:
                 # certainly apart by more than the reach (no square root; a margin far above
                 # float rounding, the pairs it keeps take the exact test below): forget the springs
-                if wp.length_sq(pair_shear[p]) > 0.0:
-                    pair_shear[p] = wp.vec3(0.0)
-                if rolling_model == ROLL_EPSD:
-                    pair_roll[p] = wp.vec3(0.0)
+                forget_springs(pair_shear, pair_roll, p, rolling_model)
                 continue
             dist = wp.length(d)
             delta = ri + rj - dist
             if delta <= 0.0 or dist <= 0.0:
-                # a pair within the skin but apart: forget its springs (write only if needed: most stay 0)
-                if wp.length_sq(pair_shear[p]) > 0.0:
-                    pair_shear[p] = wp.vec3(0.0)
-                if rolling_model == ROLL_EPSD:
-                    pair_roll[p] = wp.vec3(0.0)
+                # a pair within the skin but apart: forget its springs
+                forget_springs(pair_shear, pair_roll, p, rolling_model)
                 if delta <= -reach or dist <= 0.0:
                     continue
             k = (sphere_material[i] * material_count + sphere_material[j]) & NONNEG
@@ -283,55 +328,42 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
             r_eff = ri * rj / (ri + rj)
             f = -extra_normal(delta, r_eff, pair_e_eff[k], wp.dot(v_rel, n), effect_params) * n
             if delta > 0.0:
-                f_hm, s, f_n = hertz_mindlin(
+                roll_in = wp.vec3(0.0)
+                inertia_r = float(0.0)
+                if rolling_model == ROLL_EPSD:
+                    roll_in = pair_roll[p]
+                    la = wp.length(arm_i)
+                    lb = wp.length(arm_j)
+                    inertia_r = 1.0 / (1.0 / (1.4 * mi * la * la) + 1.0 / (1.4 * mj * lb * lb))
+                f_hm, m, s, th, fr = contact_response(
                     n,
                     delta,
                     v_rel,
+                    wi - wj,
                     pair_shear[p],
+                    roll_in,
                     r_eff,
                     m_eff,
                     pair_e_eff[k],
                     pair_g_eff[k],
                     pair_beta[k],
                     pair_mu[k],
-                    dt,
+                    pair_mu_r[k],
+                    pair_eta_r[k],
+                    inertia_r,
+                    rolling_model,
                     clip,
+                    dt,
                 )
                 pair_shear[p] = s
+                if rolling_model == ROLL_EPSD:
+                    pair_roll[p] = th
                 f = f + f_hm
-                ti = wp.cross(arm_i, f)
-                tj = wp.cross(arm_j, -f)
-                mu_r = pair_mu_r[k]
-                if rolling_model == ROLL_STANDARD and mu_r > 0.0:
-                    fr = mu_r * f_n
+                if fr > 0.0:
                     wp.atomic_add(body_roll, bi, fr * wp.length(arm_i))
                     wp.atomic_add(body_roll, bj, fr * wp.length(arm_j))
-                elif rolling_model == ROLL_CDT and mu_r > 0.0:
-                    m = cdt_torque(n, f_n, wi - wj, r_eff, mu_r)
-                    ti = ti + m
-                    tj = tj - m
-                elif rolling_model == ROLL_EPSD and mu_r > 0.0:
-                    la = wp.length(arm_i)
-                    lb = wp.length(arm_j)
-                    inertia_r = 1.0 / (1.0 / (1.4 * mi * la * la) + 1.0 / (1.4 * mj * lb * lb))
-                    m, th = epsd_torque(
-                        n,
-                        delta,
-                        f_n,
-                        wi - wj,
-                        pair_roll[p],
-                        r_eff,
-                        pair_e_eff[k],
-                        mu_r,
-                        pair_eta_r[k],
-                        inertia_r,
-                        dt,
-                    )
-                    pair_roll[p] = th
-                    ti = ti + m
-                    tj = tj - m
-                wp.atomic_add(body_torque, bi, ti)
-                wp.atomic_add(body_torque, bj, tj)
+                wp.atomic_add(body_torque, bi, wp.cross(arm_i, f) + m)
+                wp.atomic_add(body_torque, bj, wp.cross(arm_j, -f) - m)
             else:
                 wp.atomic_add(body_torque, bi, wp.cross(arm_i, f))
                 wp.atomic_add(body_torque, bj, wp.cross(arm_j, -f))

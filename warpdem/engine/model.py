@@ -33,7 +33,8 @@ class Model:
     gravity: tuple
     """Gravity [m/s^2], 3 floats."""
     rolling_model: int
-    """0 none, 1 standard (constant directional torque), 2 EPSD."""
+    """``contact.ROLL_*``: 0 none, 1 standard (EDEM constant directional torque), 2 EPSD (EDEM type C),
+    3 cdt (LIGGGHTS constant directional torque on the relative rotation)."""
     clip_attractive: int
     """1: the damped normal force is clipped at 0."""
     max_overlap_fraction: float

@@ -19,14 +19,14 @@ from warpdem.engine.builder import build
 from warpdem.engine.contact import ERR_NAN, ERR_OVERLAP
 from warpdem.engine.integrate import (
     advance_clock,
-    graph_gate,
-    zero_accumulators,
     count_pair_contacts,
+    graph_gate,
     kinetic_energy,
     place_spheres,
+    zero_accumulators,
 )
 from warpdem.engine.model import Model, State
-from warpdem.engine.walls import count_wall_contacts, wall_kinematics
+from warpdem.engine.wall_geometry import count_wall_contacts, wall_kinematics
 from warpdem.errors import SimulationError
 from warpdem.scene import Scene
 
