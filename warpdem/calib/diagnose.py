@@ -26,6 +26,7 @@ outside the band but no candidate of the catalogue explains them).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -84,6 +85,9 @@ class Candidate:
     fixed: dict = field(default_factory=dict)
     scale_min: float | None = None
     """min over the conditions of the parameter at phi = 1 (None: same as ``scale``)."""
+    condition_free: bool | None = None
+    """``[candidates.NAME] condition_free``: whether its parameters ignore the conditions (None:
+    decided from its form and effect, :func:`warpdem.calib.screen.condition_free`)."""
 
     @property
     def phi(self) -> str:
@@ -156,9 +160,19 @@ def candidates_for(spec: ModelSpec, summary, names=None, step_fraction: float = 
                 switch,
                 dict(user.get("fixed", {})),
                 scale_min,
+                _flag(user, name, "condition_free"),
             )
         )
     return out
+
+
+def _flag(user: dict, name: str, key: str):
+    v = user.get(key)
+    if v is not None and not isinstance(v, bool):
+        from warpdem.errors import InputError
+
+        raise InputError(f"[candidates.{name}].{key} = {v!r} is not allowed: expected true or false")
+    return v
 
 
 # --- the statistical core (pure linear algebra) -------------------------------------------------
@@ -335,6 +349,16 @@ class Diagnosis:
     """Per candidate, the linearised change of the simulated means it would bring, the free
     coefficients refitted beside it [response units]."""
     notes: list[str] = field(default_factory=list)
+    screen: str = "full"
+    """How the candidates' sensitivities were found (:mod:`warpdem.calib.screen`)."""
+    seeds_added: list[dict] = field(default_factory=list)
+    """What :func:`warpdem.calib.screen.settle` added where a decision was close."""
+    left_out: list[dict] = field(default_factory=list)
+    """Candidates (and refits) a budget left out: {effect, stage, reason}."""
+    cost: dict = field(default_factory=dict)
+    """The screen's estimated cost before it ran (:func:`warpdem.calib.cost.estimate`)."""
+    forms: list[dict] | None = None
+    """The winning effect's moisture-law forms compared by BIC (None: not compared)."""
 
     def best(self) -> dict | None:
         return self.candidates[0] if self.candidates else None
@@ -350,6 +374,11 @@ class Diagnosis:
             "runs": self.runs,
             "runs_cached": self.runs_cached,
             "notes": self.notes,
+            "screen": self.screen,
+            "seeds_added": self.seeds_added,
+            "left_out": self.left_out,
+            "cost": self.cost,
+            "forms": self.forms,
         }
 
 
@@ -368,6 +397,9 @@ def diagnose(
     cache=None,
     progress: bool = False,
     log=None,
+    screen: str = "shared",
+    budget_s: float | None = None,
+    max_extra_seeds: int = 3,
 ) -> Diagnosis:
     """Diagnose the spec (at its current free values) against the measurement summary.
 
@@ -384,43 +416,64 @@ def diagnose(
     y = ev.summary["mean"].to_numpy(float)
     u_meas = ev.summary["u"].to_numpy(float)
 
-    def steps():
-        from warpdem.calib.calibrate import _steps
+    from warpdem.calib.calibrate import _steps
+    from warpdem.calib.screen import Screen, settle
 
-        return _steps(spec, names_free, theta)
+    h = _steps(spec, names_free, theta)
+    t_start = time.monotonic()
+    left_out: list[dict] = []
+    cost = {}
+    scr = Screen(ev, spec, cands, theta, h, screen)
+    if budget_s is not None:
+        from warpdem.calib.cost import within_budget
 
-    h = steps()
-    pts = [Point(dict(theta))]
-    pts += [Point(dict(theta) | {k: theta[k] + h[k]}) for k in names_free]
-    pts += [Point(dict(theta) | {c.phi: c.step}, (c.effect_spec(),), (c.free(),)) for c in cands]
-    mean, sd, n = ev.evaluate(pts)
-    eta0 = mean[0]
-    u_sim = ev.sim_uncertainty(sd[0], n[0])
-    sigma = np.sqrt(u_meas**2 + u_sim**2)
-    sigma = np.where(sigma > 0, sigma, 1.0)
+        keep, left_out, cost = within_budget(scr, budget_s)
+        cands = [cands[k] for k in keep]
+        scr = Screen(ev, spec, cands, theta, h, screen)
+    else:
+        from warpdem.calib.cost import estimate
+
+        est = estimate(ev, scr.batches())
+        cost = est.to_dict() | {"text": est.text()}
+    if log:
+        log(f"diagnose: the screen needs {cost['text']}")
+
+    def afford(batches) -> bool:
+        if budget_s is None:
+            return True
+        from warpdem.calib.cost import estimate
+
+        return time.monotonic() - t_start + estimate(ev, batches).seconds <= budget_s
+
+    scr.run()
     p = len(names_free)
-    J0 = (
-        np.stack([(mean[1 + i] - eta0) / h[k] / sigma for i, k in enumerate(names_free)], axis=1)
-        if p
-        else None
-    )
-    Jk = np.stack([(mean[1 + p + i] - eta0) / c.step / sigma for i, c in enumerate(cands)], axis=1)
-    r = (y - eta0) / sigma
-    chi2_now = float(np.sum(r**2))
     nC = len(y)
     dof = nC - p
-    rows, cos = rank_candidates(cands, r, J0, Jk, sigma, names_free)
-    K = len(cands)
+    rows, cos, sigma, sigmas, added = settle(
+        scr,
+        y,
+        u_meas,
+        names_free,
+        alpha,
+        max_extra_seeds=max_extra_seeds if screen == "shared" else 0,
+        afford=afford,
+        log=log,
+    )
+    eta0, K = scr.eta0, len(cands)
+    J0 = scr.dEta0 / sigma[:, None] if p else None
+    Jk = scr.dEtak / sigma[:, None]
+    r = (y - eta0) / sigma
+    chi2_now = float(np.sum(r**2))
     # what each candidate would change, with the free coefficients refitted beside it (the nested
     # linear refit's d_theta): the pattern to hold against the residual, in the response's units
     by_effect = {row["effect"]: row for row in rows}
     patterns = {}
     for i, c in enumerate(cands):
         row = by_effect[c.effect]
-        change = Jk[:, i] * rows_phi(rows, c.effect)
-        if J0 is not None and names_free:
-            change = change + J0 @ np.array([row["d_theta"][k] for k in names_free])
-        patterns[c.effect] = (change * sigma).tolist()
+        change = scr.dEtak[:, i] * rows_phi(rows, c.effect)
+        if p:
+            change = change + scr.dEta0 @ np.array([row["d_theta"][k] for k in names_free])
+        patterns[c.effect] = change.tolist()
 
     # refit the top candidates over simulations (nonlinear effects, noise): the real nested models
     if verify and rows:
@@ -428,6 +481,11 @@ def diagnose(
 
         for row in [row for row in rows if row["admissible"]][:verify]:
             c = cands[row["_index"]]
+            n_pts = 2 + (len(names_free) + 2) * (refit_iterations + 1)
+            left = None if budget_s is None else budget_s - (time.monotonic() - t_start)
+            if left is not None and not _refit_fits(ev, scr, row["_index"], n_pts, left):
+                left_out.append({"effect": c.effect, "stage": "refit", "reason": "budget"})
+                continue
             phi = 1.0 if c.switch else float(min(max(row["fitted"], c.bounds[0]), c.bounds[1]))
             # two starts, one batch: the linearised joint step, and phi alone (theta kept; the
             # linearisation of theta is poor where the baseline had to stretch a coefficient)
@@ -469,7 +527,7 @@ def diagnose(
                 )
         rows.sort(key=lambda row: (not row["admissible"], -row["score"]))
 
-    chi2_ref = rows[0]["chi2_base"] if rows else chi2_now  # the baseline refitted (linearised)
+    chi2_ref = nested_linear(r, J0, np.zeros(nC), sigma)["chi2_base"]  # the baseline refitted (linearised)
     verdict, group = decide(rows, chi2_ref, dof, alpha=alpha, collinear=collinear, cos=cos)
     separating = []
     if verdict == "indistinguishable" and separate:
@@ -498,7 +556,34 @@ def diagnose(
         runs=ev.runs - runs0,
         runs_cached=ev.cached - cached0,
         residual_patterns=patterns,
+        screen=screen,
+        seeds_added=added,
+        left_out=left_out,
+        cost=cost,
+        forms=_forms_hook(spec, ev, verdict, group, rows, cands),
     )
+
+
+def _refit_fits(ev, scr, k: int, n_points: int, seconds_left: float) -> bool:
+    """Whether a simulated refit of candidate k (about ``n_points`` points at every condition,
+    counted as new runs) fits in ``seconds_left``."""
+    from warpdem.calib.cost import point_seconds
+
+    return n_points * point_seconds(ev, scr._cand_point(k)) <= seconds_left
+
+
+def _forms_hook(spec, ev, verdict, group, rows, cands):
+    """HOOK for the moisture-law form comparison of the winning effect (issue 14, point 5):
+    ``warpdem.calib.forms.compare_forms`` is not in this tree yet, so nothing is compared and
+    ``Diagnosis.forms`` stays None. Where it lands, call it here for ``group[0]`` when the verdict
+    is effect_found and return its rows."""
+    if verdict != "effect_found":
+        return None
+    try:
+        import warpdem.calib.forms  # noqa: F401
+    except ImportError:
+        return None
+    return None
 
 
 def rows_phi(rows, effect) -> float:

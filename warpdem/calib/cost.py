@@ -1,0 +1,206 @@
+"""What a calibration command will cost before it runs: the runs its points need, how many of them
+the run cache already holds, and the time of the others on this machine.
+
+A run's time is the median ``wall_s`` (the procedure call's duration, recorded by
+:mod:`warpdem.run.cache`) of the cache's finished runs of the same test (the run's ``scene``) and
+fidelity preset; with none cached, :data:`DEFAULT_RUN_S` and the estimate says so. The new runs'
+time is divided by the workers that run them in parallel (``[model] workers``, else one per core;
+one for the serial executor).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import statistics
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["DEFAULT_RUN_S", "Estimate", "run_keys", "run_seconds", "estimate", "workers_of"]
+
+DEFAULT_RUN_S = 60.0
+"""Seconds assumed for one run of a test the cache has never finished (stated in the estimate)."""
+
+
+@dataclass
+class Estimate:
+    """Runs a set of points needs and their expected time on this machine."""
+
+    runs: int
+    cached: int
+    seconds: float
+    workers: int
+    per_test: dict = field(default_factory=dict)
+    """test -> {new, seconds_per_run, source}: source "measured (N cached runs)" or "default"."""
+    keys: set = field(default_factory=set)
+
+    @property
+    def new(self) -> int:
+        return self.runs - self.cached
+
+    @property
+    def minutes(self) -> float:
+        return self.seconds / 60.0
+
+    def text(self) -> str:
+        out = f"{self.runs} runs ({self.cached} cached), about {_minutes(self.seconds)} on this machine"
+        defaults = sorted(t for t, d in self.per_test.items() if d["source"] == "default" and d["new"])
+        if defaults:
+            out += (
+                f" (no cached run of {', '.join(defaults)} at this fidelity: {DEFAULT_RUN_S:g} s a run "
+                "assumed)"
+            )
+        return out
+
+    def to_dict(self) -> dict:
+        return {
+            "runs": self.runs,
+            "cached": self.cached,
+            "new": self.new,
+            "seconds": self.seconds,
+            "minutes": self.minutes,
+            "workers": self.workers,
+            "per_test": self.per_test,
+        }
+
+
+def _minutes(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.0f} min" if seconds >= 600 else f"{seconds / 60:.1f} min"
+
+
+def workers_of(spec, n_runs: int) -> int:
+    if (spec.executor or "local") == "serial":
+        return 1
+    w = spec.workers or os.cpu_count() or 1
+    return max(1, min(int(w), max(n_runs, 1)))
+
+
+def run_keys(ev, points, rows=None) -> dict:
+    """The run specs ``ev.values(points, rows)`` would ask for, by key (each once), without
+    running anything."""
+    summary = ev.summary if rows is None else rows.reset_index(drop=True)
+    out = {}
+    for p in points:
+        spec = ev.spec
+        for e in p.effects:
+            spec = spec.with_effect(e, list(p.free))
+        for per_cond in ev.run_specs(spec, p.values, summary, ev._seeds(p)):
+            for s in per_cond:
+                out.setdefault(s.key(), s)
+    return out
+
+
+def _done(cache_root: Path, keys) -> dict:
+    """Records of the finished runs among ``keys`` (nothing when the cache does not exist yet)."""
+    if not (Path(cache_root) / "runs.sqlite").is_file():
+        return {}
+    from warpdem.run import RunCache
+
+    with RunCache(cache_root) as cache:
+        return {k: r for k, r in cache.lookup(keys).items() if r.status == "done"}
+
+
+def run_seconds(cache_root, fidelity: str) -> dict:
+    """test -> (median wall_s of its finished runs at ``fidelity``, how many); empty without a cache."""
+    root = Path(cache_root)
+    if not (root / "runs.sqlite").is_file():
+        return {}
+    from warpdem.run import RunCache
+
+    by_test: dict[str, list[float]] = {}
+    with RunCache(root) as cache:
+        for r in cache.records("done"):
+            if r.spec.fidelity == fidelity and r.wall_s is not None and math.isfinite(r.wall_s):
+                by_test.setdefault(str(r.spec.scene), []).append(float(r.wall_s))
+    return {t: (statistics.median(v), len(v)) for t, v in by_test.items()}
+
+
+def estimate(ev, batches, *, exclude: set | None = None, timing: dict | None = None) -> Estimate:
+    """The cost of evaluating ``batches`` = [(points, rows or None), ...] with evaluator ``ev``:
+    distinct runs, those finished in the cache, and the expected time of the others. ``exclude``:
+    keys already paid for (counted neither as runs nor as time); ``timing``: a
+    :func:`run_seconds` result to reuse."""
+    specs = {}
+    for points, rows in batches:
+        specs |= run_keys(ev, points, rows)
+    for k in exclude or ():
+        specs.pop(k, None)
+    done = _done(ev.cache, specs)
+    timing = run_seconds(ev.cache, ev.spec.fidelity) if timing is None else timing
+    per_test: dict = {}
+    total = 0.0
+    for k, s in specs.items():
+        t = str(s.scene)
+        d = per_test.setdefault(t, {"runs": 0, "new": 0})
+        d["runs"] += 1
+        if k in done:
+            continue
+        d["new"] += 1
+    for t, d in per_test.items():
+        sec, n = timing.get(t, (DEFAULT_RUN_S, 0))
+        d["seconds_per_run"] = sec
+        d["source"] = f"measured ({n} cached runs)" if n else "default"
+        total += d["new"] * sec
+    new = sum(d["new"] for d in per_test.values())
+    w = workers_of(ev.spec, new)
+    return Estimate(len(specs), len(specs) - new, total / w, w, per_test, set(specs))
+
+
+def point_seconds(ev, point, rows=None, timing: dict | None = None) -> float:
+    """The time of one point's runs (at every condition of ``rows``) were they all new."""
+    timing = run_seconds(ev.cache, ev.spec.fidelity) if timing is None else timing
+    specs = run_keys(ev, [point], rows)
+    total = sum(timing.get(str(s.scene), (DEFAULT_RUN_S, 0))[0] for s in specs.values())
+    return total / workers_of(ev.spec, len(specs))
+
+
+def within_budget(scr, budget_s: float):
+    """The candidates of screen ``scr`` whose screening fits in ``budget_s`` seconds, chosen
+    cheapest first (condition-free candidates, one run per test and setup, before those simulated
+    at every condition; then by their new runs' time; then by name). Returns (indices kept in
+    their original order, [{effect, stage, reason, runs, seconds}] of those left out, the kept
+    screen's estimate as a dict). The baseline and the free coefficients' differences are always
+    run: a budget they alone exceed is refused."""
+    from warpdem.errors import InputError
+
+    ev = scr.ev
+    timing = run_seconds(ev.cache, ev.spec.fidelity)
+    base_batches = [b for b in scr.batches([])]
+    if any(scr.emulated):
+        from warpdem.calib.spec import Point
+
+        rows = ev.summary.loc[scr.mid_rows]
+        base_batches.append(([Point(dict(scr.theta), seeds=scr.spec.seeds)], rows))
+    base = estimate(ev, base_batches, timing=timing)
+    if base.seconds > budget_s:
+        raise InputError(
+            f"--budget {budget_s / 60:g}: the baseline and the free coefficients' sensitivities alone "
+            f"need {base.text()}; give at least {math.ceil(base.seconds / 60)} minutes"
+        )
+    costs = {}
+    for k in range(len(scr.cands)):
+        costs[k] = estimate(ev, scr.batches([k]), exclude=base.keys, timing=timing)
+    order = sorted(costs, key=lambda k: (not scr.emulated[k], costs[k].seconds, scr.cands[k].effect))
+    spent, keep, left = base.seconds, [], []
+    paid = set(base.keys)
+    for k in order:
+        extra = estimate(ev, scr.batches([k]), exclude=paid, timing=timing)
+        if spent + extra.seconds <= budget_s:
+            keep.append(k)
+            spent += extra.seconds
+            paid |= extra.keys
+        else:
+            left.append(
+                {
+                    "effect": scr.cands[k].effect,
+                    "stage": "screen",
+                    "reason": f"budget: needs about {_minutes(extra.seconds)} more ({extra.new} new runs)",
+                    "runs": extra.new,
+                    "seconds": extra.seconds,
+                }
+            )
+    keep.sort()
+    kept = estimate(ev, scr.batches(keep), timing=timing)
+    return keep, left, kept.to_dict() | {"text": kept.text(), "budget_s": budget_s}

@@ -1,0 +1,383 @@
+"""The diagnosis screen: the sensitivity d eta / d phi_k of every candidate effect at every measured
+condition, from shared runs and an emulator instead of one finite difference per candidate x
+condition x seed (``docs/diagnosis.md``).
+
+``screen="full"``: every candidate's finite difference at every condition with the spec's seeds
+(1 + p + K points x conditions x seeds).
+
+``screen="shared"`` (default): the baseline and the free coefficients' differences are simulated at
+every condition (the residual and J0 need them). A candidate whose parameter does not depend on
+the condition (its form and fixed parameters name no condition column, and its effect is not a
+property law that reads the moisture itself) gets its finite difference at one condition of each
+group (test, response and the values of the *setup* columns, e.g. a throw's measuring point: the
+condition columns no expression of the spec or of a candidate reads), the group's middle one in
+the *state* columns (those the expressions read: the moisture), with one seed, the baseline's
+first (common random numbers). Its sensitivity at the group's other conditions is emulated: the
+measured one scaled by s(c) = the median over the resolved free coefficients i of
+dEta0_i(c) / dEta0_i(mid). The emulator's error of the sensitivity,
+
+    e_k(c)^2 = (noise_k |s(c)|)^2 + (|dEta_k(mid)| spread(c))^2,
+
+has the finite-difference noise (the seeds' scatter of the paired differences when a candidate has
+two seeds or more, else sqrt(2) sd_run / step) and the scale model's own uncertainty (the largest
+deviation of the free coefficients' ratios from s(c); with one resolved coefficient |s(c) - 1|,
+the difference from a constant sensitivity). At the fitted phi_k it is u_emul,k(c) = |phi_k|
+e_k(c), and candidate k's score and linearised refit weigh the residuals by
+sigma_k^2 = u_meas^2 + u_sim^2 + u_emul,k^2 (phi_k and sigma_k solved together by a few fixed-point
+steps). The errors are treated as independent between conditions (an emulated column's noise is in
+truth common to its group: a pure rescaling of a column, which the fitted phi absorbs).
+
+A candidate that reads the conditions is simulated at every condition (its form may be non-linear
+in the moisture). :func:`settle` then spends seeds where a decision is close.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+from warpdem.calib.diagnose import collinearity, rank_candidates, score_statistics
+from warpdem.calib.spec import Expression, Point
+
+__all__ = ["SCREENS", "Screen", "condition_free", "state_columns", "rank_screen", "close_call", "settle"]
+
+SCREENS = ("shared", "full")
+
+
+def state_columns(spec, cands, cond_cols) -> set[str]:
+    """The condition columns an expression of the spec or of a candidate reads, and the moisture
+    (the property laws read it themselves)."""
+    names: set[str] = set()
+    exprs = list(spec.parameters.values())
+    exprs += [e for t in spec.tests.values() for e in t.parameters.values()]
+    exprs += [e for eff in spec.effects for e in eff.params.values()]
+    for c in cands:
+        exprs += list(c.effect_spec().params.values())
+    for e in exprs:
+        names |= set(e.names)
+    return {c for c in cond_cols if c in names or c == "moisture"}
+
+
+def condition_free(c, cond_cols) -> bool:
+    """Whether candidate ``c``'s parameters do not depend on the conditions: its form and fixed
+    parameters name no condition column and its effect is not a property law that reads the
+    conditions (a catalogue property law tagged "moisture", or one without tags: a user's).
+    ``[candidates.NAME] condition_free = true / false`` decides instead when given."""
+    if c.condition_free is not None:
+        return bool(c.condition_free)
+    from warpdem import effects as registry
+
+    used = set(Expression(c.form.replace("phi", "phi_"), c.effect).names)
+    for v in c.fixed.values():
+        used |= set(Expression(v, c.effect).names)
+    if used & set(cond_cols):
+        return False
+    eff = registry.get(c.effect)
+    return not (eff.kind == "property" and ("moisture" in eff.tags or not eff.tags))
+
+
+def _stats(values):
+    n = np.sum(np.isfinite(values), axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(n > 0, np.nansum(values, axis=-1) / np.maximum(n, 1), np.nan)
+        dev = np.where(np.isfinite(values), values - mean[..., None], 0.0)
+        sd = np.where(n > 1, np.sqrt(np.sum(dev**2, axis=-1) / np.maximum(n - 1, 1)), np.nan)
+    return mean, sd, n
+
+
+class Screen:
+    """The sensitivities of the candidates ``cands`` at ``theta`` (free-coefficient steps ``h``),
+    simulated with evaluator ``ev``. After :meth:`run`: ``eta0``, ``u_sim`` [C], ``dEta0`` [C, p],
+    ``dEtak``, ``err``, ``noise`` [C, K] (response units per unit phi) and ``info`` per candidate."""
+
+    def __init__(self, ev, spec, cands, theta, h, mode: str = "shared"):
+        from warpdem.errors import InputError
+
+        if mode not in SCREENS:
+            raise InputError(f"screen = {mode!r} is not allowed: expected one of {SCREENS}")
+        self.ev, self.spec, self.cands, self.theta, self.h, self.mode = ev, spec, cands, theta, h, mode
+        s = ev.summary
+        cols = list(ev.condition_columns)
+        state = state_columns(spec, cands, cols)
+        setup = [c for c in cols if c not in state]
+        key = np.array(
+            [
+                "/".join(map(str, [row["test"], row["response"]] + [row[c] for c in setup]))
+                for _, row in s.iterrows()
+            ]
+        )
+        C = len(s)
+        self.mid_of = np.arange(C)
+        st = sorted(state)
+        for g in dict.fromkeys(key):
+            sel = np.flatnonzero(key == g)
+            X = s.loc[sel, st].to_numpy(float) if st else np.zeros((len(sel), 0))
+            lo, hi = np.nanmin(X, axis=0) if st else 0, np.nanmax(X, axis=0) if st else 0
+            z = np.where(hi > lo, (X - lo) / np.where(hi > lo, hi - lo, 1.0), 0.5) if st else X
+            self.mid_of[sel] = sel[int(np.argmin(np.nansum((z - 0.5) ** 2, axis=1)))] if st else sel[0]
+        self.mid_rows = np.unique(self.mid_of)
+        self.emulated = [mode == "shared" and condition_free(c, cols) for c in cands]
+        self.seeds = [1 if e else None for e in self.emulated]
+        self.info: list[dict] = [{} for _ in cands]
+
+    # -- the points ------------------------------------------------------------------------------
+    def _cand_point(self, k: int, seeds=None) -> Point:
+        c = self.cands[k]
+        return Point(dict(self.theta) | {c.phi: c.step}, (c.effect_spec(),), (c.free(),), seeds)
+
+    def base_points(self) -> list[Point]:
+        t = self.theta
+        return [Point(dict(t))] + [Point(dict(t) | {k: t[k] + self.h[k]}) for k in self.spec.free]
+
+    def batches(self, ks=None) -> list:
+        """[(points, rows)] the screen evaluates (candidates ``ks``, default all) and the order of
+        the candidates in them."""
+        ks = range(len(self.cands)) if ks is None else ks
+        full = [k for k in ks if not self.emulated[k]]
+        emul = [k for k in ks if self.emulated[k]]
+        out = [(self.base_points() + [self._cand_point(k) for k in full], None)]
+        if emul:
+            rows = self.ev.summary.loc[self.mid_rows]
+            seeds = max([self.spec.seeds] + [self.seeds[k] for k in emul])
+            out.append(
+                (
+                    [Point(dict(self.theta), seeds=seeds)]
+                    + [self._cand_point(k, self.seeds[k]) for k in emul],
+                    rows,
+                )
+            )
+        return out
+
+    # -- simulation ------------------------------------------------------------------------------
+    def run(self) -> Screen:
+        ev, p = self.ev, len(self.spec.free)
+        (pts, _), *rest = self.batches()
+        vals = ev.values(pts)
+        mean, sd, n = _stats(vals)
+        self.eta0, self.values0 = mean[0], vals[0]
+        self.u_sim = ev.sim_uncertainty(sd[0], n[0])
+        self.sd1 = self.u_sim * np.sqrt(np.maximum(n[0], 1))
+        hs = [self.h[k] for k in self.spec.free]
+        self.dEta0 = np.stack([(mean[1 + i] - mean[0]) / hs[i] for i in range(p)], axis=1) if p else None
+        C, K = len(self.eta0), len(self.cands)
+        self.dEtak, self.err, self.noise = np.zeros((C, K)), np.zeros((C, K)), np.zeros((C, K))
+        for j, k in enumerate(k for k in range(K) if not self.emulated[k]):
+            self.dEtak[:, k] = (mean[1 + p + j] - mean[0]) / self.cands[k].step
+            self._info(k, "every condition", self.spec.seeds, C)
+        if rest:
+            self._run_emulated([k for k in range(K) if self.emulated[k]])
+        return self
+
+    def _run_emulated(self, ks: list[int]) -> None:
+        rows = self.ev.summary.loc[self.mid_rows]
+        pts, _ = self.batches(ks)[-1]
+        vals = self.ev.values(pts, rows)  # [1 + len(ks), M, S]
+        v0 = vals[0]
+        for j, k in enumerate(ks):
+            c, s = self.cands[k], self.seeds[k]
+            d = (vals[1 + j][:, :s] - v0[:, :s]) / c.step  # paired differences per seed [M, s]
+            dmid, _, nd = _stats(d)
+            noise = self._noise(d, dmid, nd, c.step, rows)
+            self._emulate(k, dmid, noise)
+            self._info(k, "one condition per test and setup, emulated elsewhere", s, len(self.mid_rows))
+
+    def _noise(self, d, dmid, nd, step, rows) -> np.ndarray:
+        """Finite-difference noise of the mid rows' sensitivities [M]: the paired differences'
+        scatter pooled per test and response (two seeds or more), else sqrt(2) sd_run / step."""
+        M = len(self.mid_rows)
+        out = np.sqrt(2.0) * self.sd1[self.mid_rows] / abs(step)
+        if d.shape[1] < 2:
+            return out
+        grp = (rows["test"].astype(str) + "/" + rows["response"].astype(str)).to_numpy()
+        for g in set(grp):
+            sel = np.flatnonzero(grp == g)
+            dev = np.where(np.isfinite(d[sel]), d[sel] - dmid[sel, None], 0.0)
+            dof = float(np.sum(np.maximum(nd[sel] - 1, 0)))
+            if dof > 0:
+                out[sel] = math.sqrt(float(np.sum(dev**2)) / dof) / np.sqrt(np.maximum(nd[sel], 1))
+        return out[:M]
+
+    def _emulate(self, k: int, dmid: np.ndarray, noise: np.ndarray) -> None:
+        """Column k from its mid-row sensitivities ``dmid`` [M] and their noise [M]."""
+        pos = {int(m): i for i, m in enumerate(self.mid_rows)}
+        hs = np.array([abs(self.h[q]) for q in self.spec.free])
+        for c in range(len(self.eta0)):
+            m = int(self.mid_of[c])
+            jm, nm = dmid[pos[m]], noise[pos[m]]
+            s, spread = 1.0, 0.0
+            if c != m and self.dEta0 is not None:
+                ref = self.dEta0[m]
+                ok = (
+                    (ref != 0)
+                    & (np.abs(ref) > 2 * math.sqrt(2) * self.sd1[m] / hs)
+                    & np.isfinite(self.dEta0[c])
+                )
+                ratios = self.dEta0[c, ok] / ref[ok]
+                if ratios.size:
+                    s = float(np.median(ratios))
+                    spread = float(np.max(np.abs(ratios - s))) if ratios.size > 1 else abs(s - 1.0)
+            self.dEtak[c, k] = jm * s
+            self.noise[c, k] = nm * abs(s)
+            self.err[c, k] = math.hypot(nm * s, jm * spread)
+
+    def _info(self, k, how, seeds, conditions) -> None:
+        from warpdem.calib.cost import run_keys
+
+        rows = self.ev.summary.loc[self.mid_rows] if self.emulated[k] else None
+        n = len(run_keys(self.ev, [self._cand_point(k, seeds if self.emulated[k] else None)], rows))
+        self.info[k] = {"screen": how, "seeds": seeds, "conditions_simulated": int(conditions), "runs": n}
+
+    # -- refinement ------------------------------------------------------------------------------
+    def add_seed(self, ks: list[int]) -> None:
+        for k in ks:
+            self.seeds[k] += 1
+        self._run_emulated(ks)
+
+    def measure_full(self, ks: list[int]) -> None:
+        """Replace the emulated columns ``ks`` by finite differences at every condition."""
+        mean, _, _ = self.ev.evaluate([Point(dict(self.theta))] + [self._cand_point(k) for k in ks])
+        for j, k in enumerate(ks):
+            self.emulated[k], self.seeds[k] = False, None
+            self.dEtak[:, k] = (mean[1 + j] - mean[0]) / self.cands[k].step
+            self.err[:, k] = self.noise[:, k] = 0.0
+            self._info(k, "every condition (after an emulated screen)", self.spec.seeds, len(self.eta0))
+
+    def refine_batches(self, action: str, ks: list[int]) -> list:
+        if action == "full column":
+            return [([Point(dict(self.theta))] + [self._cand_point(k) for k in ks], None)]
+        seeds = max([self.spec.seeds] + [self.seeds[k] + 1 for k in ks])
+        pts = [Point(dict(self.theta), seeds=seeds)] + [self._cand_point(k, self.seeds[k] + 1) for k in ks]
+        return [(pts, self.ev.summary.loc[self.mid_rows])]
+
+
+# --- the verdict's statistics with the emulator's error ------------------------------------------
+
+
+def rank_screen(scr: Screen, y, u_meas, names_free, iterations: int = 8):
+    """Candidate rows (best first) of :func:`~warpdem.calib.diagnose.rank_candidates`, candidate k
+    scored and refitted with sigma_k^2 = u_meas^2 + u_sim^2 + (phi_k e_k)^2; the |cos| matrix (at
+    the common sigma); sigma0 [C]; sigma_k [C, K]."""
+    sigma0 = np.sqrt(u_meas**2 + scr.u_sim**2)
+    sigma0 = np.where(sigma0 > 0, sigma0, 1.0)
+    K = len(scr.cands)
+    sigmas = np.repeat(sigma0[:, None], K, axis=1)
+    rows = []
+    for k, c in enumerate(scr.cands):
+        sig = sigma0
+        for _ in range(iterations):
+            J0 = scr.dEta0 / sig[:, None] if scr.dEta0 is not None else None
+            row = rank_candidates(
+                [c], (y - scr.eta0) / sig, J0, scr.dEtak[:, k : k + 1] / sig[:, None], sig, names_free
+            )[0][0]
+            phi = 1.0 if c.switch else row["fitted"]
+            new = np.sqrt(sigma0**2 + (phi * scr.err[:, k]) ** 2)
+            if not np.all(np.isfinite(new)) or np.max(np.abs(new - sig)) <= 1e-6 * np.max(sig):
+                break
+            sig = new
+        sigmas[:, k] = sig
+        u_emul = np.sqrt(np.maximum(sig**2 - sigma0**2, 0.0))
+        row.update(
+            q=float(min(1.0, row["p"] * K)),
+            _index=k,
+            emulator_error=float(np.max(u_emul)) if u_emul.size else 0.0,
+            u_emul=u_emul.tolist(),
+            sensitivity_error=scr.err[:, k].tolist(),
+            **{
+                "screen": scr.info[k].get("screen"),
+                "screen_seeds": scr.info[k].get("seeds"),
+                "screen_runs": scr.info[k].get("runs"),
+            },
+        )
+        rows.append(row)
+    J0 = scr.dEta0 / sigma0[:, None] if scr.dEta0 is not None else None
+    cos = collinearity(score_statistics((y - scr.eta0) / sigma0, J0, scr.dEtak / sigma0[:, None])["J_tilde"])
+    rows.sort(key=lambda row: (not row["admissible"], -row["score"]))
+    return rows, cos, sigma0, sigmas
+
+
+def close_call(scr: Screen, rows, sigmas, y, alpha: float, draws: int = 400, threshold: float = 0.05) -> dict:
+    """Whether the order of the two best admissible candidates, or the best one's significance
+    (q < alpha), could still change given their sensitivities' errors: the share of draws of the
+    columns (dEta_k + e_k z, z ~ N(0, 1) per condition, fixed seed) in which it does. Returns
+    {p_order, p_verdict, close, refine (indices of the emulated candidates among the two)}."""
+    top = [r for r in rows if r["admissible"]][:2]
+    if not top:
+        return {"p_order": 0.0, "p_verdict": 0.0, "close": False, "refine": []}
+    K = len(scr.cands)
+    rng = np.random.default_rng(0)
+    lm = {}
+    for r in top:
+        k, sig = r["_index"], sigmas[:, r["_index"]]
+        z = rng.standard_normal((len(y), draws))
+        J = (scr.dEtak[:, k : k + 1] + scr.err[:, k : k + 1] * z) / sig[:, None]
+        J0 = scr.dEta0 / sig[:, None] if scr.dEta0 is not None else None
+        lm[k] = score_statistics((y - scr.eta0) / sig, J0, J)["lm"]
+    a = top[0]["_index"]
+    p_order = float(np.mean(lm[a] < lm[top[1]["_index"]])) if len(top) > 1 else 0.0
+    sig_now = top[0]["q"] < alpha
+    p_verdict = float(np.mean((np.minimum(1.0, stats.chi2.sf(lm[a], 1) * K) < alpha) != sig_now))
+    close = p_order > threshold or p_verdict > threshold
+    refine = [r["_index"] for r in top if scr.emulated[r["_index"]] and np.any(scr.err[:, r["_index"]] > 0)]
+    return {
+        "p_order": p_order,
+        "p_verdict": p_verdict,
+        "close": bool(close and refine),
+        "refine": refine if close else [],
+    }
+
+
+def settle(
+    scr: Screen, y, u_meas, names_free, alpha: float, *, max_extra_seeds: int = 3, afford=None, log=None
+):
+    """Spend runs where a decision is close (:func:`close_call`): a seed more for a close
+    candidate whose sensitivity error is mostly finite-difference noise, its finite differences at
+    every condition where the emulator's scale model dominates; re-rank; stop when the decision
+    cannot change, after ``max_extra_seeds`` rounds, or when ``afford(batches)`` says no. Returns
+    (rows, cos, sigma0, sigmas, added: the record of what was added)."""
+    rows, cos, sigma0, sigmas = rank_screen(scr, y, u_meas, names_free)
+    added = []
+    for rnd in range(1, max_extra_seeds + 1):
+        cc = close_call(scr, rows, sigmas, y, alpha)
+        if not cc["close"]:
+            break
+        by_action: dict[str, list[int]] = {}
+        for k in cc["refine"]:
+            share = float(np.sum(scr.noise[:, k] ** 2) / max(np.sum(scr.err[:, k] ** 2), 1e-300))
+            by_action.setdefault("seed" if share >= 0.5 else "full column", []).append(k)
+        stop = False
+        for action, ks in by_action.items():
+            batches = scr.refine_batches(action, ks)
+            if afford is not None and not afford(batches):
+                added.append(
+                    {
+                        "round": rnd,
+                        "effects": [scr.cands[k].effect for k in ks],
+                        "action": action,
+                        "skipped": "budget",
+                    }
+                )
+                stop = True
+                continue
+            runs0 = len(scr.ev.records)
+            (scr.add_seed if action == "seed" else scr.measure_full)(ks)
+            added.append(
+                {
+                    "round": rnd,
+                    "effects": [scr.cands[k].effect for k in ks],
+                    "action": action,
+                    "seeds": [scr.seeds[k] for k in ks],
+                    "new_runs": len(scr.ev.records) - runs0,
+                    "p_order_flip": cc["p_order"],
+                    "p_verdict_flip": cc["p_verdict"],
+                }
+            )
+            if log:
+                log(
+                    f"diagnose: close call (P flip {cc['p_order']:.2f} / {cc['p_verdict']:.2f}): {action} for {', '.join(scr.cands[k].effect for k in ks)}"
+                )
+        rows, cos, sigma0, sigmas = rank_screen(scr, y, u_meas, names_free)
+        if stop:
+            break
+    return rows, cos, sigma0, sigmas, added
