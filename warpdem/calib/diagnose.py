@@ -400,13 +400,20 @@ def diagnose(
     screen: str = "shared",
     budget_s: float | None = None,
     max_extra_seeds: int = 3,
+    on_estimate=None,
 ) -> Diagnosis:
     """Diagnose the spec (at its current free values) against the measurement summary.
 
-    Cost in simulated points (each = every condition x the spec's seeds, cached): 1 + p + K for the
-    sensitivities (one batch); for each of the ``verify`` best candidates a refit over simulations of
-    at most ``refit_iterations`` Levenberg-Marquardt iterations (1 + (p + 1) points each), and, for
-    an indistinguishable pair, 3 + p per other test (one batch)."""
+    Sensitivities by :class:`warpdem.calib.screen.Screen` (``screen="shared"``: a condition-free
+    candidate at one condition per test and setup, emulated elsewhere, its error in sigma;
+    ``"full"``: 1 + p + K points at every condition x the spec's seeds), then up to
+    ``max_extra_seeds`` rounds of seeds where a decision is close (:func:`~warpdem.calib.screen.settle`);
+    for each of the ``verify`` best candidates a refit over simulations of at most
+    ``refit_iterations`` Levenberg-Marquardt iterations (1 + (p + 1) points each), and, for an
+    indistinguishable pair, 3 + p points per other test. ``budget_s``: the candidates screened are
+    chosen cheapest first to fit (:func:`~warpdem.calib.cost.within_budget`), refits and seeds only
+    while the budget lasts; what it leaves out is in ``left_out``. ``on_estimate(cost, left_out)``
+    is called with the estimate before the first run."""
     ev = evaluator or Evaluator(spec, summary, cache=cache, progress=progress)
     ev.spec = spec
     runs0, cached0 = ev.runs, ev.cached
@@ -435,7 +442,16 @@ def diagnose(
 
         est = estimate(ev, scr.batches())
         cost = est.to_dict() | {"text": est.text()}
-    if log:
+    if verify:
+        from warpdem.calib.cost import point_seconds
+        from warpdem.calib.refits import refit_points
+
+        n_pts = refit_points(len(names_free), refit_iterations)
+        sec = sum(point_seconds(ev, scr._cand_point(k)) for k in range(len(cands))) / max(len(cands), 1)
+        cost["refits"] = {"candidates": verify, "points_each": n_pts, "seconds": verify * n_pts * sec}
+    if on_estimate:
+        on_estimate(cost, left_out)
+    elif log:
         log(f"diagnose: the screen needs {cost['text']}")
 
     def afford(batches) -> bool:
@@ -476,56 +492,14 @@ def diagnose(
         patterns[c.effect] = change.tolist()
 
     # refit the top candidates over simulations (nonlinear effects, noise): the real nested models
-    if verify and rows:
-        from warpdem.calib.calibrate import calibrate
+    from warpdem.calib.refits import compare_winning_forms, refit_top
 
-        for row in [row for row in rows if row["admissible"]][:verify]:
-            c = cands[row["_index"]]
-            n_pts = 2 + (len(names_free) + 2) * (refit_iterations + 1)
-            left = None if budget_s is None else budget_s - (time.monotonic() - t_start)
-            if left is not None and not _refit_fits(ev, scr, row["_index"], n_pts, left):
-                left_out.append({"effect": c.effect, "stage": "refit", "reason": "budget"})
-                continue
-            phi = 1.0 if c.switch else float(min(max(row["fitted"], c.bounds[0]), c.bounds[1]))
-            # two starts, one batch: the linearised joint step, and phi alone (theta kept; the
-            # linearisation of theta is poor where the baseline had to stretch a coefficient)
-            vals = {k: _clip(spec, k, theta[k] + row["d_theta"][k]) for k in names_free}
-            jk = Jk[:, row["_index"]]
-            phi_alone = (
-                1.0 if c.switch else float(np.clip(float(jk @ r) / max(float(jk @ jk), 1e-300), *c.bounds))
-            )
-            starts = [(vals, phi), (dict(theta), phi_alone)]
-            eff = (c.effect_spec(),)
-            m_starts, _, _ = ev.evaluate([Point(v | {c.phi: f}, eff, (c.free(),)) for v, f in starts])
-            best = int(np.argmin([np.nansum(((y - m) / sigma) ** 2) for m in m_starts]))
-            vals, phi = starts[best]
-            s2 = spec.with_effect(c.effect_spec(), [c.free(phi)]).with_values(vals)
-            free = names_free if c.switch else names_free + [c.phi]
-            fit = calibrate(s2, ev.summary, evaluator=ev, free=free, max_iter=refit_iterations)
-            ev.spec = spec
-            d = fit.chi2 - chi2_now
-            k = 0 if c.switch else 1
-            row.update(
-                chi2=fit.chi2,
-                delta_chi2=d,
-                delta_aic=d + 2 * k,
-                delta_bic=d + k * math.log(nC),
-                rmse_refit=fit.rmse,
-                refit=f"simulated ({len(fit.iterations) - 1} iteration(s))",
-                refit_values=fit.values,
-            )
-            if not c.switch:
-                phi = fit.values[c.phi]
-                sd_phi = fit.sd.get(c.phi, math.nan)
-                lo, hi = c.parameter_range(phi)
-                row.update(
-                    fitted=phi,
-                    fitted_sd=sd_phi,
-                    fitted_ci=[phi - 1.96 * sd_phi, phi + 1.96 * sd_phi],
-                    parameter_range=[lo, hi],
-                    plausible=bool(c.plausible[0] - 1e-12 <= lo and hi <= c.plausible[1] + 1e-12),
-                )
-        rows.sort(key=lambda row: (not row["admissible"], -row["score"]))
+    if verify and rows:
+
+        def seconds_left():
+            return None if budget_s is None else budget_s - (time.monotonic() - t_start)
+
+        refit_top(ev, spec, scr, rows, r, sigma, chi2_now, verify, refit_iterations, left_out, seconds_left)
 
     chi2_ref = nested_linear(r, J0, np.zeros(nC), sigma)["chi2_base"]  # the baseline refitted (linearised)
     verdict, group = decide(rows, chi2_ref, dof, alpha=alpha, collinear=collinear, cos=cos)
@@ -560,30 +534,8 @@ def diagnose(
         seeds_added=added,
         left_out=left_out,
         cost=cost,
-        forms=_forms_hook(spec, ev, verdict, group, rows, cands),
+        forms=compare_winning_forms(spec, ev, verdict, group, rows, cands),
     )
-
-
-def _refit_fits(ev, scr, k: int, n_points: int, seconds_left: float) -> bool:
-    """Whether a simulated refit of candidate k (about ``n_points`` points at every condition,
-    counted as new runs) fits in ``seconds_left``."""
-    from warpdem.calib.cost import point_seconds
-
-    return n_points * point_seconds(ev, scr._cand_point(k)) <= seconds_left
-
-
-def _forms_hook(spec, ev, verdict, group, rows, cands):
-    """HOOK for the moisture-law form comparison of the winning effect (issue 14, point 5):
-    ``warpdem.calib.forms.compare_forms`` is not in this tree yet, so nothing is compared and
-    ``Diagnosis.forms`` stays None. Where it lands, call it here for ``group[0]`` when the verdict
-    is effect_found and return its rows."""
-    if verdict != "effect_found":
-        return None
-    try:
-        import warpdem.calib.forms  # noqa: F401
-    except ImportError:
-        return None
-    return None
 
 
 def rows_phi(rows, effect) -> float:
@@ -591,11 +543,6 @@ def rows_phi(rows, effect) -> float:
         if r["effect"] == effect:
             return r["fitted"]
     return 0.0
-
-
-def _clip(spec: ModelSpec, k: str, v: float) -> float:
-    lo, hi = spec.free[k].bounds
-    return float(min(max(v, lo), hi))
 
 
 def separating_tests(ev: Evaluator, spec, cands, group, theta, h, sigma, J0, Jk, log=None) -> list[dict]:

@@ -298,9 +298,10 @@ def rank_screen(scr: Screen, y, u_meas, names_free, iterations: int = 8):
 
 
 def close_call(scr: Screen, rows, sigmas, y, alpha: float, draws: int = 400, threshold: float = 0.05) -> dict:
-    """Whether the order of the two best admissible candidates, or the best one's significance
-    (q < alpha), could still change given their sensitivities' errors: the share of draws of the
-    columns (dEta_k + e_k z, z ~ N(0, 1) per condition, fixed seed) in which it does. Returns
+    """Whether the best admissible candidate's significance (q < alpha), or, where it is
+    significant, the order of the two best, could still change given their sensitivities'
+    errors: the share of draws of the columns (dEta_k + e_k z, z ~ N(0, 1) per condition, fixed
+    seed) in which it does. Returns
     {p_order, p_verdict, close, refine (indices of the emulated candidates among the two)}."""
     top = [r for r in rows if r["admissible"]][:2]
     if not top:
@@ -318,7 +319,8 @@ def close_call(scr: Screen, rows, sigmas, y, alpha: float, draws: int = 400, thr
     p_order = float(np.mean(lm[a] < lm[top[1]["_index"]])) if len(top) > 1 else 0.0
     sig_now = top[0]["q"] < alpha
     p_verdict = float(np.mean((np.minimum(1.0, stats.chi2.sf(lm[a], 1) * K) < alpha) != sig_now))
-    close = p_order > threshold or p_verdict > threshold
+    # the order matters where the best one is (or may become) significant: it names the effect
+    close = p_verdict > threshold or (sig_now and p_order > threshold)
     refine = [r["_index"] for r in top if scr.emulated[r["_index"]] and np.any(scr.err[:, r["_index"]] > 0)]
     return {
         "p_order": p_order,
@@ -374,8 +376,9 @@ def settle(
                 }
             )
             if log:
+                names = ", ".join(scr.cands[k].effect for k in ks)
                 log(
-                    f"diagnose: close call (P flip {cc['p_order']:.2f} / {cc['p_verdict']:.2f}): {action} for {', '.join(scr.cands[k].effect for k in ks)}"
+                    f"diagnose: close call (P flip {cc['p_order']:.2f} / {cc['p_verdict']:.2f}): {action} for {names}"
                 )
         rows, cos, sigma0, sigmas = rank_screen(scr, y, u_meas, names_free)
         if stop:

@@ -51,6 +51,11 @@ out, waterfall [{step, effects, n_free, rmse, chi2_dof, max_abs_e_over_uval}], p
 )
 
 
+BUDGET_HELP = (
+    "wall-clock minutes: the candidates are screened cheapest first (condition-free ones first) while "
+    "the estimate fits, then refits and extra seeds while time is left; the output names what it left out"
+)
+
 RUNS_FAILED_EPILOG = """\
 A run that fails gives no verdict: the command stops, lists the failed runs with their errors and
 exits 3. With --json it prints instead {"error": {"type": "RunsFailedError", "message", "exit_code": 3,
@@ -99,6 +104,17 @@ def register(subparsers) -> None:
     p.add_argument(
         "--no-separate", action="store_true", help="do not simulate other tests to separate a pair"
     )
+    p.add_argument(
+        "--screen",
+        choices=["shared", "full"],
+        default="shared",
+        help="shared (default): a condition-free candidate at one condition per test, emulated elsewhere; "
+        "full: every candidate at every condition",
+    )
+    p.add_argument(
+        "--max-extra-seeds", type=int, default=3, help="rounds of seeds added where a decision is close (3)"
+    )
+    p.add_argument("--budget", type=float, metavar="MINUTES", help=BUDGET_HELP)
     p.set_defaults(func=_diagnose)
 
     p = subparsers.add_parser(
@@ -114,6 +130,12 @@ def register(subparsers) -> None:
     p.add_argument("--free", metavar="A,B", help="coefficients to fit (default: all)")
     p.add_argument("--max-iter", type=int, default=6, help="Levenberg-Marquardt iterations (6)")
     p.add_argument("--out", metavar="CAL.toml", help="calibrated spec (default SPEC.calibrated.toml)")
+    p.add_argument(
+        "--budget",
+        type=float,
+        metavar="MINUTES",
+        help="wall-clock minutes: no iteration is started that would not end within them",
+    )
     p.set_defaults(func=_calibrate)
 
     p = subparsers.add_parser("synth", help="synthetic measurements from a truth model")
@@ -239,6 +261,10 @@ def _diagnose(args) -> int:
         refit_iterations=args.refit_iterations,
         separate=not args.no_separate,
         log=_log(args),
+        screen=args.screen,
+        budget_s=_budget_s(args.budget),
+        max_extra_seeds=_nonnegative(args.max_extra_seeds, "--max-extra-seeds"),
+        on_estimate=None if args.quiet else _announce,
     )
     plots = []
     if args.plots:
@@ -261,14 +287,56 @@ def _diagnose(args) -> int:
     return 0
 
 
+def _budget_s(minutes):
+    import math
+
+    if minutes is None:
+        return None
+    if not (math.isfinite(minutes) and minutes > 0):
+        from warpdem.errors import InputError
+
+        raise InputError(f"--budget {minutes:g} is not allowed: expected minutes > 0")
+    return 60.0 * minutes
+
+
+def _nonnegative(n: int, flag: str) -> int:
+    if n < 0:
+        from warpdem.errors import InputError
+
+        raise InputError(f"{flag} {n} is not allowed: expected an integer >= 0")
+    return n
+
+
+def _announce(cost: dict, left_out: list) -> None:
+    """The diagnosis' cost estimate, before its first run (stderr: stdout may be JSON)."""
+    line = f"diagnose: the screen needs {cost['text']}"
+    ref = cost.get("refits")
+    if ref:
+        line += (
+            f"; the simulated refits of the best {ref['candidates']} about {ref['seconds'] / 60:.1f} min "
+            "more "
+            f"at most ({ref['points_each']} points each)"
+        )
+    print(line, file=sys.stderr)
+    if "budget_s" in cost:
+        print(f"diagnose: budget {cost['budget_s'] / 60:g} min", file=sys.stderr)
+    if left_out:
+        print(
+            "diagnose: left out by the budget: "
+            + ", ".join(f"{x['effect']} ({x['reason']})" for x in left_out),
+            file=sys.stderr,
+        )
+
+
 def format_diagnosis(d) -> str:
     b = d.baseline
     lines = [
         f"baseline: chi2/dof {b['chi2']:.2f}/{b['dof']} = {b['chi2_dof']:.2f} (p {b['p_fit']:.3g}), RMSE "
         f"{b['rmse']:.3f}, {b['conditions_failing']}/{b['conditions']} conditions outside 2 u_val",
         "",
-        f"{'rank':<5}{'effect':<26}{'score':>9}{'q':>10}{'dchi2':>10}{'dBIC':>10}{'cv RMSE':>9}  fitted phi "
-        "(95 % CI)                  plausible",
+        f"{'rank':<5}{'effect':<26}{'score':>9}{'q':>10}{'dchi2':>10}{'dBIC':>10}{'cv RMSE':>9}"
+        f"{'u_emul':>8}  "
+        "fitted phi (95 % CI)                  plausible",
     ]
     for i, r in enumerate(d.candidates, 1):
         ci = r["fitted_ci"]
@@ -277,8 +345,39 @@ def format_diagnosis(d) -> str:
         cv = r.get("cv_rmse", float("nan"))
         lines.append(
             f"{i:<5}{r['effect']:<26}{r['score']:>9.2f}{r['q']:>10.2g}{r['delta_chi2']:>10.2f}"
-            f"{r['delta_bic']:>10.2f}{cv:>9.3f}  {fitted:<36}{flag}"
+            f"{r['delta_bic']:>10.2f}{cv:>9.3f}{r.get('emulator_error', 0.0):>8.3f}  {fitted:<36}{flag}"
         )
+    lines.append("")
+    emulated = [r["effect"] for r in d.candidates if str(r.get("screen", "")).startswith("one condition")]
+    lines.append(
+        f"screen: {d.screen}"
+        + (
+            f"; emulated from one condition per test and setup: {', '.join(emulated)} (u_emul: the "
+            "emulator's error at the fitted phi, largest over the conditions, in sigma)"
+            if emulated
+            else ""
+        )
+    )
+    for a in d.seeds_added:
+        what = f"{a['action']} for {', '.join(a['effects'])}"
+        if a.get("skipped"):
+            lines.append(f"close call, not settled: {what} left out by the budget")
+        else:
+            lines.append(
+                f"close call (P flip: order {a['p_order_flip']:.2f}, verdict {a['p_verdict_flip']:.2f}): "
+                f"{what}, {a['new_runs']} new runs"
+            )
+    if d.left_out:
+        lines.append(
+            "left out by the budget: "
+            + "; ".join(f"{x['effect']} ({x['stage']}: {x['reason']})" for x in d.left_out)
+        )
+    if d.forms:
+        lines.append("forms of the winning effect's moisture law:")
+        for f in d.forms:
+            lines.append(
+                "  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in f.items())
+            )
     lines.append("")
     if d.verdict == "effect_found":
         lines.append(
@@ -335,7 +434,23 @@ def _calibrate(args) -> int:
         spec = spec.with_effect(c.effect_spec(), [c.free(0.0)])
         labels.append(f"+ {name}")
     free = [n.strip() for n in args.free.split(",")] if args.free else None
-    fit = calibrate(spec, summary, evaluator=ev, free=free, max_iter=args.max_iter, log=_log(args))
+    budget_s = _budget_s(args.budget)
+    est = calibrate_estimate(spec, ev, free, args.max_iter)
+    if not args.quiet:
+        print(f"calibrate: {est['text']}", file=sys.stderr)
+    options = {}
+    if budget_s is not None:
+        import inspect
+
+        if "budget_s" in inspect.signature(calibrate).parameters:
+            options["budget_s"] = budget_s
+        else:  # a calibrate without a budget: as many iterations as the estimate lets in
+            per_it = est["seconds_per_iteration"]
+            fits = int(max(budget_s - est["seconds_first"], 0) // per_it) if per_it > 0 else args.max_iter
+            if fits < args.max_iter:
+                print(f"calibrate: --budget: {fits} of {args.max_iter} iterations fit", file=sys.stderr)
+                args.max_iter = fits
+    fit = calibrate(spec, summary, evaluator=ev, free=free, max_iter=args.max_iter, log=_log(args), **options)
     step = waterfall_step(
         fit, " ".join(labels) if labels else ("baseline" if not spec.waterfall else "recalibrated")
     )
@@ -386,6 +501,47 @@ def _calibrate(args) -> int:
         for p in plots:
             print(f"plot: {p}")
     return 0
+
+
+def calibrate_estimate(spec, ev, free, max_iter: int) -> dict:
+    """What ``warpdem calibrate`` will cost: the first finite-difference batch exactly (its runs
+    looked up in the cache), the iterations after it as new runs of points like the first."""
+    from warpdem.calib import calibrate as cal
+    from warpdem.calib.cost import estimate, point_seconds, run_keys
+    from warpdem.calib.spec import Point
+
+    names = list(spec.free) if free is None else list(free)
+    theta = spec.values()
+    h = cal._steps(spec, names, theta)
+    first = [Point(dict(theta))] + [Point(dict(theta) | {k: theta[k] + h[k]}) for k in names]
+    est = estimate(ev, [(first, None)])
+    if hasattr(cal, "planned_points"):
+        at_most = cal.planned_points(spec, ev.summary, free, max_iter)
+        usual = cal.expected_points(spec, free, max_iter) if hasattr(cal, "expected_points") else at_most
+    else:  # calibrate evaluates a batch of 1 + p points per trial: one accepted trial per iteration
+        at_most = usual = (1 + len(names)) * (1 + max_iter)
+    per_point = point_seconds(ev, Point(dict(theta)))
+    runs_point = len(run_keys(ev, [Point(dict(theta))]))
+    later = max(usual - len(first), 0)
+    seconds = est.seconds + later * per_point
+    runs = est.runs + later * runs_point
+    text = (
+        f"{runs} runs ({est.cached} cached), about {seconds / 60:.1f} min on this machine"
+        f" (at most {est.runs + max(at_most - len(first), 0) * runs_point} runs, "
+        f"{(est.seconds + max(at_most - len(first), 0) * per_point) / 60:.1f} min)"
+    )
+    if any(d["source"] == "default" for d in est.per_test.values()):
+        text += f" ({est.text().split(' (', 1)[1]}" if " (no cached" in est.text() else ""
+    return {
+        "runs": runs,
+        "cached": est.cached,
+        "seconds": seconds,
+        "seconds_first": est.seconds,
+        "seconds_per_iteration": per_point * later / max(max_iter, 1),
+        "points_expected": usual,
+        "points_at_most": at_most,
+        "text": text,
+    }
 
 
 def _synth(args) -> int:

@@ -1,0 +1,110 @@
+"""The diagnosis' nested refits over simulations: the best candidates refitted with the free
+coefficients by :func:`warpdem.calib.calibrate.calibrate` (the real nested models, where the
+screen's are linearised), within what is left of a budget; and the hook for the comparison of the
+winning effect's moisture-law forms."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from warpdem.calib.spec import Point
+
+__all__ = ["refit_top", "refit_points", "compare_winning_forms"]
+
+
+def refit_points(n_free: int, refit_iterations: int) -> int:
+    """Points a refit evaluates, about: two starts, then 1 + (p + 1) per Jacobian (the first and
+    one accepted trial per iteration; a rejected trial costs as much again)."""
+    return 2 + (n_free + 2) * (refit_iterations + 1)
+
+
+def _clip(spec, k: str, v: float) -> float:
+    lo, hi = spec.free[k].bounds
+    return float(min(max(v, lo), hi))
+
+
+def refit_top(ev, spec, scr, rows, r, sigma, chi2_now, verify, refit_iterations, left_out, seconds_left):
+    """Refit the ``verify`` best admissible candidates of ``rows`` over simulations and update
+    their rows (chi2, Delta chi2 / AIC / BIC, fitted phi and its interval, plausibility, ``refit``);
+    a refit whose estimated time exceeds ``seconds_left()`` (None: no budget) is skipped and
+    recorded in ``left_out``. ``r``, ``sigma``: the whitened residual and sigma of the screen."""
+    from warpdem.calib.calibrate import calibrate
+    from warpdem.calib.cost import point_seconds
+
+    cands, names_free, theta = scr.cands, list(spec.free), spec.values()
+    y = ev.summary["mean"].to_numpy(float)
+    nC = len(y)
+    n_pts = refit_points(len(names_free), refit_iterations)
+    for row in [row for row in rows if row["admissible"]][:verify]:
+        c = cands[row["_index"]]
+        left = seconds_left()
+        if left is not None:
+            need = n_pts * point_seconds(ev, scr._cand_point(row["_index"]))
+            if need > left:
+                left_out.append(
+                    {
+                        "effect": c.effect,
+                        "stage": "refit",
+                        "reason": f"budget: its refit needs about {need / 60:.1f} min, "
+                        f"{max(left, 0) / 60:.1f} left",
+                        "seconds": need,
+                    }
+                )
+                row["refit"] = "linearised (the budget left out its simulated refit)"
+                continue
+        phi = 1.0 if c.switch else float(min(max(row["fitted"], c.bounds[0]), c.bounds[1]))
+        # two starts, one batch: the linearised joint step, and phi alone (theta kept; the
+        # linearisation of theta is poor where the baseline had to stretch a coefficient)
+        vals = {k: _clip(spec, k, theta[k] + row["d_theta"][k]) for k in names_free}
+        jk = scr.dEtak[:, row["_index"]] / sigma
+        phi_alone = (
+            1.0 if c.switch else float(np.clip(float(jk @ r) / max(float(jk @ jk), 1e-300), *c.bounds))
+        )
+        starts = [(vals, phi), (dict(theta), phi_alone)]
+        eff = (c.effect_spec(),)
+        m_starts, _, _ = ev.evaluate([Point(v | {c.phi: f}, eff, (c.free(),)) for v, f in starts])
+        best = int(np.argmin([np.nansum(((y - m) / sigma) ** 2) for m in m_starts]))
+        vals, phi = starts[best]
+        s2 = spec.with_effect(c.effect_spec(), [c.free(phi)]).with_values(vals)
+        free = names_free if c.switch else names_free + [c.phi]
+        fit = calibrate(s2, ev.summary, evaluator=ev, free=free, max_iter=refit_iterations)
+        ev.spec = spec
+        d = fit.chi2 - chi2_now
+        k = 0 if c.switch else 1
+        row.update(
+            chi2=fit.chi2,
+            delta_chi2=d,
+            delta_aic=d + 2 * k,
+            delta_bic=d + k * math.log(nC),
+            rmse_refit=fit.rmse,
+            refit=f"simulated ({len(fit.iterations) - 1} iteration(s))",
+            refit_values=fit.values,
+        )
+        if not c.switch:
+            phi = fit.values[c.phi]
+            sd_phi = fit.sd.get(c.phi, math.nan)
+            lo, hi = c.parameter_range(phi)
+            row.update(
+                fitted=phi,
+                fitted_sd=sd_phi,
+                fitted_ci=[phi - 1.96 * sd_phi, phi + 1.96 * sd_phi],
+                parameter_range=[lo, hi],
+                plausible=bool(c.plausible[0] - 1e-12 <= lo and hi <= c.plausible[1] + 1e-12),
+            )
+    rows.sort(key=lambda row: (not row["admissible"], -row["score"]))
+
+
+def compare_winning_forms(spec, ev, verdict, group, rows, cands):
+    """HOOK for the comparison of the winning effect's moisture-law forms (linear / hinge /
+    saturating, by BIC; issue 14 point 5): ``warpdem.calib.forms.compare_forms`` is not in this
+    tree yet, so nothing is compared and ``Diagnosis.forms`` stays None. Where it lands, call it
+    here for ``group[0]`` when the verdict is effect_found and return its rows."""
+    if verdict != "effect_found":
+        return None
+    try:
+        import warpdem.calib.forms  # noqa: F401
+    except ImportError:
+        return None
+    return None
