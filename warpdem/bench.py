@@ -60,7 +60,9 @@ def stalk_pile_scene(count: int = 500, seed: int = 0, fill_height: float = 1.2) 
     steel cylinder standing on a steel platform."""
     scene = Scene(settings=SolverSettings(dt=DT, end_time=1.0), seed=seed)
     peer_materials(scene)
-    templates = [ClumpTemplate.stalk(L / 1000, DIAMETER) for L in (30, 35, 40, 45, 50)]
+    from warpdem.procedures.stalks import STALK_LENGTHS
+
+    templates = [ClumpTemplate.stalk(L, DIAMETER) for L in STALK_LENGTHS]
     for t in templates:
         scene.add_template(t)
     kinds, pos, quat = clumps_in_cylinder(

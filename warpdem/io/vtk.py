@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from warpdem.errors import InputError
-from warpdem.io.atomic import write_atomically
+from warpdem.io.records import write_atomically as write_text_atomically
 
 __all__ = ["write_vtp", "write_pvd", "write_frames_vtk", "read_vtp", "read_pvd", "write_text_atomically"]
 
@@ -32,11 +32,6 @@ _VTK_TYPES = {
     np.dtype(np.uint8): "UInt8",
 }
 _NP_TYPES = {v: k for k, v in _VTK_TYPES.items()}
-
-
-def write_text_atomically(path, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically, world-readable (:func:`warpdem.io.atomic.write_atomically`)."""
-    return write_atomically(path, text)
 
 
 def _data_array(name: str | None, a: np.ndarray, encoding: str) -> str:

@@ -13,10 +13,7 @@ warning is recorded with it).
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import platform
 import time
 import warnings
 from collections.abc import Callable
@@ -28,6 +25,8 @@ from scipy.spatial.transform import Rotation
 
 from warpdem.clumps import mass_properties
 from warpdem.errors import SceneError
+from warpdem.io.records import json_ready, write_json
+from warpdem.io.records import run_environment as environment
 from warpdem.packing import clumps_in_cylinder
 
 __all__ = [
@@ -618,58 +617,6 @@ def bed_height(pos: np.ndarray, radii: np.ndarray, inside: np.ndarray, cell: flo
     best = np.full(int(inv.max()) + 1, -np.inf)
     np.maximum.at(best, inv.ravel(), top)
     return float(np.median(best))
-
-
-def write_json(path: str | os.PathLike, data: dict) -> Path:
-    """Write ``data`` as indented JSON atomically (:mod:`warpdem.io.atomic`: world-readable, never
-    half-written)."""
-    from warpdem.io.atomic import atomic_file
-
-    path = Path(path)
-    with atomic_file(path) as f:
-        json.dump(json_ready(data), f, indent=1)
-        f.write("\n")
-    return path
-
-
-def json_ready(obj):
-    """JSON-ready copy: numpy scalars and arrays to Python, non-finite floats to None."""
-    if isinstance(obj, dict):
-        return {str(k): json_ready(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_ready(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_ready(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
-def environment(sim) -> dict:
-    """Device, versions and time-step facts of a run, for its record."""
-    import warp as wp
-
-    import warpdem
-
-    m = sim.model
-    return {
-        "device": str(m.device),
-        "device_name": getattr(wp.get_device(m.device), "name", str(m.device)),
-        "warpdem_version": warpdem.__version__,
-        "warp_version": wp.config.version,
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "dt_s": m.dt,
-        "rayleigh_time_s": m.rayleigh_time,
-        "hertz_time_s": m.hertz_time,
-        "rolling_model": sim.scene.settings.rolling_model,
-        "spheres": m.sphere_count,
-        "bodies": m.body_count,
-    }
 
 
 def move_wall_until(

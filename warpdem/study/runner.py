@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import time
 from pathlib import Path
 
 from warpdem.errors import WarpDemError
-from warpdem.io.atomic import write_atomically
-from warpdem.procedures.settle import json_ready
+from warpdem.io.records import json_ready, versions, write_atomically
 from warpdem.report import Table, fmt
 from warpdem.study.config import load_study
 from warpdem.study.context import StudyContext, StudyError, StudyStopped
@@ -34,22 +32,15 @@ def default_out(study_name: str, fidelity: str, from_paper: bool = False) -> Pat
 
 
 def _environment(device: str) -> dict:
-    import warpdem
-
-    env = {
-        "warpdem": warpdem.__version__,
-        "python": platform.python_version(),
-        "platform": platform.platform(),
+    v = versions()
+    return {
+        "warpdem": v["warpdem"],
+        "python": v["python"],
+        "platform": v["platform"],
         "cpu_count": os.cpu_count(),
         "device": device,
+        "warp": v["warp"],
     }
-    try:
-        import warp as wp
-
-        env["warp"] = wp.config.version
-    except Exception:  # noqa: BLE001 - the report says so instead
-        env["warp"] = "not importable"
-    return env
 
 
 def _inventory_section(ctx: StudyContext, env: dict, wall_s: float) -> None:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from warpdem.clumps import ClumpTemplate, mass_properties
 from warpdem.errors import InputError, SceneError
+from warpdem.io.records import replace_atomically, temporary_beside
 from warpdem.scene import Box, CylinderShell, MeshWall, Plane, Scene, Wall
 from warpdem.usd.stage import apply_api, author
 
@@ -37,10 +37,7 @@ def new_stage(path: str | os.PathLike, doc: str = "", tcps: float = 100.0) -> tu
     """A new SI, Z-up stage written to a temporary file beside ``path``; finish with
     :func:`save_stage_atomically`. Returns (stage, temporary path, final path)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix or ".usda", dir=path.parent)
-    os.close(fd)
-    os.unlink(tmp)
+    tmp = str(temporary_beside(path, suffix=path.suffix or ".usda"))
     stage = Usd.Stage.CreateNew(tmp)
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
@@ -55,13 +52,7 @@ def new_stage(path: str | os.PathLike, doc: str = "", tcps: float = 100.0) -> tu
 
 
 def save_stage_atomically(stage: Usd.Stage, tmp: Path, path: Path) -> Path:
-    try:
-        stage.GetRootLayer().Save()
-        os.replace(tmp, path)
-    except BaseException:
-        if tmp.exists():
-            tmp.unlink()
-        raise
+    replace_atomically(tmp, path, write=stage.GetRootLayer().Save)
     stale = Sdf.Layer.Find(str(path.resolve()))
     if stale is not None:  # an earlier open of the same file in this process
         stale.Reload(force=True)
