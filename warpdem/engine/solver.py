@@ -17,26 +17,16 @@ import warp as wp
 from warpdem.engine.broadphase import BroadPhase
 from warpdem.engine.builder import build
 from warpdem.engine.contact import ERR_NAN, ERR_OVERLAP
-from warpdem.engine.integrate import (
-    advance_clock,
-    count_pair_contacts,
-    graph_gate,
-    kinetic_energy,
-    place_spheres,
-    zero_accumulators,
-)
+from warpdem.engine.integrate import count_pair_contacts, graph_gate, kinetic_energy, place_spheres
+from warpdem.engine.launches import record_step
 from warpdem.engine.model import Model, State
-from warpdem.engine.wall_geometry import count_wall_contacts, wall_kinematics
+from warpdem.engine.wall_geometry import count_wall_contacts
 from warpdem.errors import SimulationError
 from warpdem.scene import Scene
 
 __all__ = ["Solver", "Simulation", "Diagnostics", "default_device", "set_default_device"]
 
 _DEFAULT_DEVICE = "cpu"
-
-ZERO_LAUNCH_MAX = 8192
-"""Up to this many bodies the per-step sums are zeroed by one launch (cheaper than five memsets
-through Python); above it by memsets (faster than the kernel's stores for large arrays)."""
 
 GRAPH_MIN_STEPS = 4
 """``Solver.step(n)`` replays a captured step loop (see :meth:`Solver.step`) from this many steps on."""
@@ -196,179 +186,8 @@ class Solver:
             raise SimulationError(f"engine error {code}", step, t, body)
 
     def _record(self, which: int) -> dict:
-        """Launch objects of one step for pair-list buffer ``which`` (arguments packed once: a
-        recorded launch costs ~1.5 us on the CPU against ~7 us for ``wp.launch``)."""
-        m, s, d = self.model, self.state, self.model.device
-        pl = self.broadphase.lists[which]
-        rec = {}
-        pair_kernel, wall_kernel, integrate_kernel = m.kernels
-        if m.body_count <= ZERO_LAUNCH_MAX:
-            rec["zero"] = wp.launch(
-                zero_accumulators,
-                dim=max(self._threads(max(m.body_count, m.wall_count)), 1),
-                device=d,
-                record_cmd=True,
-                inputs=[s.body_force, s.body_torque, s.body_roll, s.wall_force, s.wall_torque, self.chunk],
-            )
-        rec["pairs"] = wp.launch(
-            pair_kernel,
-            dim=max(self._threads(self.broadphase.capacity), 1),
-            device=d,
-            record_cmd=True,
-            inputs=[
-                m.sphere_radius,
-                m.sphere_body,
-                m.sphere_material,
-                m.body_mass,
-                m.body_release,
-                m.material_count,
-                m.pair_e_eff,
-                m.pair_g_eff,
-                m.pair_beta,
-                m.pair_mu,
-                m.pair_mu_r,
-                m.pair_eta_r,
-                m.rolling_model,
-                m.clip_attractive,
-                m.max_overlap_fraction,
-                m.dt,
-                m.contact_reach,
-                m.effect_params,
-                s.sphere_pos,
-                s.body_pos,
-                s.body_vel,
-                s.body_omega,
-                s.step,
-                self.broadphase.pair_count,
-                pl.pair_i,
-                pl.pair_j,
-                pl.shear,
-                pl.roll,
-                s.body_force,
-                s.body_torque,
-                s.body_roll,
-                self.error,
-                self.error_step,
-                self.chunk,
-            ],
-        )
-        if m.wall_count:
-            rec["walls"] = wp.launch(
-                wall_kernel,
-                dim=self._threads(m.sphere_count),
-                device=d,
-                record_cmd=True,
-                inputs=[
-                    m.sphere_radius,
-                    m.sphere_body,
-                    m.sphere_material,
-                    m.body_mass,
-                    m.body_release,
-                    m.wall_count,
-                    m.wall_kind,
-                    m.wall_params,
-                    m.wall_material,
-                    m.wall_mesh,
-                    m.wall_slot_start,
-                    m.wall_slots,
-                    m.material_count,
-                    m.pair_e_eff,
-                    m.pair_g_eff,
-                    m.pair_beta,
-                    m.pair_mu,
-                    m.pair_mu_r,
-                    m.pair_eta_r,
-                    m.rolling_model,
-                    m.clip_attractive,
-                    m.max_overlap_fraction,
-                    m.dt,
-                    m.contact_reach,
-                    m.effect_params,
-                    s.sphere_pos,
-                    s.body_pos,
-                    s.body_vel,
-                    s.body_omega,
-                    s.wall_pos,
-                    s.wall_quat,
-                    s.wall_vel,
-                    s.wall_omega,
-                    self.wall_rt,
-                    s.step,
-                    self.wall_shear,
-                    self.wall_roll,
-                    self.wall_slot_normal,
-                    s.body_force,
-                    s.body_torque,
-                    s.body_roll,
-                    s.wall_force,
-                    s.wall_torque,
-                    self.error,
-                    self.error_step,
-                    self.chunk,
-                ],
-            )
-            rec["kinematics"] = wp.launch(
-                wall_kinematics,
-                dim=m.wall_count,
-                device=d,
-                record_cmd=True,
-                inputs=[
-                    wp.float64(m.dt),
-                    m.wall_base_pos,
-                    m.wall_base_quat,
-                    m.wall_axis,
-                    m.wall_tr_start,
-                    m.wall_tr_count,
-                    m.wall_an_start,
-                    m.wall_an_count,
-                    m.seg_t,
-                    m.seg_v,
-                    m.seg_r,
-                    s.step,
-                    s.wall_pos,
-                    s.wall_quat,
-                    s.wall_vel,
-                    s.wall_omega,
-                    self.wall_rt,
-                ],
-            )
-        rec["integrate"] = wp.launch(
-            integrate_kernel,
-            dim=max(self._threads(m.body_count), 1),
-            device=d,
-            record_cmd=True,
-            inputs=[
-                m.body_mass,
-                m.body_inertia,
-                m.body_inv_inertia,
-                m.body_release,
-                m.body_sphere_start,
-                m.sphere_local,
-                m.body_radius,
-                m.effect_params,
-                wp.vec3(*m.gravity),
-                0.25 * m.skin * m.skin,
-                m.dt,
-                int(self.sphere_orientation),
-                s.body_force,
-                s.body_torque,
-                s.body_roll,
-                s.step,
-                self.sphere_ref,
-                s.body_pos,
-                s.body_quat,
-                s.body_vel,
-                s.body_omega,
-                s.body_angmom,
-                s.sphere_pos,
-                self.rebuild_flag,
-                self.error,
-                self.error_step,
-                self.chunk,
-            ],
-        )
-        rec["clock"] = wp.launch(advance_clock, dim=1, device=d, record_cmd=True, inputs=[s.step])
-        return rec
+        """Launch objects of one step for pair-list buffer ``which`` (:func:`launches.record_step`)."""
+        return record_step(self, which)
 
     def _graph_body(self, rec: dict) -> None:
         """One step of the captured loop: the step's launches, then the loop condition."""
