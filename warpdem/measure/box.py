@@ -27,12 +27,13 @@ import math
 import numpy as np
 
 from warpdem.errors import InputError
+from warpdem.measure.checks import VerticalFace
 from warpdem.measure.fits import robust_line
 from warpdem.measure.heightmap import height_map
 from warpdem.measure.images import render_silhouette
 from warpdem.measure.repose import ReposeResult, measure_mask
 
-__all__ = ["box_size", "box_spheres", "measure_box_slope"]
+__all__ = ["box_size", "box_faces", "box_spheres", "measure_box_slope"]
 
 
 def box_size(rig) -> tuple[float, float]:
@@ -50,6 +51,19 @@ def box_size(rig) -> tuple[float, float]:
             raise InputError(f"box {name} = {raw!r} is not allowed: expected the box's inner {name} > 0 m")
         values.append(v)
     return values[0], values[1]
+
+
+def box_faces(rig) -> list[VerticalFace]:
+    """The box's inner vertical faces: the back wall (x = 0), the front plate's place (x = L, open
+    once the plate is drawn, where a bed that did not flow still stands) and the side walls
+    (y = +-W/2), for :func:`warpdem.measure.checks.angle_refusals`."""
+    length, width = box_size(rig)
+    return [
+        VerticalFace("back wall (x = 0)", (1.0, 0.0), 0.0),
+        VerticalFace(f"front (x = {length * 1e3:g} mm, the drawn plate's place)", (1.0, 0.0), length),
+        VerticalFace(f"side wall (y = {width / 2 * 1e3:g} mm)", (0.0, 1.0), width / 2),
+        VerticalFace(f"side wall (y = {-width / 2 * 1e3:g} mm)", (0.0, 1.0), -width / 2),
+    ]
 
 
 def box_spheres(sphere_pos: np.ndarray, sphere_body: np.ndarray, body_pos: np.ndarray, rig) -> np.ndarray:

@@ -4,11 +4,14 @@ right, with the measuring points, their cells and each point's uniformity Y draw
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from warpdem.errors import InputError
-from warpdem.measure.uniformity import UniformityResult
+
+if TYPE_CHECKING:
+    from warpdem.measure.uniformity import UniformityResult
 
 __all__ = ["landing_map"]
 

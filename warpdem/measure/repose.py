@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -103,6 +103,16 @@ class ViewAngle:
     """The file the view came from, if any."""
     image: np.ndarray | None = field(default=None, repr=False, compare=False)
     """The binary pile mask that was measured (kept for the picture; not in :meth:`to_dict`)."""
+    fill_fraction: float | None = field(default=None, compare=False)
+    """Share of the pile region's filled outline that the binarised image covers (1 for a solid
+    silhouette; :mod:`warpdem.measure.checks` refuses a view below ``MIN_FILL``)."""
+    top_row: int | None = field(default=None, compare=False)
+    """Image row of the pile's top (0: the region touches the top edge of the image)."""
+    s0: float | None = field(default=None, compare=False)
+    """For a rendered view: the horizontal coordinate ``s`` of column 0's left edge [m]
+    (:class:`~warpdem.measure.images.Silhouette`); None for photos."""
+    pixel_size: float | None = field(default=None, compare=False)
+    """For a rendered view: its pixel size [m/px]; None for photos."""
 
     def to_dict(self) -> dict:
         """Plain, JSON-ready form (no image)."""
@@ -274,6 +284,7 @@ def measure_mask(
     if m.ndim != 2:
         raise InputError(f"{name}: mask of shape {m.shape}: expected a 2-D array")
     blob = _largest_blob(m, name) > 0
+    fill_fraction = float(np.count_nonzero(blob & (m > 0)) / np.count_nonzero(blob))
     rows_any = np.flatnonzero(blob.any(axis=1))
     top_row, base_row = int(rows_any[0]), int(rows_any[-1])
     height = float(base_row + 1 - top_row)
@@ -332,6 +343,8 @@ def measure_mask(
         azimuth_deg=azimuth_deg,
         source=source,
         image=np.where(blob, 255, 0).astype(np.uint8),
+        fill_fraction=fill_fraction,
+        top_row=top_row,
     )
 
 
@@ -427,6 +440,7 @@ def measure_angle_from_spheres(
         view = measure_mask(
             sil.image, lo=lo, hi=hi, flanks=flanks, name=f"view {az:g} deg", azimuth_deg=float(az)
         )
+        view = replace(view, s0=sil.s0, pixel_size=sil.pixel_size)
         gap = (sil.image.shape[0] - 1 - view.base_row) * sil.pixel_size
         if gap > max(2 * sil.pixel_size, 0.5 * float(np.min(radii))):
             raise InputError(

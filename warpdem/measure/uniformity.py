@@ -39,6 +39,7 @@ from warpdem.measure.landings import (
     frames_path,
     landings_from_run,
 )
+from warpdem.measure.runs import THROWING_TESTS, read_run_record
 
 __all__ = [
     "Landing",
@@ -242,6 +243,14 @@ def throwing_uniformity(
         if int(n_points) != n_points or n_points < 1:
             raise InputError(f"n_points = {n_points!r} is not allowed: an integer >= 1 (the paper uses 3)")
         t_lo, t_hi = _weighted_quantile(along, m, [q_lo, q_hi])
+        if n_points > 1 and (t_hi - t_lo) / (n_points + 1) < point_length * (1.0 - 1e-9):
+            raise InputError(
+                f"the landings span only {t_hi - t_lo:.3g} m along {travel_axis} (the central "
+                f"{q_hi - q_lo:.0%} of the landed mass): too short for {int(n_points)} measuring points of "
+                f"{point_length:g} m, which would overlap (a throwing machine spreads its pieces metres "
+                "along its travel: is this a throwing run?); give centres explicitly or a shorter "
+                "point_length"
+            )
         centres = t_lo + (t_hi - t_lo) * np.arange(1, n_points + 1) / (n_points + 1)
     centres = np.sort(finite_array(centres, "centres", ndim=1))
     if centres.size == 0:
@@ -351,7 +360,17 @@ def uniformity_from_run(
     Pieces that never landed are excluded and counted (``n_airborne``); ``options`` go to
     :func:`throwing_uniformity` (``centres``, ``point_length``, ``spread``, ``outlet``, ...);
     ``point_length="auto"``: :func:`auto_point_length` of the landings.
+
+    A run whose record (``result.json``) names another test than a throwing one (a pile, a plate
+    drawing, a drop) is refused, saying so: its pieces were never thrown.
     """
+    record = read_run_record(run)
+    if record is not None and record.kind is not None and record.kind not in THROWING_TESTS:
+        raise InputError(
+            f"{run}: not a throwing run: it is a {record.kind} run ({record.where}); the throwing "
+            "uniformity measures where a travelling machine's thrown pieces landed (warpdem's throwing "
+            "test, or warpdem simulate of a throwing machine such as assets/throwing_machine.usda)"
+        )
     landing = landings_from_run(run, height=height, speed=speed, ground_z=ground_z, density=density)
     if not landing.landed.any():
         raise InputError(
@@ -361,15 +380,18 @@ def uniformity_from_run(
     if options.get("point_length") == "auto":
         along = landing.position[landing.landed][:, 0 if travel_axis == "x" else 1]
         options["point_length"] = auto_point_length(along)
-    return throwing_uniformity(
-        landing.position[landing.landed],
-        landing.mass[landing.landed],
-        travel_axis=travel_axis,
-        n_airborne=landing.n_airborne,
-        n_moving=landing.n_moving,
-        mass_source=landing.mass_source,
-        **options,
-    )
+    try:
+        return throwing_uniformity(
+            landing.position[landing.landed],
+            landing.mass[landing.landed],
+            travel_axis=travel_axis,
+            n_airborne=landing.n_airborne,
+            n_moving=landing.n_moving,
+            mass_source=landing.mass_source,
+            **options,
+        )
+    except InputError as exc:
+        raise InputError(f"{frames_path(run)}: {exc}") from None
 
 
 # --------------------------------------------------------------------------------------------------
