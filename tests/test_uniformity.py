@@ -325,3 +325,29 @@ def test_picture_writes_png(tmp_path):
     path = landing_map(r, tmp_path / "sub" / "map.png")
     data = path.read_bytes()
     assert len(data) > 1000 and data[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_run_that_is_not_a_throwing_run_says_so(tmp_path, capsys):
+    """A plate-drawing run (its result.json names the procedure) is not a throwing run: the command
+    says exactly that, naming the record, instead of reporting overlapping measuring points; with
+    --json as the error object. A run without a record whose landings are one small pile (the last
+    frame of a smoke cylinder lift) is refused asking whether it is a throwing run."""
+    import shutil
+    from pathlib import Path
+
+    from warpdem.cli import main
+
+    data = Path(__file__).resolve().parent / "data"
+    plate = data / "smoke_plate_run"
+    with pytest.raises(InputError, match=r"not a throwing run: it is a plate_draw run \(result.json"):
+        uniformity_from_run(plate)
+    assert main(["measure", "uniformity", str(plate)]) == 2
+    err = capsys.readouterr().err
+    assert "not a throwing run" in err and "overlap" not in err
+    assert main(["measure", "uniformity", str(plate), "--json"]) == 2
+    assert "not a throwing run" in json.loads(capsys.readouterr().out)["error"]["message"]
+    pile = tmp_path / "pile"
+    pile.mkdir()
+    shutil.copy(data / "smoke_cylinder_pile.npz", pile / "frames.npz")
+    with pytest.raises(InputError, match=r"the landings span only 0\.\d+ m along x.*is this a throwing run"):
+        uniformity_from_run(pile)
