@@ -299,18 +299,24 @@ def rank_screen(scr: Screen, y, u_meas, names_free, iterations: int = 8):
 
 def close_call(scr: Screen, rows, sigmas, y, alpha: float, draws: int = 400, threshold: float = 0.05) -> dict:
     """Whether the best admissible candidate's significance (q < alpha), or, where it is
-    significant, the order of the two best, could still change given their sensitivities'
-    errors: the share of draws of the columns (dEta_k + e_k z, z ~ N(0, 1) per condition, fixed
-    seed) in which it does. Returns
-    {p_order, p_verdict, close, refine (indices of the emulated candidates among the two)}."""
+    significant, the order of the two best, could change once their sensitivities are known
+    better: the share of draws of the columns, dEta_k + e_k z (z ~ N(0, 1) per condition, fixed
+    seed), scored with the sigma that would remain without their finite-difference noise (the
+    part seeds remove), in which it differs from now. Returns {p_order, p_verdict, close, refine
+    (the emulated ones among the two)}."""
     top = [r for r in rows if r["admissible"]][:2]
     if not top:
         return {"p_order": 0.0, "p_verdict": 0.0, "close": False, "refine": []}
     K = len(scr.cands)
     rng = np.random.default_rng(0)
+    sigma0 = np.sqrt(np.maximum(sigmas[:, top[0]["_index"]] ** 2 - np.asarray(top[0]["u_emul"]) ** 2, 0.0))
     lm = {}
     for r in top:
-        k, sig = r["_index"], sigmas[:, r["_index"]]
+        k = r["_index"]
+        phi = 1.0 if r["switch"] else r["fitted"]
+        model = np.sqrt(np.maximum(scr.err[:, k] ** 2 - scr.noise[:, k] ** 2, 0.0))
+        sig = np.sqrt(sigma0**2 + (phi * model) ** 2)
+        sig = np.where(sig > 0, sig, 1.0)
         z = rng.standard_normal((len(y), draws))
         J = (scr.dEtak[:, k : k + 1] + scr.err[:, k : k + 1] * z) / sig[:, None]
         J0 = scr.dEta0 / sig[:, None] if scr.dEta0 is not None else None
@@ -377,9 +383,8 @@ def settle(
             )
             if log:
                 names = ", ".join(scr.cands[k].effect for k in ks)
-                log(
-                    f"diagnose: close call (P flip {cc['p_order']:.2f} / {cc['p_verdict']:.2f}): {action} for {names}"
-                )
+                flips = f"{cc['p_order']:.2f} / {cc['p_verdict']:.2f}"
+                log(f"diagnose: close call (P flip {flips}): {action} for {names}")
         rows, cos, sigma0, sigmas = rank_screen(scr, y, u_meas, names_free)
         if stop:
             break

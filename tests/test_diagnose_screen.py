@@ -1,0 +1,193 @@
+"""The diagnosis screen (warpdem.calib.screen, cost): a condition-free candidate simulated at one
+condition, its emulated sensitivity's error in the verdict's sigma, seeds where a decision is close,
+the cost estimate and --budget; on the analytic stand-in of test_calib (fast, deterministic)."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from test_calib import _specs
+
+from warpdem.calib import calibrate, diagnose, load_measurements, load_spec, synth
+from warpdem.calib.diagnose import candidates_for, decide
+from warpdem.calib.spec import Evaluator
+
+DRAG = '\n[[effects]]\nname = "air_drag"\ndrag_coefficient = {cd}\n'
+
+
+def _fitted(tmp, hidden, tests):
+    truth, base = _specs(tmp, hidden, tests)
+    synth(load_spec(truth), tmp / "meas.csv")
+    summary = load_measurements(tmp / "meas.csv").summary()
+    return calibrate(load_spec(base), summary, cache=tmp / "cal").spec, summary, base
+
+
+def _new_runs(ev) -> int:
+    return sum(not r.cached for r in ev.records.values())
+
+
+def test_a_condition_free_candidate_costs_one_run(tmp_path):
+    """epsd_rolling (on or off, the same at every moisture) on one test at five moistures, two
+    seeds: the shared screen simulates it once (the middle moisture, the baseline's first seed);
+    the full screen ten times. A moisture law is simulated at every condition by both."""
+    spec, summary, _ = _fitted(tmp_path, "", ["cylinder_lift"])
+    cands = candidates_for(spec, summary, ["epsd_rolling", "moisture_restitution"])
+    counts = {}
+    for mode in ("shared", "full"):
+        cache = tmp_path / mode
+        diagnose(spec, summary, evaluator=Evaluator(spec, summary, cache=cache), candidates=[], verify=0)
+        ev = Evaluator(spec, summary, cache=cache)  # the baseline's runs are cached: count the candidates'
+        d = diagnose(spec, summary, evaluator=ev, candidates=cands, verify=0, max_extra_seeds=0, screen=mode)
+        counts[mode] = _new_runs(ev)
+        rows = {r["effect"]: r for r in d.candidates}
+        assert rows["moisture_restitution"]["screen"] == "every condition"
+        if mode == "shared":
+            assert rows["epsd_rolling"]["screen_runs"] == 1
+            assert rows["epsd_rolling"]["screen"].startswith("one condition")
+            assert rows["epsd_rolling"]["emulator_error"] > 0  # one seed: sqrt(2) sd_run / step
+    assert counts == {"shared": 1 + 10, "full": 10 + 10}
+
+
+def _fake_screen(err: float):
+    """A screen of one candidate whose column the free coefficient cannot absorb, residual 0.5 x
+    the column over sigma 0.3: significant without the emulator's error."""
+    C = 10
+    col = np.linspace(-1.0, 1.0, C)
+    from warpdem.calib.diagnose import Candidate
+
+    c = Candidate("air_drag", "drag_coefficient", "phi", 1.0, (0.0, 100.0), (0.3, 2.0), 1.0)
+    return (
+        SimpleNamespace(
+            cands=[c],
+            eta0=np.zeros(C),
+            u_sim=np.zeros(C),
+            dEta0=np.ones((C, 1)),
+            dEtak=col[:, None].copy(),
+            err=np.full((C, 1), err),
+            noise=np.full((C, 1), err),
+            emulated=[err > 0],
+            info=[{"screen": "one condition per test and setup, emulated elsewhere", "seeds": 1, "runs": 1}],
+        ),
+        0.5 * col,
+        np.full(C, 0.3),
+    )
+
+
+def test_the_emulator_error_enters_the_verdict():
+    """The same residual and sensitivities: with the emulated column exact (e = 0) the candidate
+    is significant and the verdict is effect_found; with an emulator error of 1 per unit phi the
+    candidate's sigma is sqrt(u_meas^2 + (phi e)^2) and it is not."""
+    from warpdem.calib.screen import close_call, rank_screen
+
+    verdicts = {}
+    for err in (0.0, 1.0):
+        scr, y, u_meas = _fake_screen(err)
+        rows, cos, sigma0, sigmas = rank_screen(scr, y, u_meas, ["mu"])
+        row = rows[0]
+        chi2_ref = float(np.sum((y / sigma0) ** 2))
+        verdicts[err] = decide(rows, chi2_ref, len(y) - 1, alpha=0.01, cos=cos)[0]
+        u = np.asarray(row["u_emul"])
+        assert u == pytest.approx(abs(row["fitted"]) * err * np.ones(len(y)), rel=1e-6)
+        assert sigmas[:, 0] == pytest.approx(np.sqrt(0.3**2 + u**2))
+        assert row["emulator_error"] == pytest.approx(float(u.max()))
+        if err:
+            assert row["q"] > 0.01
+            # the decision may still change: more seeds would settle it
+            assert close_call(scr, rows, sigmas, y, 0.01)["close"]
+        else:
+            assert row["q"] < 0.01 and row["emulator_error"] == 0.0
+    assert verdicts[0.0] == "effect_found" and verdicts[1.0] != "effect_found"
+
+
+def test_seeds_are_added_where_the_decision_is_close_and_the_screens_agree(tmp_path):
+    """A weak air drag in the throw (C_d 0.15): with one seed the shared screen's emulated drag
+    column is too uncertain to decide (the best one's significance flips in a third of the draws),
+    so a seed is added to air_drag only; then both screens say effect_found, air_drag, and the
+    shared one ran fewer runs."""
+    spec, summary, _ = _fitted(tmp_path, DRAG.format(cd=0.15), ["cylinder_lift", "throwing"])
+    out = {}
+    for mode in ("full", "shared"):
+        ev = Evaluator(spec, summary, cache=tmp_path / mode)
+        d = diagnose(spec, summary, evaluator=ev, screen=mode, verify=0)
+        out[mode] = (d, _new_runs(ev))
+    full, shared = out["full"][0], out["shared"][0]
+    assert full.verdict == shared.verdict == "effect_found"
+    assert full.group == shared.group == ["air_drag"]
+    assert [a["effects"] for a in shared.seeds_added] == [["air_drag"]]
+    assert shared.seeds_added[0]["action"] == "seed" and shared.seeds_added[0]["new_runs"] == 4
+    assert shared.seeds_added[0]["p_verdict_flip"] > 0.05
+    assert full.seeds_added == []
+    assert out["shared"][1] < out["full"][1]
+
+
+def test_budget_leaves_candidates_out_and_says_so(tmp_path, monkeypatch, capsys):
+    """With 10 s a run (the cache's measured time, patched) and the serial executor: the baseline
+    and its two free coefficients at five moistures x two seeds need 300 s; a budget of 9 min
+    screens the two condition-free candidates (one run each) and two of the moisture-dependent
+    ones (ten runs each; equal costs by name), and leaves out the other four, saying so in the
+    result, the JSON and the text."""
+    import json
+
+    from warpdem.calib import cost
+    from warpdem.cli import main
+
+    spec, summary, base = _fitted(tmp_path, "", ["cylinder_lift"])
+    monkeypatch.setattr(cost, "run_seconds", lambda root, fidelity: {"cylinder_lift": (10.0, 5)})
+    ev = Evaluator(spec, summary, cache=tmp_path / "b")
+    names = ["jkr_cohesion", "linear_cohesion", "liquid_bridge", "air_drag", "moisture_density"]
+    names += ["moisture_restitution", "moisture_wall_friction", "epsd_rolling"]
+    d = diagnose(spec, summary, evaluator=ev, names=names, budget_s=540, verify=0)
+    kept = {r["effect"] for r in d.candidates}
+    assert kept == {"air_drag", "epsd_rolling", "jkr_cohesion", "linear_cohesion"}
+    left = {x["effect"] for x in d.left_out}
+    assert left == {"liquid_bridge", "moisture_density", "moisture_restitution", "moisture_wall_friction"}
+    assert all(x["stage"] == "screen" and x["reason"].startswith("budget") for x in d.left_out)
+    assert d.cost["seconds"] == pytest.approx(520.0) and d.to_dict()["left_out"] == d.left_out
+    # a budget the baseline alone exceeds is refused, naming what it needs
+    from warpdem.errors import InputError
+
+    with pytest.raises(InputError, match="--budget 4: the baseline"):
+        fresh = Evaluator(spec, summary, cache=tmp_path / "fresh")
+        diagnose(spec, summary, evaluator=fresh, names=names, budget_s=240, verify=0)
+    # the command: the estimate before the first run, and what it left out
+    spec.write(tmp_path / "cal.toml")
+    capsys.readouterr()
+    args = ["diagnose", str(tmp_path / "cal.toml"), str(tmp_path / "meas.csv"), "--verify", "0"]
+    args += ["--candidates", ",".join(names), "--budget", "9"]
+    assert main(args + ["--json", "--cache", str(tmp_path / "cli")]) == 0
+    io = capsys.readouterr()
+    out = json.loads(io.out)
+    assert {x["effect"] for x in out["left_out"]} == left
+    assert "diagnose: the screen needs 52 runs (0 cached), about 8.7 min on this machine" in io.err
+    assert "left out by the budget: liquid_bridge" in io.err
+    assert main(args + ["--cache", str(tmp_path / "cli2")]) == 0  # a new cache: the same choice
+    text = capsys.readouterr().out
+    assert "left out by the budget: liquid_bridge (screen: budget" in text
+
+
+def test_cost_estimate_counts_cached_runs_and_uses_their_time(tmp_path):
+    """The estimate of a screen: its distinct runs, the finished ones in the cache, and the others
+    at the cache's median time of a run of that test (the default, said so, when none is cached)."""
+    from warpdem.calib.calibrate import _steps
+    from warpdem.calib.cost import DEFAULT_RUN_S, estimate
+    from warpdem.calib.screen import Screen
+
+    spec, summary, _ = _fitted(tmp_path, "", ["cylinder_lift"])
+    spec.executor = "serial"
+    ev = Evaluator(spec, summary, cache=tmp_path / "e")
+    cands = candidates_for(spec, summary, ["epsd_rolling"])
+    scr = Screen(ev, spec, cands, spec.values(), _steps(spec, list(spec.free), spec.values()))
+    before = estimate(ev, scr.batches())
+    assert (before.runs, before.cached) == (31, 0)  # 3 points x 5 moistures x 2 seeds + 1
+    assert before.seconds == pytest.approx(31 * DEFAULT_RUN_S)
+    assert f"{DEFAULT_RUN_S:g} s a run assumed" in before.text()
+    scr.run()
+    after = estimate(ev, scr.batches())
+    assert (after.runs, after.cached, after.seconds) == (31, 31, 0.0)
+    walls = [r.wall_s for r in ev.records.values()]
+    assert after.per_test["cylinder_lift"]["seconds_per_run"] == pytest.approx(float(np.median(walls)))
+    assert after.per_test["cylinder_lift"]["source"] == "measured (31 cached runs)"
+    assert math.isfinite(after.per_test["cylinder_lift"]["seconds_per_run"])
