@@ -59,9 +59,13 @@ def test_liquid_bridge_follows_willett_and_breaks_at_rupture():
     assert s_c > 5e-4  # far beyond the 0.1 mm skin: the contact list reaches across the gap
 
 
+@pytest.mark.filterwarnings("ignore::warpdem.engine.builder.TimeStepWarning")  # no contact: dt is free
 def test_air_drag_gives_the_terminal_velocity():
-    """A sphere falling in still air reaches v_t = sqrt(2 m g / (rho C_d A))."""
-    scene = soft_scene(plane=False, dt=1e-4)
+    """A sphere falling in still air reaches v_t = sqrt(2 m g / (rho C_d A)).
+
+    No contact happens (no wall, one body), so the Rayleigh limit does not apply and dt = 1 ms is
+    safe: the explicit drag's discrete equilibrium is v_t itself, whatever dt."""
+    scene = soft_scene(plane=False, dt=1e-3, allow_unsafe_dt=True)
     cd, rho_air = 0.5, 1.2
     scene.add_effect("air_drag", drag_coefficient=cd, air_density=rho_air)
     scene.add_body(sphere(R), (0, 0, 100.0), "p")
