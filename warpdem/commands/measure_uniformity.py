@@ -17,7 +17,9 @@ def register(subparsers) -> None:
             "points as wide as the spread, equally spaced along the travel (1 m long in the paper; by "
             "default long enough to hold ~40 pieces each, as the throwing procedure does), split each "
             "into 5 cells and report Y = (1 - s/m_bar) * 100 % per point (s: sample SD of the cell "
-            "masses). Pieces still off the ground at the end are excluded and counted."
+            "masses). Pieces still off the ground at the end are excluded and counted. A run whose "
+            "result.json names another test (a pile, a plate drawing) is refused as not a throwing run "
+            "(docs/measure.md)."
         ),
     )
     p.add_argument("run", metavar="RUN", help="run folder holding frames.npz (or the .npz file itself)")

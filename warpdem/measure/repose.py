@@ -17,11 +17,10 @@ edge contour, fits a line to it, and takes ``angle = atan(slope)``. Here:
    (a wall) or cut by the image border is dropped;
 5. per view the mean of its flanks; over views the mean and the sample standard deviation.
 
-An independent 3-D check, :func:`measure_angle_heightmap`, fits the radial slope of the upper envelope
-of the spheres (a laser scan) in azimuthal sectors over the same height fractions;
-:func:`measure_angle_surface` fits that envelope all round the pile at once (one slope from every
-cell of the whole surface): the least noisy of the three on a 500-piece cylinder pile
-(``studies/benchmarks/PERF.md``, "Pile tests").
+The line fit is :func:`warpdem.measure.fits.edge_line`. When a result is no free slope (a wall, the
+container, noise, views that disagree) :mod:`warpdem.measure.checks` says so. The independent 3-D
+check (the height map, :mod:`warpdem.measure.heightmap`) and the picture
+(:mod:`warpdem.measure.picture`) live in their own modules; their names are importable from here.
 
 Nothing here touches the DEM engine: inputs are arrays and files.
 """
