@@ -10,9 +10,9 @@ sets a device flag that the solver turns into a :class:`~warpdem.errors.Simulati
 One counting pass queries the grid and keeps each sphere's first SCRATCH partners; the filling
 pass sorts them by j and copies them into the list at the scanned offsets, walking the previous
 list's segment of the sphere (sorted by j too) for the springs (a sphere with more partners is
-queried again). The dense grid keeps copies of the centres, radii and bodies in its sorted order,
-so a counting query reads each row of cells contiguously. Both passes handle a chunk of spheres per
-thread on the CPU.
+queried again by the same walk, into the list). The dense grid keeps copies of the centres, radii
+and bodies in its sorted order, so a counting query reads each row of cells contiguously. Both
+passes handle a chunk of spheres per thread on the CPU.
 
 Grid: cell edge = 2 r_max + skin (a query of radius r_i + r_max + skin then visits at most 3^3
 cells). On the CPU, a single-world scene sorts the spheres into a dense grid over their current
@@ -74,30 +74,52 @@ def candidate(
 
 
 @wp.func
-def sort_partners(
+def list_sorted(
+    src: wp.array(dtype=wp.int32),
+    base: int,
+    n: int,
+    i: int,
     o: int,
-    end: int,
+    capacity: int,
+    os: int,
+    oc: int,
+    old_j: wp.array(dtype=wp.int32),
+    old_shear: wp.array(dtype=wp.vec3),
+    old_roll: wp.array(dtype=wp.vec3),
+    pair_i: wp.array(dtype=wp.int32),
     pair_j: wp.array(dtype=wp.int32),
     pair_shear: wp.array(dtype=wp.vec3),
     pair_roll: wp.array(dtype=wp.vec3),
 ):
-    """Canonical order of one sphere's pairs: by increasing j (insertion sort of the slots o..end,
-    the springs carried along). The grid's visiting order depends on which cell a partner sat in
-    when the list was built; sorted, the force sums do not depend on when the list was rebuilt (a
-    world of a batch, rebuilt whenever another world needs it, then sums as it does alone)."""
-    for a in range(o + 1, end):
-        ja = pair_j[a]
-        sa = pair_shear[a]
-        ta = pair_roll[a]
+    """List sphere i's n partners src[base .. base + n) at slots o, o + 1, ... (those below
+    capacity) in canonical order, by increasing j (insertion sort of the plain ints in place), each
+    with the springs it had in the previous list: a walk along that list's segment of sphere i
+    (old_j[os .. os + oc), sorted by j too); 0 for a new pair. The grid's visiting order depends on
+    which cell a partner sat in when the list was built; sorted, the force sums do not depend on
+    when the list was rebuilt (a world of a batch, rebuilt whenever another world needs it, then
+    sums as it does alone)."""
+    for a in range(base + 1, base + n):
+        ja = src[a]
         b = a - 1
-        while b >= o and pair_j[b] > ja:
-            pair_j[b + 1] = pair_j[b]
-            pair_shear[b + 1] = pair_shear[b]
-            pair_roll[b + 1] = pair_roll[b]
+        while b >= base and src[b] > ja:
+            src[b + 1] = src[b]
             b -= 1
-        pair_j[b + 1] = ja
-        pair_shear[b + 1] = sa
-        pair_roll[b + 1] = ta
+        src[b + 1] = ja
+    m = int(0)
+    for k in range(n):
+        if o + k < capacity:
+            j = src[base + k]
+            while m < oc and old_j[os + m] < j:
+                m += 1
+            sh = wp.vec3(0.0)
+            th = wp.vec3(0.0)
+            if m < oc and old_j[os + m] == j:
+                sh = old_shear[os + m]
+                th = old_roll[os + m]
+            pair_i[o + k] = i
+            pair_j[o + k] = j
+            pair_shear[o + k] = sh
+            pair_roll[o + k] = th
 
 
 def make_broadphase_kernels(mode: str):
@@ -112,55 +134,74 @@ def make_broadphase_kernels(mode: str):
         else:
             return wp.hash_grid_query(grid, x, radius)
 
-    @wp.func
-    def count_one(
-        i: int,
-        grid: wp.uint64,
-        dense: DenseGrid,
-        sphere_pos: wp.array(dtype=wp.vec3),
-        sphere_radius: wp.array(dtype=float),
-        sphere_body: wp.array(dtype=wp.int32),
-        sphere_world: wp.array(dtype=wp.int32),
-        r_max: float,
-        skin: float,
-        counts: wp.array(dtype=wp.int32),
-        scratch: wp.array(dtype=wp.int32),
-    ):
-        """counts[i] = number of pairs (i, j > i) within the skin; the first SCRATCH of them in
-        scratch[i * (SCRATCH + 1) ...] (in query order; the last place of a slot is spare)."""
-        xi = sphere_pos[i]
-        ri = sphere_radius[i]
-        bi = sphere_body[i]
-        rad = ri + r_max + skin
-        c = int(0)
-        base = i * (SCRATCH + 1)
-        # j is stored at the next free place (or in the spare place once SCRATCH are kept) and
-        # kept by advancing c
-        if wp.static(mode == "dense"):
-            x0, x1, y0, y1, z0, z1 = dense_box(dense, xi, rad)
-            for cz in range(z0, z1 + 1):
-                for cy in range(y0, y1 + 1):
-                    row = (cz * dense.dims[1] + cy) * dense.dims[0]
-                    for k0 in range(dense.start[row + x0], dense.start[row + x1 + 1]):
-                        k = k0 & NONNEG  # (known >= 0: no negative-index wrap)
-                        j = dense.order[k] & NONNEG
-                        # candidate() on the sorted copies (same operations, same outcome)
-                        pk = dense.pos[k]
-                        d = wp.vec3(pk[0], pk[1], pk[2]) - xi
-                        keep = (
-                            wp.where(j > i, 1, 0)
-                            * wp.where(dense.body[k] != bi, 1, 0)
-                            * wp.where(within(d, ri + pk[3] + skin), 1, 0)
-                        )
-                        scratch[base + wp.min(c, SCRATCH)] = j
-                        c += keep
-        else:
-            query = query_at(grid, xi, rad, sphere_world[i])
-            for j in query:
-                keep = candidate(j, i, bi, xi, ri, skin, sphere_pos, sphere_radius, sphere_body)
-                scratch[base + wp.min(c, SCRATCH)] = j
-                c += keep
-        counts[i] = c
+    def make_walk(into_list: bool):
+        """The one walk over sphere i's candidates (the same for both passes), storing the
+        partners j > i within the skin at dst[base + c], c = 0, 1, ...: the counting pass
+        (into_list False) keeps the first ``limit`` (= SCRATCH) in the scratch, storing every
+        candidate branch-free at the next free place or at the spare place once ``limit`` are kept
+        (the outcome is close to random from candidate to candidate, and a mispredicted branch
+        costs more than the store); the filling pass of a sphere with more partners than the
+        scratch holds (into_list True) stores the kept ones only, the first ``limit`` that fit in
+        the list. Returns the number of partners."""
+
+        @wp.func
+        def walk(
+            i: int,
+            grid: wp.uint64,
+            dense: DenseGrid,
+            sphere_pos: wp.array(dtype=wp.vec3),
+            sphere_radius: wp.array(dtype=float),
+            sphere_body: wp.array(dtype=wp.int32),
+            sphere_world: wp.array(dtype=wp.int32),
+            r_max: float,
+            skin: float,
+            dst: wp.array(dtype=wp.int32),
+            base: int,
+            limit: int,
+        ):
+            xi = sphere_pos[i]
+            ri = sphere_radius[i]
+            bi = sphere_body[i]
+            rad = ri + r_max + skin
+            c = int(0)
+            if wp.static(mode == "dense"):
+                x0, x1, y0, y1, z0, z1 = dense_box(dense, xi, rad)
+                for cz in range(z0, z1 + 1):
+                    for cy in range(y0, y1 + 1):
+                        row = (cz * dense.dims[1] + cy) * dense.dims[0]
+                        for k0 in range(dense.start[row + x0], dense.start[row + x1 + 1]):
+                            k = k0 & NONNEG  # (known >= 0: no negative-index wrap)
+                            j = dense.order[k] & NONNEG
+                            # candidate() on the sorted copies (same operations, same outcome)
+                            pk = dense.pos[k]
+                            d = wp.vec3(pk[0], pk[1], pk[2]) - xi
+                            keep = (
+                                wp.where(j > i, 1, 0)
+                                * wp.where(dense.body[k] != bi, 1, 0)
+                                * wp.where(within(d, ri + pk[3] + skin), 1, 0)
+                            )
+                            if wp.static(into_list):
+                                if keep == 1 and c < limit:
+                                    dst[base + c] = j
+                            else:
+                                dst[base + wp.min(c, limit)] = j
+                            c += keep
+            else:
+                query = query_at(grid, xi, rad, sphere_world[i])
+                for j in query:
+                    keep = candidate(j, i, bi, xi, ri, skin, sphere_pos, sphere_radius, sphere_body)
+                    if wp.static(into_list):
+                        if keep == 1 and c < limit:
+                            dst[base + c] = j
+                    else:
+                        dst[base + wp.min(c, limit)] = j
+                    c += keep
+            return c
+
+        return walk
+
+    walk_scratch = make_walk(False)
+    walk_list = make_walk(True)
 
     def count_pairs(
         grid: wp.uint64,
@@ -175,43 +216,27 @@ def make_broadphase_kernels(mode: str):
         scratch: wp.array(dtype=wp.int32),
         chunk: int,
     ):
-        """count_one for spheres [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)."""
+        """counts[i] = number of pairs (i, j > i) within the skin; the first SCRATCH of them in
+        scratch[i * (SCRATCH + 1) ...] (in query order; the last place of a slot is spare), for
+        spheres [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)."""
         t = wp.tid()
         for i in range(t * chunk, wp.min(t * chunk + chunk, sphere_pos.shape[0])):
-            count_one(
-                i, grid, dense, sphere_pos, sphere_radius, sphere_body, sphere_world, r_max, skin, counts, scratch
+            counts[i] = walk_scratch(
+                i,
+                grid,
+                dense,
+                sphere_pos,
+                sphere_radius,
+                sphere_body,
+                sphere_world,
+                r_max,
+                skin,
+                scratch,
+                i * (SCRATCH + 1),
+                SCRATCH,
             )
 
-    @wp.func
-    def write_pair(
-        slot: int,
-        i: int,
-        j: int,
-        os: int,
-        oc: int,
-        old_j: wp.array(dtype=wp.int32),
-        old_shear: wp.array(dtype=wp.vec3),
-        old_roll: wp.array(dtype=wp.vec3),
-        pair_i: wp.array(dtype=wp.int32),
-        pair_j: wp.array(dtype=wp.int32),
-        pair_shear: wp.array(dtype=wp.vec3),
-        pair_roll: wp.array(dtype=wp.vec3),
-    ):
-        """List (i, j) at slot with the springs it had in the previous list (0 for a new pair)."""
-        pair_i[slot] = i
-        pair_j[slot] = j
-        s = wp.vec3(0.0)
-        th = wp.vec3(0.0)
-        for m in range(oc):
-            if old_j[os + m] == j:
-                s = old_shear[os + m]
-                th = old_roll[os + m]
-        pair_shear[slot] = s
-        pair_roll[slot] = th
-
-    @wp.func
-    def fill_one(
-        i: int,
+    def fill_pairs(
         grid: wp.uint64,
         dense: DenseGrid,
         sphere_pos: wp.array(dtype=wp.vec3),
@@ -239,115 +264,61 @@ def make_broadphase_kernels(mode: str):
         sphere_pair_count: wp.array(dtype=wp.int32),
         pair_count: wp.array(dtype=wp.int32),
         overflow: wp.array(dtype=wp.int32),
-    ):
-        """Write sphere i's pairs at offsets[i] (the same pairs, in the same order, as count_pairs
-        found), each with the springs it had in the previous list (0 for a new pair)."""
-        o = offsets[i]
-        n_i = counts[i]
-        sphere_pair_start[i] = o
-        sphere_pair_count[i] = n_i
-        if i == sphere_pos.shape[0] - 1:
-            total = o + n_i
-            pair_count[0] = wp.min(total, capacity)
-            if total > capacity:
-                overflow[0] = total
-        if n_i == 0:
-            return
-        os = old_start[i]
-        oc = old_count[i]
-        if n_i <= SCRATCH:
-            # sort the partners (plain ints, in the scratch) by j, then walk them along the previous
-            # list's segment of sphere i, sorted by j too: the same list, springs and order as
-            # writing them in query order, matching each in the old segment and sorting the slots
-            base = i * (SCRATCH + 1)
-            for a in range(base + 1, base + n_i):
-                ja = scratch[a]
-                b = a - 1
-                while b >= base and scratch[b] > ja:
-                    scratch[b + 1] = scratch[b]
-                    b -= 1
-                scratch[b + 1] = ja
-            m = int(0)
-            for k in range(n_i):
-                if o + k < capacity:
-                    j = scratch[base + k]
-                    while m < oc and old_j[os + m] < j:
-                        m += 1
-                    sh = wp.vec3(0.0)
-                    th = wp.vec3(0.0)
-                    if m < oc and old_j[os + m] == j:
-                        sh = old_shear[os + m]
-                        th = old_roll[os + m]
-                    pair_i[o + k] = i
-                    pair_j[o + k] = j
-                    pair_shear[o + k] = sh
-                    pair_roll[o + k] = th
-            return
-        # more partners than the scratch holds: query again
-        xi = sphere_pos[i]
-        ri = sphere_radius[i]
-        bi = sphere_body[i]
-        rad = ri + r_max + skin
-        k = int(0)
-        if wp.static(mode == "dense"):
-            x0, x1, y0, y1, z0, z1 = dense_box(dense, xi, rad)
-            for cz in range(z0, z1 + 1):
-                for cy in range(y0, y1 + 1):
-                    row = (cz * dense.dims[1] + cy) * dense.dims[0]
-                    for q in range(dense.start[row + x0], dense.start[row + x1 + 1]):
-                        j = dense.order[q]
-                        if candidate(j, i, bi, xi, ri, skin, sphere_pos, sphere_radius, sphere_body) == 1:
-                            if o + k < capacity:
-                                write_pair(
-                                    o + k, i, j, os, oc, old_j, old_shear, old_roll, pair_i, pair_j, pair_shear, pair_roll
-                                )
-                            k += 1
-        else:
-            query = query_at(grid, xi, rad, sphere_world[i])
-            for j in query:
-                if candidate(j, i, bi, xi, ri, skin, sphere_pos, sphere_radius, sphere_body) == 1:
-                    if o + k < capacity:
-                        write_pair(
-                            o + k, i, j, os, oc, old_j, old_shear, old_roll, pair_i, pair_j, pair_shear, pair_roll
-                        )
-                    k += 1
-        sort_partners(o, wp.min(o + n_i, capacity), pair_j, pair_shear, pair_roll)
-
-    def fill_pairs(
-        grid: wp.uint64,
-        dense: DenseGrid,
-        sphere_pos: wp.array(dtype=wp.vec3),
-        sphere_radius: wp.array(dtype=float),
-        sphere_body: wp.array(dtype=wp.int32),
-        sphere_world: wp.array(dtype=wp.int32),
-        r_max: float,
-        skin: float,
-        counts: wp.array(dtype=wp.int32),
-        scratch: wp.array(dtype=wp.int32),
-        offsets: wp.array(dtype=wp.int32),
-        capacity: int,
-        old_start: wp.array(dtype=wp.int32),
-        old_count: wp.array(dtype=wp.int32),
-        old_j: wp.array(dtype=wp.int32),
-        old_shear: wp.array(dtype=wp.vec3),
-        old_roll: wp.array(dtype=wp.vec3),
-        pair_i: wp.array(dtype=wp.int32),
-        pair_j: wp.array(dtype=wp.int32),
-        pair_shear: wp.array(dtype=wp.vec3),
-        pair_roll: wp.array(dtype=wp.vec3),
-        sphere_pair_start: wp.array(dtype=wp.int32),
-        sphere_pair_count: wp.array(dtype=wp.int32),
-        pair_count: wp.array(dtype=wp.int32),
-        overflow: wp.array(dtype=wp.int32),
         chunk: int,
     ):
-        """fill_one for spheres [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)."""
+        """Write the pairs of spheres [t * chunk, (t + 1) * chunk) at offsets[i] (the pairs
+        count_pairs found), sorted by j, each with the springs it had in the previous list."""
         t = wp.tid()
         for i in range(t * chunk, wp.min(t * chunk + chunk, sphere_pos.shape[0])):
-            fill_one(
-                i, grid, dense, sphere_pos, sphere_radius, sphere_body, sphere_world, r_max, skin, counts,
-                scratch, offsets, capacity, old_start, old_count, old_j, old_shear, old_roll, pair_i, pair_j,
-                pair_shear, pair_roll, sphere_pair_start, sphere_pair_count, pair_count, overflow,
+            o = offsets[i]
+            n_i = counts[i]
+            sphere_pair_start[i] = o
+            sphere_pair_count[i] = n_i
+            if i == sphere_pos.shape[0] - 1:
+                total = o + n_i
+                pair_count[0] = wp.min(total, capacity)
+                if total > capacity:
+                    overflow[0] = total
+            if n_i == 0:
+                continue
+            src = scratch
+            base = i * (SCRATCH + 1)
+            n = n_i
+            if n_i > SCRATCH:
+                # more partners than the scratch holds: walk again, into the list itself
+                src = pair_j
+                base = o
+                n = walk_list(
+                    i,
+                    grid,
+                    dense,
+                    sphere_pos,
+                    sphere_radius,
+                    sphere_body,
+                    sphere_world,
+                    r_max,
+                    skin,
+                    pair_j,
+                    o,
+                    capacity - o,
+                )
+                n = wp.min(n, wp.max(capacity - o, 0))
+            list_sorted(
+                src,
+                base,
+                n,
+                i,
+                o,
+                capacity,
+                old_start[i],
+                old_count[i],
+                old_j,
+                old_shear,
+                old_roll,
+                pair_i,
+                pair_j,
+                pair_shear,
+                pair_roll,
             )
 
     return (
