@@ -221,6 +221,31 @@ def runs_per_point(spec: ModelSpec, summary, evaluator: Evaluator | None = None)
     return len(keys)
 
 
+def _at_bound(bounds, v: float) -> int:
+    """-1 at the lower bound, +1 at the upper, 0 inside."""
+    lo, hi = bounds
+    return -1 if v <= lo else (1 if v >= hi else 0)
+
+
+def _lm_step(J: np.ndarray, r: np.ndarray, lam: float, hs: np.ndarray, at_bound: np.ndarray) -> np.ndarray:
+    """The damped Gauss-Newton step (in the coefficients' units) of the whitened residual ``r`` on the
+    Jacobian ``J`` (in the units of the steps ``hs``); a coefficient at a bound that the step would
+    push out of it is held there and the step solved again for the others (an active set: clipping
+    it alone would leave the others' step as if it had moved)."""
+    free = np.ones(len(hs), bool)
+    for _ in range(len(hs) + 1):
+        delta = np.zeros(len(hs))
+        if free.any():
+            Jf = J[:, free]
+            A, g = Jf.T @ Jf, Jf.T @ r
+            delta[free] = np.linalg.lstsq(A + lam * np.diag(np.maximum(np.diag(A), 1e-12)), g, rcond=None)[0]
+        out = free & (at_bound != 0) & (np.sign(delta) == at_bound)
+        if not out.any():
+            break
+        free &= ~out
+    return hs * delta
+
+
 def _point_key(theta: dict) -> tuple:
     return tuple(sorted((k, float(v)) for k, v in theta.items()))
 
@@ -341,11 +366,11 @@ def calibrate(
         lam_it = lam
         fails = trials = 0
         accepted, converged, rel, step_kind = False, False, math.inf, kind
+        at_bound = np.array([_at_bound(spec.free[k].bounds, theta[k]) for k in names])
         while trials < MAX_TRIALS:
             J = D / sigma[:, None] * hs
             r = (y - eta) / sigma
-            A, g = J.T @ J, J.T @ r
-            delta = hs * np.linalg.lstsq(A + lam * np.diag(np.maximum(np.diag(A), 1e-12)), g, rcond=None)[0]
+            delta = _lm_step(J, r, lam, hs, at_bound)
             trial, clipped = dict(theta), False
             for k, dk in zip(names, delta):
                 lo, hi = spec.free[k].bounds

@@ -98,9 +98,21 @@ def _phi_factor(node) -> bool:
     return False
 
 
-class _One(ast.NodeTransformer):
-    def visit_Name(self, node):
-        return ast.copy_location(ast.Constant(1), node) if node.id == "phi" else node
+def _strip_phi(node):
+    """The factor of phi in a :func:`_phi_factor` node (phi * g / c -> g / c)."""
+    if isinstance(node, ast.Name):
+        return ast.Constant(1)
+    if isinstance(node, ast.UnaryOp):
+        return ast.UnaryOp(node.op, _strip_phi(node.operand))
+    if isinstance(node.op, ast.Mult):
+        if isinstance(node.left, ast.Name) and node.left.id == "phi":
+            return node.right
+        if isinstance(node.right, ast.Name) and node.right.id == "phi":
+            return node.left
+        if _has_name(node.left, "phi"):
+            return ast.BinOp(_strip_phi(node.left), ast.Mult(), node.right)
+        return ast.BinOp(node.left, ast.Mult(), _strip_phi(node.right))
+    return ast.BinOp(_strip_phi(node.left), ast.Div(), node.right)
 
 
 def law_variable(candidate: Candidate) -> str | None:
@@ -116,7 +128,7 @@ def law_variable(candidate: Candidate) -> str | None:
     tree = ast.parse(candidate.form, mode="eval").body
     if not _phi_factor(tree):
         return None
-    return ast.unparse(_One().visit(tree))
+    return ast.unparse(_strip_phi(tree))
 
 
 def _x_values(x: str, summary) -> np.ndarray:
