@@ -13,10 +13,10 @@ import math
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from warpdem.clumps import ClumpTemplate
+from warpdem.clumps import ClumpTemplate, mass_properties
 from warpdem.errors import SceneError
 
-__all__ = ["clumps_in_cylinder", "sphere_lattice"]
+__all__ = ["clumps_in_cylinder", "sphere_lattice", "pack_column", "pack_box"]
 
 
 def clumps_in_cylinder(
@@ -127,3 +127,63 @@ def sphere_lattice(n: int, diameter: float, footprint: float, gap: float = 2e-4,
     p += rng.uniform(-0.25 * gap, 0.25 * gap, size=p.shape) * diameter
     p[:, 2] = np.maximum(p[:, 2], 0.5 * diameter)
     return p
+
+
+def pack_column(
+    templates, count: int, radius: float, z_min: float, *, seed: int, max_tilt_deg: float = 20.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """``count`` clumps without overlap in the vertical column ``rho < radius``, ``z > z_min``
+    (random sequential addition, 20 % of each template; ``max_tilt_deg`` as in
+    :func:`warpdem.packing.clumps_in_cylinder`, which does not bound the rods' elevation by it).
+    The column is made as short as random addition allows: its top starts at a loose-packing
+    estimate and grows by 25 % until the clumps fit. Returns (template index, positions,
+    orientations x y z w, column top [m])."""
+    volume = float(np.mean([mass_properties(t, 1.0).volume for t in templates]))
+    # Random sequential addition of rods jams near a solid fraction of 0.2-0.25 in a narrow tube.
+    top = z_min + max(count * volume / (0.2 * math.pi * radius * radius), 4 * _extent(templates))
+    for _ in range(12):
+        try:
+            kinds, pos, quat = clumps_in_cylinder(
+                templates, count, radius, z_min, top, seed=seed, max_tilt_deg=max_tilt_deg
+            )
+            return kinds, pos, quat, top
+        except SceneError:
+            top = z_min + 1.25 * (top - z_min)
+    raise SceneError("fill.count", count, f"could not place the clumps in a column of radius {radius} m")
+
+
+def pack_box(
+    templates, count: int, length: float, width: float, z_min: float, *, seed: int, max_tilt_deg: float = 20.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """``count`` clumps without overlap over the rectangle ``0 < x < length``, ``|y| < width / 2``
+    (every sphere inside it), ``z > z_min``: a column circumscribing the rectangle is filled with
+    more clumps than needed (:func:`pack_column`) and the first ``count`` that lie wholly inside the
+    rectangle are kept (the order of random addition is random, so the kept ones are uniform).
+    Returns as :func:`pack_column`, with x shifted so that the rectangle starts at x = 0."""
+    radius = math.hypot(length / 2, width / 2)
+    frac = length * width / (math.pi * radius * radius)
+    n_req = int(math.ceil(count / frac * 1.15))
+    for _ in range(8):
+        kinds, pos, quat, top = pack_column(
+            templates, n_req, radius, z_min, seed=seed, max_tilt_deg=max_tilt_deg
+        )
+        keep = np.zeros(len(kinds), dtype=bool)
+        for k in range(len(kinds)):
+            tpl = templates[int(kinds[k])]
+            c = pos[k] + Rotation.from_quat(quat[k]).apply(np.array(tpl.offsets))
+            r = np.asarray(tpl.radii)
+            keep[k] = bool(
+                np.all(np.abs(c[:, 0]) + r <= length / 2) and np.all(np.abs(c[:, 1]) + r <= width / 2)
+            )
+        idx = np.flatnonzero(keep)[:count]
+        if len(idx) == count:
+            pos = pos[idx].copy()
+            pos[:, 0] += length / 2
+            top_kept = float(np.max(pos[:, 2])) + _extent(templates)
+            return kinds[idx], pos, quat[idx], min(top, top_kept)
+        n_req = int(math.ceil(n_req * 1.25 * count / max(len(idx), 1)))
+    raise SceneError("fill.count", count, f"could not place the clumps over a {length} x {width} m box")
+
+
+def _extent(templates) -> float:
+    return max(float(np.max(np.linalg.norm(t.offsets, axis=1) + t.radii)) for t in templates)

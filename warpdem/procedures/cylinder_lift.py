@@ -11,7 +11,7 @@ Sequence (as the LIGGGHTS peer ``../shared/peers/liggghts/in.cylinder_lift``):
    :func:`~warpdem.packing.clumps_in_cylinder` draws them), in a column
    inside a *fill tube* of the same radius but taller than the 240 mm cylinder (500 loosely placed
    stalks stand about 1.2 m high; settled they overfill 240 mm, ``rigs.md`` section 2), and fall
-   and settle (rest criterion of :mod:`warpdem.procedures.settle`);
+   and settle (rest criterion of :mod:`warpdem.procedures.stages`);
 2. **swap**: the tube is cut to 240 mm (same wall, new height); pieces with their centre of mass
    above the rim are counted, and the bed settles again, for at most ``swap_cap`` (pieces above the
    rim roll off meanwhile; some may still be rolling at the cap, which is recorded, not warned);
@@ -31,22 +31,21 @@ last one is the measured pile), ``angle.png`` (silhouettes with the fitted lines
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from warpdem.errors import InputError
+from warpdem.packing import pack_column
 from warpdem.procedures.fidelity import Fidelity
-from warpdem.procedures.settle import (
+from warpdem.procedures.run import (
     ProcedureResult,
     ProcedureRun,
-    bed_height,
-    pack_column,
+    procedure,
     procedure_runner,
     require_positive,
 )
+from warpdem.procedures.stages import bed_height
 from warpdem.scene import CylinderShell, Motion, Plane
 
 __all__ = ["CylinderRig", "LiftResult", "run_cylinder_lift", "run_for_runner"]
@@ -98,18 +97,8 @@ class LiftResult(ProcedureResult):
     """Pile height above the platform [m]."""
 
 
-def run_cylinder_lift(
-    params: dict | None = None,
-    fidelity: str | Fidelity = "quick",
-    seed: int = 0,
-    out_dir: str | Path | None = None,
-    device: str = "cpu",
-    progress: Callable[[str], None] | None = None,
-    *,
-    effects: list | None = None,
-    conditions: dict | None = None,
-    rig: CylinderRig | None = None,
-) -> LiftResult:
+@procedure("cylinder_lift", CylinderRig)
+def run_cylinder_lift(run: ProcedureRun, rig: CylinderRig, device: str) -> LiftResult:
     """Run the cylinder-lifting test once (one replicate) and measure its pile.
 
     ``params``: overrides of the paper's factors by name (``density`` [kg/m^3],
@@ -124,12 +113,9 @@ def run_cylinder_lift(
     recorded in ``result.json``; through :func:`run_for_runner` they are keys ``effects`` and
     ``conditions`` of the run's ``params``, so part of its cache key. ``rig``: the paper's by default.
     """
-    rig = rig or CylinderRig()
-    with ProcedureRun(
-        "cylinder_lift", params, fidelity, seed, out_dir, progress, effects=effects, conditions=conditions
-    ) as run:
+    with run:
         fid = run.fid
-        kinds, pos, quat, top = pack_column(run.templates, fid.clump_count, rig.radius, 5e-4, seed=seed)
+        kinds, pos, quat, top = pack_column(run.templates, fid.clump_count, rig.radius, 5e-4, seed=run.seed)
         run.add_pieces(kinds, pos, quat)
         run.scene.add_wall(Plane(material="steel", name="platform"))
 

@@ -26,14 +26,13 @@ step: e_app does not depend on it, the test checks this).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from warpdem.errors import InputError
-from warpdem.procedures.settle import procedure_runner
+from warpdem.procedures.run import procedure, procedure_runner
 
 __all__ = ["DropRig", "DropResult", "run_drop_test", "run_for_runner", "PLATES"]
 
@@ -91,31 +90,17 @@ class DropResult:
         return self.record
 
 
-def run_drop_test(
-    params: dict | None = None,
-    fidelity="smoke",
-    seed: int = 0,
-    out_dir: str | Path | None = None,
-    device: str = "cpu",
-    progress: Callable[[str], None] | None = None,
-    *,
-    effects: list | None = None,
-    conditions: dict | None = None,
-    rig: DropRig | None = None,
-) -> DropResult:
+@procedure("drop_test", DropRig, fidelity="smoke")
+def run_drop_test(run, rig: DropRig, device: str) -> DropResult:
     """Run the drop test once; arguments as :func:`~warpdem.procedures.run_cylinder_lift`
     (``fidelity.clump_count`` is not used: the rig's ``pieces`` are)."""
     from scipy.spatial.transform import Rotation
 
-    from warpdem.procedures.settle import ProcedureRun, write_json
+    from warpdem.io.records import write_json
     from warpdem.scene import Box
 
-    rig = rig or DropRig()
-    rig.validate()
-    with ProcedureRun(
-        "drop_test", params, fidelity, seed, out_dir, progress, effects=effects, conditions=conditions
-    ) as run:
-        rng = np.random.default_rng([int(seed), 11])
+    with run:
+        rng = np.random.default_rng([run.seed, 11])
         n = rig.pieces
         plate = np.arange(n) % 2  # 0: stalk plate, 1: steel plate
         kinds = rng.integers(0, len(run.templates), n)

@@ -28,23 +28,21 @@ edge is one sphere diameter above every piece under or beside it, or 300 mm, the
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
 from warpdem.errors import InputError
 from warpdem.measure.box import measure_box_slope
-from warpdem.procedures.fidelity import Fidelity
-from warpdem.procedures.settle import (
+from warpdem.packing import pack_box
+from warpdem.procedures.run import (
     ProcedureResult,
     ProcedureRun,
-    bed_height,
-    pack_box,
+    procedure,
     procedure_runner,
     require_positive,
 )
+from warpdem.procedures.stages import bed_height
 from warpdem.scene import Box, Motion, Plane
 
 __all__ = ["PlateRig", "PlateDrawResult", "run_plate_draw", "run_for_runner", "measure_box_slope"]
@@ -108,28 +106,15 @@ class PlateDrawResult(ProcedureResult):
     """Pieces left inside the box."""
 
 
-def run_plate_draw(
-    params: dict | None = None,
-    fidelity: str | Fidelity = "quick",
-    seed: int = 0,
-    out_dir: str | Path | None = None,
-    device: str = "cpu",
-    progress: Callable[[str], None] | None = None,
-    *,
-    effects: list | None = None,
-    conditions: dict | None = None,
-    rig: PlateRig | None = None,
-) -> PlateDrawResult:
+@procedure("plate_draw", PlateRig)
+def run_plate_draw(run: ProcedureRun, rig: PlateRig, device: str) -> PlateDrawResult:
     """Run the plate-drawing test once and measure the slope left in the box; arguments as
     :func:`~warpdem.procedures.run_cylinder_lift` (the piece count is ``fidelity.plate_clump_count``;
     ``effects`` and ``conditions`` as there)."""
-    rig = rig or PlateRig()
-    with ProcedureRun(
-        "plate_draw", params, fidelity, seed, out_dir, progress, effects=effects, conditions=conditions
-    ) as run:
+    with run:
         fid = run.fid
         kinds, pos, quat, top = pack_box(
-            run.templates, fid.plate_clump_count, rig.length, rig.width, 5e-4, seed=seed
+            run.templates, fid.plate_clump_count, rig.length, rig.width, 5e-4, seed=run.seed
         )
         run.add_pieces(kinds, pos, quat)
         run.scene.add_wall(Plane(material="steel", name="platform"))

@@ -27,14 +27,13 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from warpdem.errors import InputError
-from warpdem.procedures.settle import procedure_runner
+from warpdem.procedures.run import procedure, procedure_runner
 
 __all__ = ["ThrowRig", "ThrowResult", "run_throw_test", "run_for_runner", "vacuum_range"]
 
@@ -104,30 +103,16 @@ class ThrowResult:
         return self.record
 
 
-def run_throw_test(
-    params: dict | None = None,
-    fidelity="smoke",
-    seed: int = 0,
-    out_dir: str | Path | None = None,
-    device: str = "cpu",
-    progress: Callable[[str], None] | None = None,
-    *,
-    effects: list | None = None,
-    conditions: dict | None = None,
-    rig: ThrowRig | None = None,
-) -> ThrowResult:
+@procedure("throw_test", ThrowRig, fidelity="smoke")
+def run_throw_test(run, rig: ThrowRig, device: str) -> ThrowResult:
     """Run the throw test once; arguments as :func:`~warpdem.procedures.run_cylinder_lift`
     (``fidelity.clump_count`` is not used: the rig's ``pieces`` are)."""
     from warpdem.engine.builder import TimeStepWarning
-    from warpdem.procedures.settle import ProcedureRun, write_json
+    from warpdem.io.records import write_json
     from warpdem.scene import Plane
 
-    rig = rig or ThrowRig()
-    rig.validate()
-    with ProcedureRun(
-        "throw_test", params, fidelity, seed, out_dir, progress, effects=effects, conditions=conditions
-    ) as run:
-        rng = np.random.default_rng([int(seed), 7])
+    with run:
+        rng = np.random.default_rng([run.seed, 7])
         n = rig.pieces
         kinds = rng.integers(0, len(run.templates), n)
         from scipy.spatial.transform import Rotation
@@ -201,7 +186,7 @@ def run_throw_test(
         record["distance_over_vacuum"] = float(d.mean() / vac[landed].mean())
         if not landed.all():
             msg = (
-                f"throw test (seed {seed}): {int((~landed).sum())} of {n} pieces were still in the air "
+                f"throw test (seed {run.seed}): {int((~landed).sum())} of {n} pieces were still in the air "
                 f"after {rig.time_cap:g} s; the mean is over the {int(landed.sum())} that landed"
             )
             record["warnings"].append(msg)
@@ -211,7 +196,7 @@ def run_throw_test(
         record["max_vacuum_deviation"] = worst
         if not body_forces and worst > 0.02:
             msg = (
-                f"throw test (seed {seed}): with no body force a piece landed {worst:.1%} away from its "
+                f"throw test (seed {run.seed}): with no body force a piece landed {worst:.1%} away from its "
                 "ballistic range (expected within 2 %: a collision in flight?)"
             )
             record["warnings"].append(msg)
