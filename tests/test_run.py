@@ -34,7 +34,7 @@ from warpdem.run import (
     summarize,
 )
 from warpdem.run.cache import RECORD_FILE, Owner
-from warpdem.run.spec import code_version, tree_digest
+from warpdem.run.spec import DOWNSTREAM, closure_files, code_version, source_digest, tree_digest
 
 TESTS = Path(__file__).parent
 
@@ -118,6 +118,80 @@ def test_code_version_follows_the_source_content(tmp_path):
     assert RunSpec("run_procs:compute").code_version == code_version("run_procs:compute")
     assert code_version().startswith(f"{warpdem.__version__}+")
     assert code_version() != code_version("run_procs:x")  # a procedure outside warpdem is hashed too
+
+
+def test_code_version_covers_the_stage_runner_and_the_assets(tmp_path):
+    """The USD stage runner (warpdem.procedures.simulate, which the throwing procedure runs) and the
+    packaged assets are part of the hashed sources: editing either changes every run's key, and
+    editing the command line (downstream) does not. Checked on a copy of the real sources."""
+    import shutil
+
+    from warpdem.assets import asset_path
+
+    pkg, assets = tmp_path / "warpdem", tmp_path / "assets"
+    shutil.copytree(Path(warpdem.__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(asset_path("throwing_machine.usda").parent, assets)
+    d0 = source_digest(pkg, assets)
+    stage_runner = pkg / "procedures" / "simulate.py"
+    assert "def simulate(" in stage_runner.read_text()
+    stage_runner.write_text(stage_runner.read_text() + "\n# edited\n")
+    d1 = source_digest(pkg, assets)
+    command = pkg / "commands" / "simulate.py"
+    command.write_text(command.read_text() + "\n# edited\n")
+    assert source_digest(pkg, assets) == d1
+    machine = assets / "throwing_machine.usda"
+    machine.write_text(machine.read_text() + "\n# edited\n")
+    d2 = source_digest(pkg, assets)
+    # an installed copy (assets inside the package) hashes like the checkout
+    shutil.copytree(assets, pkg / "assets")
+    assert source_digest(pkg, pkg / "assets") == d2
+    assert len({d0, d1, d2}) == 3
+
+
+def test_code_version_covers_the_downstream_modules_a_run_executes(tmp_path):
+    """A run executes its procedure's module and what that imports: a downstream module on that
+    path (the calibration's adapter warpdem.calib.spec, or one an upstream module imports against
+    the layering) is hashed into the procedure's code version; the throwing procedure reaches none
+    (its stage runner moved out of warpdem.commands)."""
+    assert closure_files("warpdem.procedures.throwing") == {}
+    adapter = closure_files("warpdem.calib.spec")
+    assert {"warpdem.calib.spec", "warpdem.calib.spec_check"} <= set(adapter)
+    assert code_version("warpdem.calib.spec:run_condition") != code_version("warpdem.procedures.throwing:x")
+    assert code_version("warpdem.procedures.throwing:x") == code_version()
+    # a fake package: an upstream procedure importing the command line (in a function, as
+    # throwing.py once did) and, through it, a downstream package and its module
+    for rel, text in {
+        "procedures/__init__.py": "",
+        "procedures/p.py": "def run():\n    from warpdem.commands.simulate import simulate\n",
+        "commands/__init__.py": "",
+        "commands/simulate.py": "from ..report import tables\nfrom warpdem import scene\n",
+        "report/__init__.py": "",
+        "report/tables.py": "import numpy\n",
+        "scene.py": "",
+    }.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    found = closure_files("warpdem.procedures.p", tmp_path)
+    assert set(found) == {"warpdem.commands.simulate", "warpdem.report", "warpdem.report.tables"}
+    assert {"commands", "report"} <= set(DOWNSTREAM)
+
+
+def test_no_upstream_module_imports_a_downstream_one():
+    """The one-way data flow: nothing a run executes (the engine, the procedures, the USD layer,
+    measure, run) imports the downstream parts (commands, statistics, calibration, reports)."""
+    root = Path(warpdem.__file__).parent
+    offenders = []
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(root)
+        if rel.parts[0] in DOWNSTREAM or "__pycache__" in rel.parts:
+            continue
+        name = ".".join(("warpdem", *rel.with_suffix("").parts)).removesuffix(".__init__")
+        if name in ("warpdem", "warpdem.cli"):
+            continue
+        bad = sorted(closure_files(name))
+        if bad:
+            offenders.append(f"{name} -> {bad}")
+    assert not offenders, "\n".join(offenders)
 
 
 def test_spec_round_trips_through_json():

@@ -1,9 +1,11 @@
-"""The paper's throwing test (section 3.7) on the simplified machine ``assets/throwing_machine.usda``:
-feed the stalks at the paper's rate while the machine travels, let them land, and measure the
-throwing uniformity Y (Eqs. 5-6, :mod:`warpdem.measure.uniformity`) at three measuring points.
+"""The paper's throwing test (section 3.7) on the simplified machine ``throwing_machine.usda`` (a
+packaged asset, :mod:`warpdem.assets`): feed the stalks at the paper's rate while the machine
+travels, let them land, and measure the throwing uniformity Y (Eqs. 5-6,
+:mod:`warpdem.measure.uniformity`) at three measuring points.
 
-One run is ``warpdem simulate`` of the asset (fidelity preset, parameter overrides as ``--set``
-on the stalk material and its pair prims), then the landings read from its frames. The run folder
+One run is :func:`warpdem.procedures.simulate.simulate` of the asset, what ``warpdem simulate``
+does (fidelity preset, parameter overrides as ``--set`` on the stalk material and its pair prims),
+then the landings read from its frames. The run folder
 holds ``frames.npz``, ``run.json`` (the simulation), ``landing.png`` (the landing map) and
 ``result.json`` (the uniformity, the release schedule, the counts, the cost).
 
@@ -24,13 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
+from warpdem.assets import asset_path
 from warpdem.errors import InputError
 from warpdem.measure.uniformity import PIECES_PER_POINT, auto_point_length
 
 __all__ = ["run_throwing", "THROWING_ASSET", "PIECES_PER_POINT", "material_overrides"]
 
-THROWING_ASSET = Path(__file__).resolve().parents[2] / "assets" / "throwing_machine.usda"
-"""The machine (regenerate with ``python -m warpdem.usd.assets throwing-machine``)."""
+THROWING_ASSET = asset_path("throwing_machine.usda")
+"""The machine, as installed with the package (regenerate with ``python -m warpdem.usd.assets
+throwing-machine``)."""
 
 
 _MAT = "/World/Materials"
@@ -75,9 +79,9 @@ def run_throwing(
     ``PRIM.ATTR=VALUE`` strings (after the parameters, so they win); ``point_length``: [m] or
     ``"auto"`` (module doc); ``asset``: another machine stage. Raises InputError when no piece has
     landed or a measuring point holds none."""
-    from warpdem.commands.simulate import simulate
     from warpdem.measure.uniformity import landing_map, landings_from_run, throwing_uniformity
     from warpdem.procedures.settle import write_json
+    from warpdem.procedures.simulate import simulate
     from warpdem.usd import load_scene, load_stage
     from warpdem.usd.fidelity import plan_fidelity
 

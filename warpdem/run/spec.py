@@ -2,9 +2,10 @@
 
 A run is a pure function of (procedure, scene, parameter overrides, seed, fidelity, device, code
 version); :meth:`RunSpec.key` hashes exactly these, so the run cache can tell a finished run from a
-new one. The code version is a content hash of the warpdem package sources (and of the procedure's
-own module when it lives outside the package), so an edited engine or procedure invalidates the
-cache instead of silently serving results of the old code.
+new one. The code version is a content hash of the warpdem package sources and packaged assets, and
+of every module the procedure's run executes beyond those (a downstream adapter, a study's module
+and its helpers), so an edited engine or procedure invalidates the cache instead of silently
+serving results of the old code.
 
 Replicates are the same spec with different seeds (:func:`replicate`); :func:`summarize` and
 :func:`result_stats` give the simulation's own scatter over them.
@@ -33,6 +34,8 @@ __all__ = [
     "RunSpec",
     "code_version",
     "package_digest",
+    "source_digest",
+    "closure_files",
     "tree_digest",
     "replicate",
     "result_value",
@@ -81,36 +84,143 @@ def tree_digest(
     return h.hexdigest()
 
 
+def _assets_root() -> Path | None:
+    """The folder of the packaged USD assets (:mod:`warpdem.assets`), or None without one."""
+    try:
+        from importlib.resources import files
+
+        root = files("warpdem.assets")
+    except ModuleNotFoundError:
+        return None
+    return root if isinstance(root, Path) else None
+
+
+def source_digest(package_root: str | Path, assets_root: str | Path | None = None) -> str:
+    """The content hash of a warpdem source tree: the package's files but the :data:`DOWNSTREAM`
+    parts (and its ``assets`` folder, when installed inside it), plus the packaged assets'
+    folder, wherever it lies (in a checkout it is the top-level ``assets/``): the same sources give
+    the same digest in a checkout and in an installed copy."""
+    digest = tree_digest(package_root, exclude=(*DOWNSTREAM, "assets"))
+    if assets_root is not None:
+        digest = hashlib.sha256(f"{digest}:assets:{tree_digest(assets_root)}".encode()).hexdigest()
+    return digest
+
+
 @cache
 def package_digest() -> str:
-    """Content hash of the installed warpdem package's sources but the :data:`DOWNSTREAM` parts
-    (computed once per process: the engine a process has imported does not change under it
-    either)."""
-    return tree_digest(Path(warpdem.__file__).parent, exclude=DOWNSTREAM)
+    """:func:`source_digest` of the installed warpdem (computed once per process: the engine a
+    process has imported does not change under it either)."""
+    return source_digest(Path(warpdem.__file__).parent, _assets_root())
+
+
+def _module_path(name: str, package_root: Path) -> Path | None:
+    """The source file of module ``name``: warpdem's own looked up under ``package_root`` (without
+    importing anything), others through their import spec; None for a built-in, compiled or
+    unknown module."""
+    parts = name.split(".")
+    if parts[0] == "warpdem":
+        if parts[1:2] == ["assets"]:
+            return None  # data (hashed with the package), its __init__ only finds files
+        base = package_root.joinpath(*parts[1:])
+        for path in (base.with_suffix(".py"), base / "__init__.py"):
+            if path.is_file():
+                return path
+        return None
+    try:
+        spec = importlib.util.find_spec(name)
+    except (ImportError, ValueError, AttributeError):
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        return None
+    return Path(spec.origin)
 
 
 @cache
-def _external_module_digest(module: str) -> str:
-    """sha256 of a procedure's module file when it lives outside the warpdem package, else ''."""
+def _imports(path: Path, module: str) -> frozenset[str]:
+    """The modules ``path`` (the source of ``module``) imports anywhere in its body (function-level
+    imports included), with ``from X import Y`` giving ``X`` and ``X.Y``."""
+    import ast
+
     try:
-        spec = importlib.util.find_spec(module)
-    except (ImportError, ValueError):
+        tree = ast.parse(path.read_bytes(), str(path))
+    except (OSError, SyntaxError, ValueError):
+        return frozenset()
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1] if node.level > 1 else base
+                stem = ".".join(base + ([node.module] if node.module else []))
+            else:
+                stem = node.module or ""
+            if stem:
+                out.add(stem)
+                out.update(f"{stem}.{alias.name}" for alias in node.names if alias.name != "*")
+    return frozenset(out)
+
+
+def closure_files(module: str, package_root: str | Path | None = None) -> dict[str, Path]:
+    """The source files a run of ``module``'s procedure executes beyond :func:`package_digest`:
+    the modules reachable from ``module`` through its import statements (function-level ones
+    included) that are :data:`DOWNSTREAM` parts of warpdem (a procedure in ``warpdem.calib``
+    and what it imports) or live outside warpdem in the procedure's own top-level package (a
+    study's module and its helpers), by module name. Followed through every warpdem module, so an
+    upstream module importing a downstream one is caught too. Not followed: the ``__init__``
+    files Python runs on the way to a module (re-exports of a downstream package would make every
+    edit there invalidate the runs) and imports by name at run time (``importlib``)."""
+    root = Path(package_root) if package_root is not None else Path(warpdem.__file__).parent
+    top = module.partition(".")[0]
+    seen: set[str] = set()
+    found: dict[str, Path] = {}
+    todo = [module]
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        first = name.partition(".")[0]
+        if first not in ("warpdem", top):
+            continue
+        path = _module_path(name, root)
+        if path is None:
+            continue
+        if first == "warpdem":
+            rel = path.relative_to(root)
+            if rel.parts[0] in DOWNSTREAM:
+                found[name] = path
+        else:
+            found[name] = path
+        todo.extend(_imports(path, name) - seen)
+    return found
+
+
+@cache
+def _closure_digest(module: str) -> str:
+    """sha256 over the names and contents of :func:`closure_files` of ``module`` ('' if none)."""
+    files = closure_files(module)
+    if not files:
         return ""
-    if spec is None or not spec.origin or not Path(spec.origin).is_file():
-        return ""
-    origin = Path(spec.origin).resolve()
-    if origin.is_relative_to(Path(warpdem.__file__).parent.resolve()):
-        return ""  # already covered by package_digest()
-    return hashlib.sha256(origin.read_bytes()).hexdigest()
+    h = hashlib.sha256()
+    for name, path in sorted(files.items()):
+        h.update(name.encode())
+        h.update(b"\0")
+        h.update(path.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
 
 
 def code_version(procedure: str | None = None) -> str:
     """``"<warpdem version>+<16 hex digits>"``: the version string plus a content hash of the
-    warpdem sources and, for a procedure defined outside the package (a study's own module), of
-    that module's file. Helpers the module imports from elsewhere are not covered."""
+    warpdem sources and packaged assets (:func:`package_digest`) and, for a procedure, of the
+    modules its run executes beyond those (:func:`closure_files`: a downstream warpdem module such
+    as the calibration's adapter, a study's own module and its helpers)."""
     digest = package_digest()
     if procedure:
-        extra = _external_module_digest(procedure.partition(":")[0])
+        extra = _closure_digest(procedure.partition(":")[0])
         if extra:
             digest = hashlib.sha256(f"{digest}:{extra}".encode()).hexdigest()
     return f"{warpdem.__version__}+{digest[:16]}"
