@@ -672,8 +672,9 @@ def step_throwing(ctx, d, checks: dict) -> None:
     r.heading("8. Throwing uniformity at 30 % moisture (Table 14)")
     t14 = d["t14"]
     r.note(
-        "warpdem's throwing run is a **simplified ejection model**, not a DEM of the auger: the engine "
-        "does not run the triangle-mesh auger and trough of assets/throwing_machine.usda yet. Pieces are "
+        "This study's throwing run is a **simplified ejection model**, not a DEM of the auger (the DEM of "
+        "the whole machine, assets/throwing_machine.usda with its triangle-mesh auger, housing and "
+        "paddles, is warpdem.procedures.throwing; this report does not use it). Pieces are "
         "released sideways from the auger's outlet at speeds between the shaft's and the flight tip's "
         "(3.1-13.1 m/s at 1000 r/min), within +-15 deg of the side and -10..+20 deg of the horizontal, "
         "while the outlet moves at 8 km/h for 10 s; they fly with the engine's air drag onto a soil plane "
@@ -682,7 +683,8 @@ def step_throwing(ctx, d, checks: dict) -> None:
         "therefore not a test of the calibration."
     )
     ctx.note(
-        "Throwing: simplified ejection model (procedures.throwing); the auger DEM awaits triangle-mesh walls."
+        "Throwing: simplified ejection model (the study's procedures.throwing), not the machine's DEM "
+        "(warpdem.procedures.throwing)."
     )
     warp, rec = None, checks.get("throw")
     if rec is not None:

@@ -7,8 +7,9 @@ version (the warpdem sources plus this file's content) covers every line that co
   ``params["_fidelity"]`` (a dict of :class:`~warpdem.procedures.Fidelity` fields, e.g.
   ``{"clump_count": 300}``; hashed with the run like any parameter, and recorded in its result);
 - :func:`throwing`: a **simplified ejection model** of the throwing machine (section 3.7), not a
-  DEM of the auger: the engine cannot run the triangle-mesh auger and trough of
-  ``assets/throwing_machine.usda`` yet. See :func:`throwing` for what it keeps and what it drops.
+  DEM of the auger. The DEM of the whole machine (the triangle-mesh auger, housing and paddles of
+  ``assets/throwing_machine.usda``) is :func:`warpdem.procedures.throwing.run_throwing`; this
+  study's Table 14 comes from the model here. See :func:`throwing` for what it keeps and drops.
 """
 
 from __future__ import annotations
@@ -183,15 +184,15 @@ def throwing(params: dict, fidelity: str, seed: int, out_dir, device: str) -> di
     sphere, ``scene.add_effect("air_drag")``) onto a soil plane (the assumed soil and stalk-soil
     values of ``assets/materials.usda``), where the DEM makes it bounce, slide and roll to rest.
 
-    **What it is not.** No auger or trough is simulated (the engine has no triangle-mesh walls
-    yet): the flights' conveying, the pieces' collisions in the trough and with the steel play no
-    part, so the calibrated stalk-steel parameters do not act and the stalk-stalk ones hardly (the
-    pieces rarely meet). The release distribution above is an assumption, not a result, and it sets
-    the spread. Pieces are independent in flight and on the ground (8 kg over about 22 m x 5 m
-    covers about 1 % of it), which lets all of them be launched at t = 0 from where the outlet was
-    at their release time, in lanes ``lane_spacing`` apart across the travel so that none starts
-    overlapping another (landings are shifted back from their lane); the simulated time is then
-    one flight and the settling (``time_cap`` at most), not 10 s.
+    **What it is not.** No auger or trough is simulated here (the machine's DEM is
+    :mod:`warpdem.procedures.throwing`): the flights' conveying, the pieces' collisions in the trough and
+    with the steel play no part, so the calibrated stalk-steel parameters do not act and the stalk-stalk
+    ones hardly (the pieces rarely meet). The release distribution above is an assumption, not a result,
+    and it sets the spread. Pieces are independent in flight and on the ground (8 kg over about 22 m x 5 m
+    covers about 1 % of it), which lets all of them be launched at t = 0 from where the outlet was at
+    their release time, in lanes ``lane_spacing`` apart across the travel so that none starts overlapping
+    another (landings are shifted back from their lane); the simulated time is then one flight and the
+    settling (``time_cap`` at most), not 10 s.
 
     The run folder holds ``frames.npz`` (ground frame: lanes shifted back), ``landing_map.png``
     and ``result.json``.
