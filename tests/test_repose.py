@@ -288,3 +288,37 @@ def test_ground_connected_keeps_the_pile_and_drops_pieces_held_up_high():
     keep = ground_connected(pos, np.full(len(pos), r))
     n = len(pile) + len(beside)
     assert keep[:n].all() and not keep[n:].any()
+
+
+def _box_slope(angle_deg: float, *, radius=0.005, length=0.25, width=0.15, top=0.12, cut=0.03, seed=0):
+    """Spheres on a jittered lattice filling a box (0 < x < length, |y| < width / 2) below the surface
+    h(x) = min(top, cut + tan(angle) (length - x)): a bed left by a drawn plate, its slope meeting
+    the front at the cut height."""
+    rng = np.random.default_rng(seed)
+    d = 2 * radius
+    g = (
+        np.mgrid[
+            radius : length - radius + 1e-9 : d,
+            -width / 2 + radius : width / 2 - radius + 1e-9 : d,
+            radius : top + d : d,
+        ]
+        .reshape(3, -1)
+        .T
+    )
+    g = g + rng.uniform(-0.2 * radius, 0.2 * radius, g.shape)
+    h = np.minimum(top, cut + math.tan(math.radians(angle_deg)) * (length - g[:, 0]))
+    return g[g[:, 2] < h], radius
+
+
+@pytest.mark.parametrize("angle", [30, 45])
+def test_box_slope_of_a_built_slope(angle):
+    """measure_box_slope on a bed with a built slope reads the built angle within 2 deg, on the side
+    view and on the height map's strips, and its window starts above the cut height."""
+    from warpdem.measure import measure_box_slope
+
+    pos, r = _box_slope(angle, seed=angle)
+    rig = {"length": 0.25, "width": 0.15}
+    slope = measure_box_slope(pos, np.full(len(pos), r), rig)
+    assert abs(slope["silhouette"].angle_deg - angle) < 2.0
+    assert abs(slope["heightmap_angle_deg"] - angle) < 2.0 and len(slope["heightmap"]["strips"]) == 3
+    assert 0.025 < slope["window"]["silhouette_cut_height_m"] < 0.045
