@@ -13,10 +13,16 @@ evaluated again (p new points: the base point is the accepted iterate, already s
 
 - two trial steps in a row from a Broyden Jacobian fail to lower chi^2 (the secant model has gone
   stale; the damping is reset to what it was before those failures),
-- a step from a Broyden Jacobian changes chi^2 by less than ``tol`` (convergence is declared only
-  on a step from a finite-difference Jacobian, so the fit stops where the simulations, not the
-  secants, say it is stationary), unless it was the last iteration,
+- a step from a Broyden Jacobian changes chi^2 by less than ``tol`` (unless it was the last
+  iteration), or the secant model promises less than that for its next step: convergence is
+  declared only on a finite-difference Jacobian, so the fit stops where the simulations, not the
+  secants, say it is stationary,
 - ``refresh_every`` Broyden updates have been made since the last batch (None: never on a count).
+
+The fit is converged when a step from a finite-difference Jacobian changes chi^2 by less than
+``tol`` relative, or when that Jacobian's linear model promises less than that for the next
+(unclipped) step. A coefficient at a bound that the step would push out of is held there and the step solved
+for the others (an active set).
 
 ``jacobian="full"`` is the plain method: every trial is simulated together with its own
 finite-difference batch (1 + p points per trial). Both are deterministic: same inputs and seeds,
@@ -216,7 +222,7 @@ def expected_points(
 def runs_per_point(spec: ModelSpec, summary, evaluator: Evaluator | None = None) -> int:
     """Distinct runs of one point of ``spec`` at its current values over the summary's conditions
     (conditions x seeds, less the conditions that simulate the same thing and share their runs)."""
-    ev = evaluator or Evaluator(spec, summary, cache=spec.cache)
+    ev = evaluator or Evaluator(spec, summary)
     keys = {s.key() for per_cond in ev.run_specs(spec, spec.values()) for s in per_cond}
     return len(keys)
 
