@@ -16,7 +16,17 @@ import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["DEFAULT_RUN_S", "Estimate", "run_keys", "run_seconds", "estimate", "workers_of"]
+__all__ = [
+    "DEFAULT_RUN_S",
+    "Estimate",
+    "run_keys",
+    "run_seconds",
+    "estimate",
+    "workers_of",
+    "point_seconds",
+    "within_budget",
+    "plan_screen",
+]
 
 DEFAULT_RUN_S = 60.0
 """Seconds assumed for one run of a test the cache has never finished (stated in the estimate)."""
@@ -204,3 +214,25 @@ def within_budget(scr, budget_s: float):
     keep.sort()
     kept = estimate(ev, scr.batches(keep), timing=timing)
     return keep, left, kept.to_dict() | {"text": kept.text(), "budget_s": budget_s}
+
+
+def plan_screen(scr, budget_s: float | None, verify: int, refit_iterations: int):
+    """The screen to run and its estimate before any run: with ``budget_s``, the candidates that
+    fit (:func:`within_budget`) in a new screen; the refits' cost (``verify`` candidates, each
+    :func:`warpdem.calib.refits.refit_points` points at every condition, as new runs of an average
+    candidate's size). Returns (screen, left_out, cost dict with ``text``)."""
+    from warpdem.calib.refits import refit_points
+    from warpdem.calib.screen import Screen
+
+    left_out: list[dict] = []
+    if budget_s is not None:
+        keep, left_out, cost = within_budget(scr, budget_s)
+        scr = Screen(scr.ev, scr.spec, [scr.cands[k] for k in keep], scr.theta, scr.h, scr.mode)
+    else:
+        est = estimate(scr.ev, scr.batches())
+        cost = est.to_dict() | {"text": est.text()}
+    if verify and scr.cands:
+        n_pts = refit_points(len(scr.spec.free), refit_iterations)
+        sec = sum(point_seconds(scr.ev, scr._cand_point(k)) for k in range(len(scr.cands))) / len(scr.cands)
+        cost["refits"] = {"candidates": verify, "points_each": n_pts, "seconds": verify * n_pts * sec}
+    return scr, left_out, cost

@@ -401,6 +401,7 @@ def diagnose(
     budget_s: float | None = None,
     max_extra_seeds: int = 3,
     on_estimate=None,
+    forms: bool = True,
 ) -> Diagnosis:
     """Diagnose the spec (at its current free values) against the measurement summary.
 
@@ -413,7 +414,9 @@ def diagnose(
     indistinguishable pair, 3 + p points per other test. ``budget_s``: the candidates screened are
     chosen cheapest first to fit (:func:`~warpdem.calib.cost.within_budget`), refits and seeds only
     while the budget lasts; what it leaves out is in ``left_out``. ``on_estimate(cost, left_out)``
-    is called with the estimate before the first run."""
+    is called with the estimate before the first run. ``forms``: when the verdict is effect_found,
+    compare the winner's moisture-law forms (:func:`warpdem.calib.refits.compare_winning_forms`,
+    three refits over simulations)."""
     ev = evaluator or Evaluator(spec, summary, cache=cache, progress=progress)
     ev.spec = spec
     runs0, cached0 = ev.runs, ev.cached
@@ -424,31 +427,15 @@ def diagnose(
     u_meas = ev.summary["u"].to_numpy(float)
 
     from warpdem.calib.calibrate import _steps
-    from warpdem.calib.screen import Screen, settle
+    from warpdem.calib.cost import plan_screen
+    from warpdem.calib.screen import Screen, residual_patterns, settle
 
     h = _steps(spec, names_free, theta)
     t_start = time.monotonic()
-    left_out: list[dict] = []
-    cost = {}
-    scr = Screen(ev, spec, cands, theta, h, screen)
-    if budget_s is not None:
-        from warpdem.calib.cost import within_budget
-
-        keep, left_out, cost = within_budget(scr, budget_s)
-        cands = [cands[k] for k in keep]
-        scr = Screen(ev, spec, cands, theta, h, screen)
-    else:
-        from warpdem.calib.cost import estimate
-
-        est = estimate(ev, scr.batches())
-        cost = est.to_dict() | {"text": est.text()}
-    if verify:
-        from warpdem.calib.cost import point_seconds
-        from warpdem.calib.refits import refit_points
-
-        n_pts = refit_points(len(names_free), refit_iterations)
-        sec = sum(point_seconds(ev, scr._cand_point(k)) for k in range(len(cands))) / max(len(cands), 1)
-        cost["refits"] = {"candidates": verify, "points_each": n_pts, "seconds": verify * n_pts * sec}
+    scr, left_out, cost = plan_screen(
+        Screen(ev, spec, cands, theta, h, screen), budget_s, verify, refit_iterations
+    )
+    cands = scr.cands
     if on_estimate:
         on_estimate(cost, left_out)
     elif log:
@@ -480,25 +467,16 @@ def diagnose(
     Jk = scr.dEtak / sigma[:, None]
     r = (y - eta0) / sigma
     chi2_now = float(np.sum(r**2))
-    # what each candidate would change, with the free coefficients refitted beside it (the nested
-    # linear refit's d_theta): the pattern to hold against the residual, in the response's units
-    by_effect = {row["effect"]: row for row in rows}
-    patterns = {}
-    for i, c in enumerate(cands):
-        row = by_effect[c.effect]
-        change = scr.dEtak[:, i] * rows_phi(rows, c.effect)
-        if p:
-            change = change + scr.dEta0 @ np.array([row["d_theta"][k] for k in names_free])
-        patterns[c.effect] = change.tolist()
+    patterns = residual_patterns(scr, rows, names_free)
 
     # refit the top candidates over simulations (nonlinear effects, noise): the real nested models
     from warpdem.calib.refits import compare_winning_forms, refit_top
 
+    def seconds_left():
+        return None if budget_s is None else budget_s - (time.monotonic() - t_start)
+
+    notes: list[str] = []
     if verify and rows:
-
-        def seconds_left():
-            return None if budget_s is None else budget_s - (time.monotonic() - t_start)
-
         refit_top(ev, spec, scr, rows, r, sigma, chi2_now, verify, refit_iterations, left_out, seconds_left)
 
     chi2_ref = nested_linear(r, J0, np.zeros(nC), sigma)["chi2_base"]  # the baseline refitted (linearised)
@@ -520,6 +498,12 @@ def diagnose(
         "conditions_failing": n_fail,
         "free": names_free,
     }
+    found_forms = None
+    if forms:
+        found_forms = compare_winning_forms(
+            spec, ev, verdict, group, rows, cands, refit_iterations=refit_iterations,
+            seconds_left=seconds_left, notes=notes, log=log,
+        )  # fmt: skip
     return Diagnosis(
         verdict=verdict,
         candidates=rows,
@@ -534,7 +518,8 @@ def diagnose(
         seeds_added=added,
         left_out=left_out,
         cost=cost,
-        forms=compare_winning_forms(spec, ev, verdict, group, rows, cands),
+        forms=found_forms,
+        notes=notes,
     )
 
 

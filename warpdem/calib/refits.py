@@ -96,15 +96,48 @@ def refit_top(ev, spec, scr, rows, r, sigma, chi2_now, verify, refit_iterations,
     rows.sort(key=lambda row: (not row["admissible"], -row["score"]))
 
 
-def compare_winning_forms(spec, ev, verdict, group, rows, cands):
-    """HOOK for the comparison of the winning effect's moisture-law forms (linear / hinge /
-    saturating, by BIC; issue 14 point 5): ``warpdem.calib.forms.compare_forms`` is not in this
-    tree yet, so nothing is compared and ``Diagnosis.forms`` stays None. Where it lands, call it
-    here for ``group[0]`` when the verdict is effect_found and return its rows."""
-    if verdict != "effect_found":
+def compare_winning_forms(
+    spec,
+    ev,
+    verdict,
+    group,
+    rows,
+    cands,
+    *,
+    refit_iterations: int = 4,
+    seconds_left=None,
+    notes=None,
+    log=None,
+):
+    """The moisture-law forms (linear / hinge / saturating, by BIC) of the winning effect, by
+    :func:`warpdem.calib.forms.compare_forms`, when the verdict is effect_found and its form is a
+    law in a condition (``phi * x``); None otherwise (the reason in ``notes``). Three refits over
+    simulations: skipped, and said, when ``seconds_left()`` cannot hold them."""
+    if verdict != "effect_found" or not group:
         return None
-    try:
-        import warpdem.calib.forms  # noqa: F401
-    except ImportError:
+    from warpdem.calib.cost import point_seconds
+    from warpdem.calib.forms import compare_forms, forms_for
+
+    c = next(c for c in cands if c.effect == group[0])
+    if not forms_for(c, ev.summary):
+        if notes is not None:
+            notes.append(f"forms: {c.effect}'s parameter ({c.form}) is not a law in a condition: no forms")
         return None
-    return None
+    left = seconds_left() if seconds_left is not None else None
+    if left is not None:
+        pt = Point(dict(spec.values()) | {c.phi: c.step}, (c.effect_spec(),), (c.free(),))
+        need = 3 * refit_points(len(spec.free) + 1, refit_iterations) * point_seconds(ev, pt)
+        if need > left:
+            if notes is not None:
+                notes.append(
+                    f"forms: the budget left out the form comparison of {c.effect} "
+                    f"(about {need / 60:.1f} min)"
+                )
+            return None
+    row = next(r for r in rows if r["effect"] == c.effect)
+    start = row.get("refit_values")
+    out = compare_forms(
+        spec, ev.summary, evaluator=ev, candidate=c, refit_iterations=refit_iterations, start=start, log=log
+    )
+    ev.spec = spec
+    return out

@@ -41,7 +41,16 @@ from scipy import stats
 from warpdem.calib.diagnose import collinearity, rank_candidates, score_statistics
 from warpdem.calib.spec import Expression, Point
 
-__all__ = ["SCREENS", "Screen", "condition_free", "state_columns", "rank_screen", "close_call", "settle"]
+__all__ = [
+    "SCREENS",
+    "Screen",
+    "condition_free",
+    "state_columns",
+    "rank_screen",
+    "close_call",
+    "settle",
+    "residual_patterns",
+]
 
 SCREENS = ("shared", "full")
 
@@ -389,3 +398,18 @@ def settle(
         if stop:
             break
     return rows, cos, sigma0, sigmas, added
+
+
+def residual_patterns(scr: Screen, rows, names_free) -> dict:
+    """Per candidate, the linearised change of the simulated means it would bring with the free
+    coefficients refitted beside it (the nested linear refit's phi and d_theta) [response units]:
+    the pattern to hold against the residual."""
+    by_effect = {row["effect"]: row for row in rows}
+    out = {}
+    for i, c in enumerate(scr.cands):
+        row = by_effect[c.effect]
+        change = scr.dEtak[:, i] * row["fitted"]
+        if names_free:
+            change = change + scr.dEta0 @ np.array([row["d_theta"][k] for k in names_free])
+        out[c.effect] = change.tolist()
+    return out

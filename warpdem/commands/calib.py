@@ -30,9 +30,17 @@ of the best ones over simulations (Delta chi2, AIC, BIC, cross-validated RMSE, f
 plausibility), collinearity, and the verdict.
 --json keys: verdict (effect_found | nothing_missing | indistinguishable | unexplained), group,
 candidates [{effect, parameter, form, score, p, q, delta_chi2, delta_aic, delta_bic, cv_rmse,
-fitted, fitted_sd, fitted_ci, parameter_range, plausible_range, plausible, admissible, refit}]
-ranked best first, separating_tests [{test, response, cos}], baseline {chi2, dof, chi2_dof, p_fit, rmse,
-conditions_failing}, cosines, runs, runs_cached, plots.
+fitted, fitted_sd, fitted_ci, parameter_range, plausible_range, plausible, admissible, refit,
+emulator_error, u_emul, screen, screen_seeds, screen_runs}] ranked best first, separating_tests
+[{test, response, cos}], baseline {chi2, dof, chi2_dof, p_fit, rmse, conditions_failing}, cosines,
+runs, runs_cached, screen, seeds_added [{round, effects, action, seeds, new_runs, p_order_flip,
+p_verdict_flip}], left_out [{effect, stage, reason}], cost {runs, cached, new, seconds, minutes,
+workers, per_test, text, refits}, forms (the winner's moisture-law forms, or null), notes, plots.
+--screen shared (default): a candidate whose parameter ignores the conditions is simulated at one
+condition per test (and setup) and emulated at the others, the emulator's error entering sigma;
+where a decision is close, seeds are added (--max-extra-seeds). The cost estimate is printed on
+stderr before the first run; --budget MINUTES screens the cheapest candidates first and names the
+ones it left out (docs/diagnosis.md).
 """
     + "\n"
 )
@@ -43,7 +51,8 @@ Fits the spec's free coefficients (--free to choose) by Levenberg-Marquardt over
 (finite differences with common random numbers; each iteration one batch of 1 + p points). --add
 EFFECT first enables a candidate effect with its scalar phi free (the diagnosis' parametrisation).
 Writes the calibrated spec (--out, default SPEC.calibrated.toml) with its error waterfall: one row
-per calibration step, appended.
+per calibration step, appended. Prints the expected runs and time on stderr before the first run;
+--budget MINUTES starts no iteration that would not end within them.
 --json keys: values, sd, chi2, dof, chi2_dof, rmse, rmse_start, iterations, runs, runs_cached,
 out, waterfall [{step, effects, n_free, rmse, chi2_dof, max_abs_e_over_uval}], plots.
 """
@@ -373,11 +382,12 @@ def format_diagnosis(d) -> str:
             + "; ".join(f"{x['effect']} ({x['stage']}: {x['reason']})" for x in d.left_out)
         )
     if d.forms:
-        lines.append("forms of the winning effect's moisture law:")
-        for f in d.forms:
-            lines.append(
-                "  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in f.items())
-            )
+        from warpdem.calib.forms import format_forms
+
+        lines.append(f"the moisture law of {d.group[0]}, three forms refitted over simulations:")
+        lines += ["  " + line for line in format_forms(d.forms).splitlines()]
+    for n in d.notes:
+        lines.append(f"note: {n}")
     lines.append("")
     if d.verdict == "effect_found":
         lines.append(
@@ -506,8 +516,11 @@ def _calibrate(args) -> int:
 def calibrate_estimate(spec, ev, free, max_iter: int) -> dict:
     """What ``warpdem calibrate`` will cost: the first finite-difference batch exactly (its runs
     looked up in the cache), the iterations after it as new runs of points like the first."""
-    from warpdem.calib import calibrate as cal
+    import importlib
+
     from warpdem.calib.cost import estimate, point_seconds, run_keys
+
+    cal = importlib.import_module("warpdem.calib.calibrate")  # the module (the package exports the function)
     from warpdem.calib.spec import Point
 
     names = list(spec.free) if free is None else list(free)
