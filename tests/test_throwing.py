@@ -16,13 +16,14 @@ import pytest
 pytest.importorskip("pxr")
 
 import warpdem.usd as wu  # noqa: E402
+from warpdem.assets import asset_path  # noqa: E402
 from warpdem.clumps import mass_properties  # noqa: E402
 from warpdem.errors import InputError  # noqa: E402
 from warpdem.scene import Box, CylinderShell, MeshWall, Motion, Plane  # noqa: E402
 from warpdem.usd.factory import clumps_in_box  # noqa: E402
 
-ASSETS = Path(__file__).resolve().parents[1] / "assets"
-MACHINE = ASSETS / "throwing_machine.usda"
+MACHINE = asset_path("throwing_machine.usda")
+ASSETS = MACHINE.parent
 G = 9.81
 
 
@@ -223,8 +224,8 @@ def test_timed_release_refusals(tmp_path):
 def test_parked_pieces_wait_for_their_release(tmp_path):
     """In the engine, a rate-fed factory's pieces stay where they were placed until their batch's
     release time, then fall (checked on the frames of a short run)."""
-    from warpdem.commands.simulate import simulate
     from warpdem.io.frames import load_frames
+    from warpdem.procedures.simulate import simulate
 
     path = _stage(tmp_path, _factory(count=20, rate=0.04, z=0.5))
     summary = simulate(
@@ -318,7 +319,7 @@ FAST = [  # 60 pieces fed over the first 2 s of travel (30 pieces/s, 1.5x smoke'
 
 @pytest.fixture(scope="module")
 def fast_run(tmp_path_factory):
-    from warpdem.commands.simulate import simulate
+    from warpdem.procedures.simulate import simulate
 
     out = tmp_path_factory.mktemp("throw_fast")
     summary = simulate(MACHINE, FAST, out=out, formats=("npz",), fidelity="smoke")
@@ -429,7 +430,9 @@ def _min_distance_to_sweep(w, radius: float, y0: float, y1: float, axis_z: float
         faces = [c[[q[0], q[1], q[2]]] for q in quads] + [c[[q[0], q[2], q[3]]] for q in quads]
     best = math.inf
     for a, b, c in faces:
-        n = max(1, int(math.ceil(max(np.linalg.norm(b - a), np.linalg.norm(c - a), np.linalg.norm(c - b)) / step)))
+        n = max(
+            1, int(math.ceil(max(np.linalg.norm(b - a), np.linalg.norm(c - a), np.linalg.norm(c - b)) / step))
+        )
         i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
         keep = i + j <= n
         u, s = i[keep] / n, j[keep] / n
@@ -438,6 +441,17 @@ def _min_distance_to_sweep(w, radius: float, y0: float, y1: float, axis_z: float
         dy = np.maximum(np.maximum(y0 - p[:, 1], p[:, 1] - y1), 0.0)
         best = min(best, float(np.hypot(dr, dy).min()))
     return best
+
+
+def test_the_machine_is_the_packaged_asset():
+    """The procedure's machine is warpdem.assets' file (the checkout's assets/ in a development
+    install, the installed copy otherwise: tests/test_install.py); a name that is not an asset is
+    refused naming the ones there are."""
+    from warpdem.procedures.throwing import THROWING_ASSET
+
+    assert THROWING_ASSET == MACHINE and MACHINE.is_file()
+    with pytest.raises(InputError, match=r"no 'throwing.usda'.*throwing_machine\.usda"):
+        asset_path("throwing.usda")
 
 
 def test_impeller_is_clear_of_every_fixed_part():
