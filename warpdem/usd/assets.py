@@ -1,5 +1,6 @@
-"""Generators of the parametric assets in ``assets/``: the stalk clump templates and the
-simplified throwing machine (its auger flight and trough are triangle meshes computed here).
+"""Generators of the parametric assets in ``assets/`` (installed as :mod:`warpdem.assets`): the
+stalk clump templates and the simplified throwing machine (its auger flight and trough are
+triangle meshes computed here).
 
 Regenerate after changing a dimension::
 
