@@ -170,7 +170,8 @@ def test_budget_leaves_candidates_out_and_says_so(tmp_path, monkeypatch, capsys)
 
 def test_cost_estimate_counts_cached_runs_and_uses_their_time(tmp_path):
     """The estimate of a screen: its distinct runs, the finished ones in the cache, and the others
-    at the cache's median time of a run of that test (the default, said so, when none is cached)."""
+    at the median time of the newest 20 finished runs of that test (the default, said so, when none
+    is cached)."""
     from warpdem.calib.calibrate import _steps
     from warpdem.calib.cost import DEFAULT_RUN_S, estimate
     from warpdem.calib.screen import Screen
@@ -187,7 +188,7 @@ def test_cost_estimate_counts_cached_runs_and_uses_their_time(tmp_path):
     scr.run()
     after = estimate(ev, scr.batches())
     assert (after.runs, after.cached, after.seconds) == (31, 31, 0.0)
-    walls = [r.wall_s for r in ev.records.values()]
-    assert after.per_test["cylinder_lift"]["seconds_per_run"] == pytest.approx(float(np.median(walls)))
-    assert after.per_test["cylinder_lift"]["source"] == "measured (31 cached runs)"
+    newest = [r.wall_s for r in sorted(ev.records.values(), key=lambda r: r.finished)][-20:]
+    assert after.per_test["cylinder_lift"]["seconds_per_run"] == pytest.approx(float(np.median(newest)))
+    assert after.per_test["cylinder_lift"]["source"] == "measured (20 cached runs)"
     assert math.isfinite(after.per_test["cylinder_lift"]["seconds_per_run"])

@@ -2,10 +2,10 @@
 the run cache already holds, and the time of the others on this machine.
 
 A run's time is the median ``wall_s`` (the procedure call's duration, recorded by
-:mod:`warpdem.run.cache`) of the cache's finished runs of the same test (the run's ``scene``) and
-fidelity preset; with none cached, :data:`DEFAULT_RUN_S` and the estimate says so. The new runs'
-time is divided by the workers that run them in parallel (``[model] workers``, else one per core;
-one for the serial executor).
+:mod:`warpdem.run.cache`) of the cache's newest finished runs (:data:`RECENT`) of the same test
+(the run's ``scene``) and fidelity preset; with none cached, :data:`DEFAULT_RUN_S`, and the
+estimate says so. The new runs' time is divided by the workers that run them in parallel
+(``[model] workers``, else one per core; one for the serial executor).
 """
 
 from __future__ import annotations
@@ -112,19 +112,29 @@ def _done(cache_root: Path, keys) -> dict:
         return {k: r for k, r in cache.lookup(keys).items() if r.status == "done"}
 
 
+RECENT = 20
+"""Runs of a test (the newest finished) whose median time is a run's expected time: the machine's
+load now, not last week's."""
+
+
 def run_seconds(cache_root, fidelity: str) -> dict:
-    """test -> (median wall_s of its finished runs at ``fidelity``, how many); empty without a cache."""
+    """test -> (median wall_s of its :data:`RECENT` newest finished runs at ``fidelity``, how
+    many); empty without a cache."""
     root = Path(cache_root)
     if not (root / "runs.sqlite").is_file():
         return {}
     from warpdem.run import RunCache
 
-    by_test: dict[str, list[float]] = {}
+    by_test: dict[str, list[tuple[float, float]]] = {}
     with RunCache(root) as cache:
         for r in cache.records("done"):
             if r.spec.fidelity == fidelity and r.wall_s is not None and math.isfinite(r.wall_s):
-                by_test.setdefault(str(r.spec.scene), []).append(float(r.wall_s))
-    return {t: (statistics.median(v), len(v)) for t, v in by_test.items()}
+                by_test.setdefault(str(r.spec.scene), []).append((r.finished or 0.0, float(r.wall_s)))
+    out = {}
+    for t, v in by_test.items():
+        recent = [w for _, w in sorted(v)[-RECENT:]]
+        out[t] = (statistics.median(recent), len(recent))
+    return out
 
 
 def estimate(ev, batches, *, exclude: set | None = None, timing: dict | None = None) -> Estimate:
