@@ -17,7 +17,7 @@ evaluated again (p new points: the base point is the accepted iterate, already s
   iteration), or the secant model promises less than that for its next step: convergence is
   declared only on a finite-difference Jacobian, so the fit stops where the simulations, not the
   secants, say it is stationary,
-- ``refresh_every`` Broyden updates have been made since the last batch (None: never on a count).
+- ``refresh_every`` steps have been accepted since the last batch (None: never on a count).
 
 The fit is converged when a step from a finite-difference Jacobian changes chi^2 by less than
 ``tol`` relative, or when that Jacobian's linear model promises less than that for the next
@@ -94,9 +94,10 @@ class Fit:
     jacobians_full: int = 0
     """Finite-difference Jacobian batches evaluated."""
     jacobians_broyden: int = 0
-    """Broyden rank-one updates made."""
+    """Broyden rank-one updates made (a step shorter than ``min_secant`` makes none)."""
     jacobian_at_fit: str = ""
-    """"full" or "broyden": the kind of the Jacobian ``jac`` and ``sd`` come from."""
+    """The Jacobian ``jac`` and ``sd`` come from: "full" (finite differences at the fitted point) or
+    "broyden" (updated or carried over from an earlier point)."""
     stopped: str = ""
     """Why the iterations ended: "converged", "no trial step lowered chi2", "max_iter",
     "budget: ..." (``budget_s``), "no free coefficients"."""
@@ -270,6 +271,7 @@ def calibrate(
     jacobian: str = "broyden",
     refresh_every: int | None = None,
     budget_s: float | None = None,
+    min_secant: float = 0.25,
 ) -> Fit:
     """Fit the free coefficients ``free`` (default: all of the spec's) to the measurement summary
     (:func:`~warpdem.calib.measurements.summarize`) by Levenberg–Marquardt over simulations, with
@@ -278,6 +280,9 @@ def calibrate(
     ``tol`` relative. Bounds are respected by clipping. ``budget_s``: wall-clock seconds; an
     iteration is not started when the time spent plus the longest iteration so far (before the
     first: the first batch's time per point) would exceed it, and ``Fit.stopped`` says so.
+    ``min_secant``: an accepted step shorter than this, in units of the finite-difference steps
+    (Euclidean), does not update the Jacobian (over noisy simulations a secant much shorter than the
+    finite-difference steps is more scatter than slope); it is carried over to the new point.
     Cost: at most :func:`planned_points` points."""
     _check_jacobian(jacobian)
     if refresh_every is not None and (isinstance(refresh_every, bool) or int(refresh_every) < 1):
@@ -367,7 +372,7 @@ def calibrate(
         t_it = time.perf_counter()
         refreshed = None
         if jacobian == "broyden" and kind == "broyden" and refresh_every and since_full >= refresh_every:
-            refresh(f"{since_full} Broyden updates")
+            refresh(f"{since_full} accepted steps since the last batch")
             refreshed = "every"
         lam_it = lam
         fails = trials = 0
@@ -410,11 +415,13 @@ def calibrate(
                 rel = (chi2 - chi2_t) / max(chi2, 1e-300)
                 if D_t is None:  # Broyden's rank-one update in the units of the steps
                     s = np.array([(trial[k] - theta[k]) for k in names]) / hs
-                    Ds = D * hs
-                    Ds = Ds + np.outer((eta_t - eta) - Ds @ s, s) / float(s @ s)
-                    D_t = Ds / hs
-                    kind = "broyden"
-                    counts["broyden"] += 1
+                    D_t = D
+                    if float(np.linalg.norm(s)) >= min_secant:
+                        Ds = D * hs
+                        Ds = Ds + np.outer((eta_t - eta) - Ds @ s, s) / float(s @ s)
+                        D_t = Ds / hs
+                        counts["broyden"] += 1
+                    kind = "broyden"  # not a finite-difference Jacobian at the new point
                     since_full += 1
                 theta, eta, D, sigma, chi2 = trial, eta_t, D_t, sig_t, chi2_t
                 lam = max(lam / 10, 1e-7)
