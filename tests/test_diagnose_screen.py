@@ -192,3 +192,27 @@ def test_cost_estimate_counts_cached_runs_and_uses_their_time(tmp_path):
     assert after.per_test["cylinder_lift"]["seconds_per_run"] == pytest.approx(float(np.median(newest)))
     assert after.per_test["cylinder_lift"]["source"] == "measured (20 cached runs)"
     assert math.isfinite(after.per_test["cylinder_lift"]["seconds_per_run"])
+
+
+def test_calibrate_says_its_cost_before_it_runs(tmp_path, capsys):
+    """`warpdem calibrate` prints the runs and the time it expects on stderr before its first run:
+    the first finite-difference batch (1 + p = 3 points x 5 moistures x 2 seeds, none cached in a
+    new cache) and the later iterations from calibrate's own expected and planned point counts."""
+    import re
+
+    from warpdem.cli import main
+
+    _, summary, base = _fitted(tmp_path, "", ["cylinder_lift"])
+    capsys.readouterr()
+    args = ["calibrate", str(base), str(tmp_path / "meas.csv"), "--out", str(tmp_path / "c.toml")]
+    assert main(args + ["--max-iter", "2", "--cache", str(tmp_path / "new"), "--quiet"]) == 0
+    assert "calibrate:" not in capsys.readouterr().err  # --quiet: nothing
+    assert main(args + ["--max-iter", "2", "--cache", str(tmp_path / "c2")]) == 0
+    err = capsys.readouterr().err
+    m = re.search(
+        r"calibrate: (\d+) runs \((\d+) cached\), about [\d.]+ min on this machine \(at most (\d+) runs", err
+    )
+    assert m, err
+    runs, cached, at_most = map(int, m.groups())
+    assert cached == 0 and 30 <= runs <= at_most
+    assert "min) (no cached run of cylinder_lift at this fidelity: 60 s a run assumed)" in err

@@ -543,8 +543,9 @@ def calibrate_estimate(spec, ev, free, max_iter: int) -> dict:
         f" (at most {est.runs + max(at_most - len(first), 0) * runs_point} runs, "
         f"{(est.seconds + max(at_most - len(first), 0) * per_point) / 60:.1f} min)"
     )
-    if any(d["source"] == "default" for d in est.per_test.values()):
-        text += f" ({est.text().split(' (', 1)[1]}" if " (no cached" in est.text() else ""
+    first_text = est.text()
+    if " (no cached run" in first_text:  # the default time assumed: say so
+        text += first_text[first_text.index(" (no cached run") :]
     return {
         "runs": runs,
         "cached": est.cached,
