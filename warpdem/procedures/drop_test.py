@@ -143,7 +143,11 @@ def run_drop_test(run, rig: DropRig, device: str) -> DropResult:
                 np.maximum(apex, s.body_positions()[:, 2], out=apex)
             return False
 
-        sim.run(rig.time_cap(), callback=track, interval=1)
+        # the apex is sampled every 0.2 ms of simulated time (as the throw test checks its
+        # touchdowns), not every step: near the apex z(t) = z_max - g (t - t_max)^2 / 2, so a sample
+        # misses it by at most g (0.1 ms)^2 / 2 = 5e-8 m, against rises of 1-25 mm; reading the
+        # bodies every step cost 60 % of the run
+        sim.run(rig.time_cap(), callback=track, interval=max(1, int(round(2e-4 / sim.dt))))
         run.frames.record()
         run.end_stage("drop", None)
         run.save_frames()
