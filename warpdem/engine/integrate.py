@@ -4,8 +4,8 @@ Each body is integrated in its principal frame (diagonal inertia I, stored in th
 
 * translation, semi-implicit (symplectic) Euler:  v += (F/m + g) dt,  x += v dt;
 * rotation through the world-frame angular momentum L (a state variable): L += tau dt (so L is
-  conserved exactly when no torque acts), omega = R I^-1 R^T L is derived from it, and the orientation is advanced with an explicit midpoint rule on
-  the exact exponential map, q_half = exp(omega(q) dt/2) q, q' = exp(omega(q_half) dt) q with
+  conserved exactly when no torque acts), omega = R I^-1 R^T L is derived from it, and the
+  orientation is advanced with an explicit midpoint rule on the exact exponential map, q_half = exp(omega(q) dt/2) q, q' = exp(omega(q_half) dt) q with
   omega(q) = R(q) I^-1 R(q)^T L, which is second order for the torque-free precession of an
   asymmetric clump (energy drift tested in tests/test_integrate.py);
 * the EDEM "standard" rolling torque sum M = sum mu_r F_n R_i acts along -omega_hat (omega at the start
@@ -14,7 +14,8 @@ Each body is integrated in its principal frame (diagonal inertia I, stored in th
 
 A body that is a single sphere at its centre keeps its orientation unless the solver is asked to
 integrate it (``Solver(..., sphere_orientation=True)``): nothing physical depends on it (LIGGGHTS'
-nve/sphere does not integrate it either), and the exact rotation was ~20 % of the integrator.
+nve/sphere does not integrate it either), and skipping it saves a large part of the integrator's
+work.
 
 The same kernel then places the body's spheres, flags a contact-list rebuild when a sphere has moved
 more than half the skin since the last build, and stops on NaN or infinite values.

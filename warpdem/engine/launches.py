@@ -1,10 +1,10 @@
 """The solver's recorded launches: the inputs of every step kernel bound by parameter name.
 
 A kernel parameter takes the value given for it by name, else the attribute (not a method) of the
-same name of the one source (Model, State, Solver) that has it; a parameter that no source or several sources
-name is an error at record time, naming the kernel and the parameter, so a kernel signature and
-its call cannot drift apart silently. Arguments are packed once per record (a recorded launch
-costs ~1.5 us on the CPU against ~7 us for ``wp.launch``).
+same name of the one source (Model, State, Solver) that has it; a parameter that no source or
+several sources name is an error at record time, naming the kernel and the parameter, so a kernel
+signature and its call cannot drift apart silently. Arguments are packed once per record: replaying a recorded
+launch is several times cheaper on the CPU than ``wp.launch``.
 """
 
 from __future__ import annotations

@@ -1,0 +1,40 @@
+"""The solver's launches bind kernel inputs by parameter name and refuse what they cannot bind."""
+
+from types import SimpleNamespace
+
+import pytest
+
+from warpdem.engine.contact import pair_forces
+from warpdem.engine.integrate import advance_clock
+from warpdem.engine.launches import bind
+
+
+def test_bind_orders_inputs_by_the_kernels_parameters():
+    """Values come from the one source that names each parameter, given ones override, in the
+    kernel's parameter order."""
+    step = object()
+    assert bind(advance_clock, (SimpleNamespace(), SimpleNamespace(step=step))) == [step]
+    other = object()
+    assert bind(advance_clock, (SimpleNamespace(step=step),), step=other) == [other]
+
+
+def test_bind_names_a_missing_an_ambiguous_or_an_unknown_parameter():
+    """A parameter no source has, one two sources have, or a given name the kernel lacks: an error
+    naming the kernel and the parameter."""
+    with pytest.raises(TypeError, match=r"pair_forces.*'sphere_radius' is named by no source"):
+        bind(pair_forces, (SimpleNamespace(),))
+    with pytest.raises(TypeError, match=r"advance_clock.*'step' is named by 2 sources"):
+        bind(advance_clock, (SimpleNamespace(step=1), SimpleNamespace(step=2)))
+    with pytest.raises(TypeError, match=r"advance_clock.*no parameter \['stp'\]"):
+        bind(advance_clock, (SimpleNamespace(step=1),), stp=3)
+
+
+def test_a_sources_methods_are_not_values():
+    """Solver.step (a method) does not stand in for the State's step counter."""
+
+    class Solver:
+        def step(self):
+            pass
+
+    counter = object()
+    assert bind(advance_clock, (Solver(), SimpleNamespace(step=counter))) == [counter]
