@@ -34,6 +34,7 @@ import warp as wp
 # forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
 wp.set_module_options({"enable_backward": False})
 
+from warpdem.engine.binding import bind  # noqa: E402
 from warpdem.engine.dense_grid import DenseGrid, DenseSorter, dense_box  # noqa: E402
 
 NONNEG = wp.constant(0x7FFFFFFF)
@@ -414,58 +415,34 @@ class BroadPhase:
         count_pairs, fill_pairs = KERNELS[self.mode]
         chunk = 64 if wp.get_device(self.device).is_cpu else 1
         threads = (n + chunk - 1) // chunk
-        wp.launch(
-            count_pairs,
-            dim=threads,
-            device=self.device,
-            inputs=[
-                self.grid.id,
-                self.dense,
-                sphere_pos,
-                sphere_radius,
-                sphere_body,
-                sphere_world,
-                self.r_max,
-                self.skin,
-                self.counts,
-                self.scratch,
-                chunk,
-            ],
+        # the inputs both passes share, then the filling pass's lists
+        common = dict(
+            grid=self.grid.id,
+            dense=self.dense,
+            sphere_pos=sphere_pos,
+            sphere_radius=sphere_radius,
+            sphere_body=sphere_body,
+            sphere_world=sphere_world,
+            chunk=chunk,
         )
+        wp.launch(count_pairs, dim=threads, device=self.device, inputs=bind(count_pairs, (self,), **common))
         wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
         old, new = self.lists[self.current], self.lists[1 - self.current]
+        lists = dict(
+            old_start=old.sphere_start,
+            old_count=old.sphere_count,
+            old_j=old.pair_j,
+            old_shear=old.shear,
+            old_roll=old.roll,
+            pair_i=new.pair_i,
+            pair_j=new.pair_j,
+            pair_shear=new.shear,
+            pair_roll=new.roll,
+            sphere_pair_start=new.sphere_start,
+            sphere_pair_count=new.sphere_count,
+        )
         wp.launch(
-            fill_pairs,
-            dim=threads,
-            device=self.device,
-            inputs=[
-                self.grid.id,
-                self.dense,
-                sphere_pos,
-                sphere_radius,
-                sphere_body,
-                sphere_world,
-                self.r_max,
-                self.skin,
-                self.counts,
-                self.scratch,
-                self.offsets,
-                self.capacity,
-                old.sphere_start,
-                old.sphere_count,
-                old.pair_j,
-                old.shear,
-                old.roll,
-                new.pair_i,
-                new.pair_j,
-                new.shear,
-                new.roll,
-                new.sphere_start,
-                new.sphere_count,
-                self.pair_count,
-                self.overflow,
-                chunk,
-            ],
+            fill_pairs, dim=threads, device=self.device, inputs=bind(fill_pairs, (self,), **common, **lists)
         )
         self.current = 1 - self.current
         self.builds += 1

@@ -1,51 +1,22 @@
-"""The solver's recorded launches: the inputs of every step kernel bound by parameter name.
-
-A kernel parameter takes the value given for it by name, else the attribute (not a method) of the
-same name of the one source (Model, State, Solver) that has it; a parameter that no source or
-several sources name is an error at record time, naming the kernel and the parameter, so a kernel
-signature and its call cannot drift apart silently. Arguments are packed once per record: replaying a recorded
-launch is several times cheaper on the CPU than ``wp.launch``.
+"""The solver's recorded launches: the inputs of every step kernel bound by parameter name
+(:func:`warpdem.engine.binding.bind`; Model, State and Solver are the sources). Arguments are
+packed once per record: replaying a recorded launch is several times cheaper on the CPU than
+``wp.launch``.
 """
 
 from __future__ import annotations
 
 import warp as wp
 
+from warpdem.engine.binding import bind
 from warpdem.engine.integrate import advance_clock, zero_accumulators
 from warpdem.engine.wall_geometry import wall_kinematics
 
-__all__ = ["bind", "record_step", "ZERO_LAUNCH_MAX"]
+__all__ = ["record_step", "ZERO_LAUNCH_MAX"]
 
 ZERO_LAUNCH_MAX = 8192
 """Up to this many bodies the per-step sums are zeroed by one launch (cheaper than five memsets
 through Python); above it by memsets (faster than the kernel's stores for large arrays)."""
-
-_MISSING = object()
-
-
-def bind(kernel, sources: tuple, **given) -> list:
-    """The inputs of ``kernel`` in its parameter order (see the module docstring)."""
-    params = [a.label for a in kernel.adj.args]
-    unknown = set(given) - set(params)
-    if unknown:
-        raise TypeError(f"kernel {kernel.key}: no parameter {sorted(unknown)}")
-    inputs = []
-    for name in params:
-        if name in given:
-            inputs.append(given[name])
-            continue
-        # (a source's methods are not values: Solver.step is not the State's step counter)
-        found = [
-            v for v in (getattr(s, name, _MISSING) for s in sources) if v is not _MISSING and not callable(v)
-        ]
-        if len(found) != 1:
-            where = "no source" if not found else f"{len(found)} sources"
-            raise TypeError(
-                f"kernel {kernel.key}: parameter {name!r} is named by {where} "
-                f"({', '.join(type(s).__name__ for s in sources)}); give it by name"
-            )
-        inputs.append(found[0])
-    return inputs
 
 
 def _record(kernel, dim: int, device, sources: tuple, **given):

@@ -1,12 +1,13 @@
-"""The solver's launches bind kernel inputs by parameter name and refuse what they cannot bind."""
+"""Kernel inputs bound by parameter name (the solver's and the broad phase's launches) refuse what
+they cannot bind."""
 
 from types import SimpleNamespace
 
 import pytest
 
+from warpdem.engine.binding import bind
 from warpdem.engine.contact import pair_forces
 from warpdem.engine.integrate import advance_clock
-from warpdem.engine.launches import bind
 
 
 def test_bind_orders_inputs_by_the_kernels_parameters():
