@@ -3,9 +3,10 @@ go through every contact path (sphere pairs, clumps, analytic and moving walls, 
 effect's normal term, batched worlds, the rolling models none/standard/EPSD/cdt).
 
 Refactoring the engine (or a procedure that builds runs) must leave these digests unchanged. A
-float array's md5 depends on the device and on the compiler that built the kernels, so the digests
-are recorded for Warp's CPU backend with the Warp version below; on another device or Warp version
-the test is skipped with the reason, not silently passed. To record new digests after an
+float array's md5 depends on the device and on the compiler that built the kernels (Warp compiles
+CPU kernels for the host processor), so the digests are recorded for Warp's CPU backend with the
+Warp version and the LLVM host CPU below; on another device, Warp version or processor the test is
+skipped with the reason, not silently passed. To record new digests after an
 intended change of the physics: ``python tests/test_bit_identical.py`` prints them.
 """
 
@@ -23,6 +24,8 @@ from warpdem.engine import Simulation, default_device
 
 WARP_VERSION = "1.20.1"
 """The Warp version the digests were recorded with (its CPU compiler decides the last bits)."""
+HOST_CPU = "znver1"
+"""LLVM's name of the processor the digests were recorded on (the CPU kernels' target)."""
 
 DIGESTS = {
     "peer_fill_lift": "8fad0628e712206306e3956dd6924302",
@@ -217,7 +220,21 @@ def _skip_reason() -> str | None:
         return f"digests are recorded for the CPU backend; the default device here is {default_device()}"
     if wp.config.version != WARP_VERSION:
         return f"digests are recorded with Warp {WARP_VERSION}; this is Warp {wp.config.version}"
+    cpu = _host_cpu()
+    if cpu is not None and cpu != HOST_CPU:
+        return f"digests are recorded on a {HOST_CPU} processor (LLVM's name); this one is {cpu}"
     return None
+
+
+def _host_cpu() -> str | None:
+    """LLVM's name of this processor (Warp's CPU kernel target), None where Warp does not say."""
+    try:
+        from warp._src.context import _get_host_cpu_name
+
+        wp.init()
+        return _get_host_cpu_name()
+    except Exception:
+        return None
 
 
 @pytest.mark.parametrize("name", list(CASES))
