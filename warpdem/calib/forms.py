@@ -255,7 +255,8 @@ def compare_forms(
 
     Returns one row per form: form, law, expression, values (all fitted), phi, extra (name and
     value, None for linear), sd, chi2, dof, chi2_dof, rmse, k, n, bic, delta_bic (vs linear),
-    points, runs, runs_cached, stopped, and ``supported`` (the supported form's name, the same in
+    points, runs, runs_cached, stopped (the saturating row also half_saturation = 1 / kappa, None at
+    kappa = 0), and ``supported`` (the supported form's name, the same in
     every row), ``chosen`` (this row is it) and ``reason`` (the rule applied)."""
     from warpdem.calib.calibrate import calibrate
 
@@ -330,8 +331,10 @@ def compare_forms(
                 extras = [lo] + [float(v) for v in pick]
                 phis = [phi_lin * x_top / max(x_top - e, 1e-12) for e in extras]
             else:
-                extras = [0.0, 1.0 / x_top, 4.0 / x_top]
-                phis = [phi_lin * (1 + e * x_top) for e in extras]
+                x_big = max(float(np.max(np.abs(x_all))), 1e-12)
+                extras = [0.0, 1.0 / x_big, 4.0 / x_big]
+                phis = [phi_lin * (1 + e * x_big) for e in extras]
+            extras = [float(np.clip(e, *form.extra.bounds)) for e in extras]
             phis = [float(np.clip(p, *candidate.bounds)) for p in phis]
             pts = [
                 Point(
@@ -375,7 +378,7 @@ def compare_forms(
         }
         if form.name == "saturating":
             kap = fit.values[form.extra.name]
-            row["half_saturation"] = 1.0 / kap if kap > 0 else math.inf
+            row["half_saturation"] = 1.0 / kap if kap > 0 else None  # None: no saturation (linear)
         rows.append(row)
         say(f"{form.name}: chi2 {fit.chi2:.4g}, RMSE {fit.rmse:.4g}, BIC {row['bic']:.4g}, {fit.values}")
     bic_lin = rows[0]["bic"]
