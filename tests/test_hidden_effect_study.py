@@ -38,13 +38,25 @@ from warpdem.cli import main
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "hidden_effect"
 
 
+def _shared_cache(tmp_path_factory) -> Path:
+    """One run cache for every story of this module: the stories that share a baseline (smoke and
+    smoke_null; the restitution stories and the user's wall effect) share the runs they have in
+    common (the baseline design's first round, the truth's drop tests), as ``--cache`` lets a user."""
+    base = os.environ.get("WARPDEM_HIDDEN_EFFECT_OUT")
+    root = Path(base) if base else tmp_path_factory.getbasetemp() / "hidden_effect_cache"
+    root.mkdir(parents=True, exist_ok=True)
+    return root / "cache"
+
+
 def _run(tmp_path_factory, fidelity: str) -> dict:
     base = os.environ.get("WARPDEM_HIDDEN_EFFECT_OUT")
     out = Path(base) / fidelity if base else tmp_path_factory.mktemp("hidden_effect") / fidelity
+    cache = _shared_cache(tmp_path_factory)
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         rc = main(
             ["study", str(STUDY), "--fidelity", fidelity, "--json", "--workers", "2", "--out", str(out)]
+            + ["--cache", str(cache)]
         )
     summary = json.loads(buf.getvalue())
     assert rc == 0, summary["message"]
@@ -183,11 +195,12 @@ def test_the_hidden_air_drag_is_found_and_the_error_falls_into_the_noise(smoke):
     assert all(c["ok"] for c in smoke["checks"]), smoke["checks"]
 
 
-def test_a_second_invocation_recomputes_nothing(smoke):
+def test_a_second_invocation_recomputes_nothing(smoke, tmp_path_factory):
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         rc = main(
             ["study", str(STUDY), "--fidelity", "smoke", "--json", "--workers", "2", "--out", smoke["out"]]
+            + ["--cache", str(_shared_cache(tmp_path_factory))]
         )
     assert rc == 0
     again = json.loads(buf.getvalue())
@@ -284,7 +297,7 @@ WET_WALL_RESTITUTION = Effect(
 '''
 
 
-def test_a_users_effect_file_in_a_temporary_folder_is_found_on_the_dem(tmp_path, capsys):
+def test_a_users_effect_file_in_a_temporary_folder_is_found_on_the_dem(tmp_path, tmp_path_factory, capsys):
     """The must-show's user-written effect on the DEM at smoke: a file in this test's temporary
     folder (not in the catalogue, not in the study) is the hidden truth and is registered as a
     candidate by the baseline; cylinder lifting + the drop test. The diagnosis must rank it first
@@ -315,6 +328,7 @@ def test_a_users_effect_file_in_a_temporary_folder_is_found_on_the_dem(tmp_path,
     out = tmp_path / "out"
     rc = main(
         ["study", str(root), "--fidelity", "smoke_user_wall", "--json", "--workers", "2", "--out", str(out)]
+        + ["--cache", str(_shared_cache(tmp_path_factory))]
     )
     summary = json.loads(capsys.readouterr().out)
     assert rc == 0, summary["message"]

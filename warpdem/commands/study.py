@@ -52,6 +52,13 @@ def register(subparsers) -> None:
         "(the paper's piece count, modulus and 5 replicates; hours)",
     )
     p.add_argument("--out", default=None, help="output folder (default: out/<study>-<fidelity>)")
+    p.add_argument(
+        "--cache",
+        default=None,
+        metavar="DIR",
+        help="run cache folder (default: <out>/cache); share one between studies or fidelities to "
+        "compute a run they have in common once",
+    )
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
     p.add_argument(
         "--executor",
@@ -104,6 +111,7 @@ def _run(args) -> int:
             from_paper=args.from_paper,
             max_runs=args.max_runs,
             progress=not (args.quiet or args.json),
+            cache=args.cache,
         )
     except KeyboardInterrupt as exc:
         print(

@@ -75,13 +75,14 @@ class StudyContext:
         from_paper: bool = False,
         max_runs: int | None = None,
         progress: bool = True,
+        cache: Path | None = None,
     ):
         self.study = study
         self.fidelity = fidelity
         self.settings = study.settings(fidelity)
         self.out = Path(out)
         self.figures_dir = self.out / "figures"
-        self.cache_dir = self.out / "cache"
+        self.cache_dir = Path(cache) if cache is not None else self.out / "cache"
         self.device = device
         # default: a local process pool on a CPU; on a GPU the whole queue as batched worlds
         self.executor = executor or (

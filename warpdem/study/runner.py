@@ -153,11 +153,14 @@ def run_study(
     from_paper: bool = False,
     max_runs: int | None = None,
     progress: bool = True,
+    cache=None,
 ) -> dict:
     """Run the study in ``path`` and write its report; returns the summary (also ``summary.json``).
 
     ``fidelity``: one of the study's (default its ``default_fidelity``). ``out``: the output
-    folder (default :func:`default_out`); the run cache is ``out/cache``. ``executor``,
+    folder (default :func:`default_out`); the run cache is ``out/cache``, or ``cache`` (a folder
+    shared between studies or fidelities: a run with the same request, seed, fidelity and code is
+    computed once). ``executor``,
     ``workers``, ``scheduler``: as :func:`warpdem.run.run_all` (default: a local process pool on a
     CPU, the ``batched`` executor on a CUDA device). ``from_paper``: the statistics on
     the paper's own numbers only (no simulation). ``max_runs``: compute at most this many new
@@ -185,6 +188,7 @@ def run_study(
         from_paper=from_paper,
         max_runs=max_runs,
         progress=progress,
+        cache=cache,
     )
     status, message, interrupted = "complete", "", False
     try:
