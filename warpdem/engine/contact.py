@@ -80,6 +80,18 @@ def report_error(
 
 
 @wp.func
+def carry_into_plane(h: wp.vec3, n: wp.vec3):
+    """A contact's history vector (tangential spring, rolling angle) carried into the current
+    tangent plane (normal n), its length kept, as LIGGGHTS does."""
+    h_len = wp.length(h)
+    p = h - wp.dot(h, n) * n
+    p_len = wp.length(p)
+    if p_len > 0.0:
+        p = p * (h_len / p_len)
+    return p
+
+
+@wp.func
 def hertz_mindlin(
     n: wp.vec3,
     delta: float,
@@ -107,14 +119,7 @@ def hertz_mindlin(
     f_n = f_el + damp * wp.sqrt(s_n * m_eff) * v_n
     if clip != 0:
         f_n = wp.max(f_n, 0.0)
-    # carry the spring into the current tangent plane, keeping its length
-    s = shear_in
-    s_len = wp.length(s)
-    s = s - wp.dot(s, n) * n
-    s_proj = wp.length(s)
-    if s_proj > 0.0:
-        s = s * (s_len / s_proj)
-    s = s + v_t * dt
+    s = carry_into_plane(shear_in, n) + v_t * dt
     f_t = -s_t * s - damp * wp.sqrt(s_t * m_eff) * v_t
     f_lim = mu * f_el
     f_t_sq = wp.dot(f_t, f_t)
@@ -147,13 +152,7 @@ def epsd_torque(
     """EPSD rolling torque on body i [N m] (see the module docstring) and the updated rolling
     spring angle [rad]."""
     w_t = w_rel - wp.dot(w_rel, n) * n
-    th = roll_in
-    th_len = wp.length(th)
-    th = th - wp.dot(th, n) * n
-    th_proj = wp.length(th)
-    if th_proj > 0.0:
-        th = th * (th_len / th_proj)
-    th = th + w_t * dt
+    th = carry_into_plane(roll_in, n) + w_t * dt
     k_n = (4.0 / 3.0) * e_eff * wp.sqrt(r_eff * delta)
     k_r = 2.25 * k_n * mu_r * mu_r * r_eff * r_eff
     m = -k_r * th

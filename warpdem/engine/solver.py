@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from warpdem.engine.binding import bind
 from warpdem.engine.broadphase import BroadPhase
 from warpdem.engine.builder import build
 from warpdem.engine.contact import ERR_NAN, ERR_OVERLAP
@@ -327,56 +328,32 @@ class Solver:
         m, s, d = self.model, self.state, self.model.device
         self._diag.zero_()
         self._ncontact.zero_()
+        src = (m, s, self)
         wp.launch(
-            kinetic_energy,
-            dim=m.body_count,
-            device=d,
-            inputs=[
-                m.body_release,
-                s.step,
-                m.body_mass,
-                m.body_inertia,
-                s.body_quat,
-                s.body_vel,
-                s.body_omega,
-                self._diag,
-            ],
+            kinetic_energy, dim=m.body_count, device=d, inputs=bind(kinetic_energy, src, out=self._diag)
         )
         bp = self.broadphase
         if self._pair_dim:
+            pl = bp.pairs
             wp.launch(
                 count_pair_contacts,
                 dim=self._pair_dim,
                 device=d,
-                inputs=[
-                    bp.pair_count,
-                    bp.pairs.pair_i,
-                    bp.pairs.pair_j,
-                    s.sphere_pos,
-                    m.sphere_radius,
-                    self._ncontact,
-                ],
+                inputs=bind(
+                    count_pair_contacts,
+                    src,
+                    pair_count=bp.pair_count,
+                    pair_i=pl.pair_i,
+                    pair_j=pl.pair_j,
+                    out=self._ncontact,
+                ),
             )
         if m.wall_count:
             wp.launch(
                 count_wall_contacts,
                 dim=m.sphere_count,
                 device=d,
-                inputs=[
-                    m.sphere_radius,
-                    m.sphere_material,
-                    m.wall_material,
-                    m.material_count,
-                    m.pair_e_eff,
-                    m.wall_count,
-                    m.wall_kind,
-                    m.wall_params,
-                    m.wall_mesh,
-                    s.sphere_pos,
-                    s.wall_pos,
-                    s.wall_quat,
-                    self._ncontact,
-                ],
+                inputs=bind(count_wall_contacts, src, out=self._ncontact),
             )
         e = self._diag.numpy()
         return Diagnostics(
