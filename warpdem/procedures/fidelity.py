@@ -1,5 +1,5 @@
-"""Fidelity presets of the test procedures: ``smoke`` (seconds: tests), ``quick`` (the default:
-minutes per test on a laptop) and ``paper`` (the paper's piece count, modulus and replicates).
+"""Fidelity presets of the test procedures: ``smoke`` (seconds: tests), ``quick`` (the default) and
+``paper`` (the paper's piece count, modulus and replicates).
 
 A preset may lower the stalk's shear modulus (standard DEM practice: the Rayleigh time step grows as
 1/sqrt(G), so a 69x softer stalk runs 8.3x fewer steps), the number of pieces and the number of
@@ -7,34 +7,20 @@ replicates. It never changes the geometry of the rigs, the piece templates, the 
 contact model. :meth:`Fidelity.describe` lists what differs from the paper; every run prints it
 (through its ``progress`` callback) and records it in its ``result.json``.
 
-Numbers (time step: the preset's fraction of T_R of a 10 mm sphere at 1170 kg/m^3, nu = 0.35,
-25 % at smoke, 20 % otherwise; times of one run measured on this 2-core laptop, CPU, while other
-jobs shared it):
+=======  ========  ======================  =======  ====
+preset   stalk G   pieces (cyl. / plate)   dt       reps
+=======  ========  ======================  =======  ====
+smoke    3e6 Pa    200 / 500               83 us    1
+quick    1e7 Pa    500 / 500               36.4 us  1
+paper    0.69 GPa  500 / 500               4.38 us  5
+=======  ========  ======================  =======  ====
 
-=======  ========  ======================  =======  ====  ======================================
-preset   stalk G   pieces (cyl. / plate)   dt       reps  one run (cylinder / plate)
-=======  ========  ======================  =======  ====  ======================================
-smoke    3e6 Pa    200 / 500               83 us    1     16 / 41 CPU s (see below)
-quick    1e7 Pa    500 / 500               36.4 us  1     65-140 s / 60 s
-paper    0.69 GPa  500 / 500               4.38 us  5     13 CPU min per replicate (cylinder)
-=======  ========  ======================  =======  ====  ======================================
-
-``smoke`` was G = 1e6 Pa at 20 % of the Rayleigh time (115 us; 10 s / 16 s a run): with
-liquid-bridge cohesion (bridge volume 3.1 mm^3, the hidden-effect study's truth at 52 %
-moisture) the cylinder's fill stopped with "runaway overlap" (the softened pieces overlapped by
-more than 25 % of r as they landed in the tube: 2 of 2 seeds). At G = 3e6 Pa the fills run: 2 of
-2 seeds per test at 30 % of the Rayleigh time, and all 30 runs (bridges of 1.6-3.1 mm^3, both tests) of
-the hidden-effect study's synthesis at the preset's 25 % (EDEM practice: 10-40 %; above 25 % the
-engine warns), which keeps the step at 83 us, 1.4x more steps than before. Measured cost at the
-new preset: 16.2 / 40.9 CPU seconds per run (cylinder / plate; means over the 39 + 39 runs of the
-hidden-effect study, with and without liquid bridges, two runs at a time on this 2-core laptop
-while other jobs shared it: 20-150 s of wall time a run). The old preset's 10 s / 16 s were wall
-times on a quieter machine and are not comparable one to one.
-
-At ``paper`` the settled fill (270 mm of pieces in the fill tube) still crept at about 1.6 mm/s
-at the 3 s fill cap (kinetic energy per clump 1.5 x the threshold: a SettleWarning, recorded).
-``smoke`` keeps the plate's 500 pieces: with fewer, the 40 mm bed of rods lying flat stands almost
-vertical when the plate goes, and there is no slope to measure.
+The time step is the preset's fraction of the Rayleigh time T_R of a 10 mm sphere at 1170 kg/m^3,
+nu = 0.35: 25 % at smoke, 20 % otherwise. ``smoke``'s modulus is the softest at which the fills
+with liquid-bridge cohesion run without a runaway overlap; ``smoke`` keeps the plate's 500 pieces
+(with fewer, the 40 mm bed of rods lying flat stands almost vertical when the plate goes, and there
+is no slope to measure). What one run of each preset costs, and how the presets came to be, is
+recorded in ``studies/benchmarks/PERF.md`` ("Fidelity presets").
 """
 
 from __future__ import annotations
