@@ -8,8 +8,8 @@ point [m/s]:
 
 * F_n   = 4/3 E* sqrt(R*) delta^1.5 - 2 sqrt(5/6) beta sqrt(S_n m*) v_n,  S_n = 2 E* sqrt(R* delta)  [N]
 * F_t   = -S_t delta_t + 2 sqrt(5/6) beta sqrt(S_t m*) v_t,               S_t = 8 G* sqrt(R* delta)  [N]
-  (beta = ln e / sqrt(ln^2 e + pi^2) <= 0: both damping terms oppose the relative motion; physics.md
-  writes them with EDEM's relative velocity of j with respect to i, -v, hence its signs)
+  (beta = ln e / sqrt(ln^2 e + pi^2) <= 0: both damping terms oppose the relative motion; they are
+  physics.md's EDEM vector forms F^d = -2 sqrt(5/6) beta sqrt(S m*) v^rel on body i, v^rel = -v)
 * |F_t| <= mu_s F_n,el with the elastic normal force F_n,el = 4/3 E* sqrt(R*) delta^1.5 (physics.md's
   F_n; it is never negative, and since the damping force integrates to zero over a contact,
   integral F_n,el dt is the normal impulse, so a sliding impact transmits exactly mu_s times the
