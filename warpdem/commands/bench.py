@@ -17,7 +17,12 @@ def register(sub) -> None:
         "sphere piles. --json prints an object with keys device, machine, spheres, steps, sphere_steps_per_s "
         "(the clump pile) and 'results', the list of every scene's figures.",
     )
-    p.add_argument("--json", action="store_true")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print one JSON object instead of the table: device, machine, spheres, steps, "
+        "sphere_steps_per_s (the clump pile), results (every scene), per_sphere_cost_ratio",
+    )
     p.add_argument("--device", default="cpu", type=local_device, help=DEVICE_HELP)
     p.add_argument(
         "--sizes", default="1000,10000,100000", help="sphere-pile sizes (comma-separated; '' = none)"

@@ -55,8 +55,9 @@ def register(sub) -> None:
         "--fidelity",
         choices=("smoke", "quick", "paper"),
         default=None,
-        help="a preset of warpdem.procedures.fidelity: caps the particles' shear modulus (smoke 1e6 Pa, "
-        "quick 1e7 Pa, paper 0.69 GPa) and, at smoke, the pieces per factory (200); prints what it "
+        help="a preset of warpdem.procedures.fidelity: caps the particles' shear modulus (smoke 3e6 Pa, "
+        "quick 1e7 Pa, paper 0.69 GPa) and, at smoke, the pieces per factory (200; 500 on the "
+        "plate-drawing rig); prints what it "
         "changes and records it in run.json; --set wins over it (default: the stage as written)",
     )
     p.add_argument("--device", default="cpu", type=local_device, help=DEVICE_HELP)
