@@ -369,7 +369,9 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
             wp.atomic_add(body_force, bi, f)
             wp.atomic_add(body_force, bj, -f)
 
-    return wp.kernel(module="unique", enable_backward=False)(pair_forces) if unique else wp.kernel(pair_forces)
+    if unique:
+        return wp.kernel(module="unique", enable_backward=False)(pair_forces)
+    return wp.kernel(pair_forces)
 
 
 pair_forces = make_pair_kernel()

@@ -5,9 +5,10 @@ Each body is integrated in its principal frame (diagonal inertia I, stored in th
 * translation, semi-implicit (symplectic) Euler:  v += (F/m + g) dt,  x += v dt;
 * rotation through the world-frame angular momentum L (a state variable): L += tau dt (so L is
   conserved exactly when no torque acts), omega = R I^-1 R^T L is derived from it, and the
-  orientation is advanced with an explicit midpoint rule on the exact exponential map, q_half = exp(omega(q) dt/2) q, q' = exp(omega(q_half) dt) q with
-  omega(q) = R(q) I^-1 R(q)^T L, which is second order for the torque-free precession of an
-  asymmetric clump (energy drift tested in tests/test_integrate.py);
+  orientation is advanced with an explicit midpoint rule on the exact exponential map, q_half =
+  exp(omega(q) dt/2) q, q' = exp(omega(q_half) dt) q with omega(q) = R(q) I^-1 R(q)^T L, which is
+  second order for the torque-free precession of an asymmetric clump (energy drift tested in
+  tests/test_integrate.py);
 * the EDEM "standard" rolling torque sum M = sum mu_r F_n R_i acts along -omega_hat (omega at the start
   of the step, as in the contact evaluation) and is capped so that it brings the spin component
   along omega_hat to zero at most: it never reverses the spin within one step.
@@ -25,10 +26,10 @@ from __future__ import annotations
 
 import warp as wp
 
+from warpdem.engine.contact import ERR_NAN, NONNEG, report_error
+
 # forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
 wp.set_module_options({"enable_backward": False})
-
-from warpdem.engine.contact import ERR_NAN, NONNEG, report_error
 
 
 @wp.func
@@ -191,7 +192,9 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
                 if wp.dot(d, d) > half_skin_sq:
                     rebuild[0] = 1
 
-    return wp.kernel(module="unique", enable_backward=False)(integrate_bodies) if unique else wp.kernel(integrate_bodies)
+    if unique:
+        return wp.kernel(module="unique", enable_backward=False)(integrate_bodies)
+    return wp.kernel(integrate_bodies)
 
 
 integrate_bodies = make_integrate_kernel()

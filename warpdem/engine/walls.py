@@ -11,9 +11,6 @@ from __future__ import annotations
 
 import warp as wp
 
-# forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
-wp.set_module_options({"enable_backward": False})
-
 from warpdem.engine.contact import (
     ERR_OVERLAP,
     NONNEG,
@@ -33,6 +30,9 @@ from warpdem.engine.wall_geometry import (
     pick4,
     wall_closest,
 )
+
+# forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
+wp.set_module_options({"enable_backward": False})
 
 
 def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
@@ -349,7 +349,8 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                         if slot < 0 and (used & (1 << q)) == 0 and wp.dot(wall_slot_normal[h0 + q], nl) > 0.9:
                             slot = q
                     for q in range(MESH_SLOTS):
-                        if slot < 0 and (used & (1 << q)) == 0 and wp.length_sq(wall_slot_normal[h0 + q]) == 0.0:
+                        free = wp.length_sq(wall_slot_normal[h0 + q]) == 0.0
+                        if slot < 0 and (used & (1 << q)) == 0 and free:
                             slot = q
                     for q in range(MESH_SLOTS):
                         if slot < 0 and (used & (1 << q)) == 0:
@@ -402,7 +403,9 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                         wall_shear[h0 + q] = wp.vec3(0.0)
                         wall_roll[h0 + q] = wp.vec3(0.0)
 
-    return wp.kernel(module="unique", enable_backward=False)(wall_forces) if unique else wp.kernel(wall_forces)
+    if unique:
+        return wp.kernel(module="unique", enable_backward=False)(wall_forces)
+    return wp.kernel(wall_forces)
 
 
 wall_forces = make_wall_kernel()
