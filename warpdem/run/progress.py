@@ -1,29 +1,111 @@
-"""Progress of a batch of runs: a tqdm bar on a terminal, one plain line per finished run.
+"""Progress of a batch of runs: a tqdm bar on a terminal, one line per finished run, a heartbeat
+while runs are in flight, and the stage of a study the batch belongs to.
 
 The bar counts finished runs (cached ones included, as its starting value, so that tqdm's ETA
 is the rate of the runs computed now); its postfix says how many are running, came from the
 cache and failed. Off a terminal (CI logs) the bar is off and only the lines are printed. Every
 line also goes to the ``warpdem.run`` logger.
+
+A study runs each batch inside :func:`stage` (``with stage("plackett-burman", ...)``), which tells
+the batch's :class:`Progress` the step's name, the runs the study finished before it, the labels
+and procedures of the batch's runs and the recorded wall times of earlier runs of the same
+procedure, fidelity and device (from the run cache). Each line then names the step, the runs
+done and left of the batch and of the study so far, and the time left: the runs still to do
+times the mean measured wall time of their procedure (the cache's earlier runs and this batch's
+finished ones), less what the runs in flight have already run, divided by the number of runs
+that run at once. Every ``heartbeat_s`` seconds without a line while runs are in flight, one line
+says how many run and how long the longest has been running.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import math
 import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextvars import ContextVar
+from dataclasses import dataclass, field
 from typing import IO
 
 from warpdem.run.cache import RunRecord
 
-__all__ = ["Progress"]
+__all__ = ["Progress", "Stage", "stage", "duration"]
 
 logger = logging.getLogger("warpdem.run")
+
+HEARTBEAT_S = 30.0
+"""Seconds without a line, while runs are in flight, after which a heartbeat line is printed."""
+
+
+def duration(seconds: float | None) -> str:
+    """``42 s``, ``3m10s``, ``1h05m``; ``-`` for None or not finite."""
+    if seconds is None or not math.isfinite(seconds):
+        return "-"
+    s = max(0.0, float(seconds))
+    if s < 59.5:
+        return f"{s:.0f} s" if s >= 10 else f"{s:.1f} s"
+    m = int(round(s)) // 60
+    if m < 60:
+        return f"{m}m{int(round(s)) % 60:02d}s"
+    return f"{m // 60}h{m % 60:02d}m"
+
+
+@dataclass
+class Stage:
+    """The study step a batch belongs to (see :func:`stage`)."""
+
+    name: str
+    """The step's name, e.g. ``plackett-burman``."""
+    runs_before: int = 0
+    """Runs of the study finished before this batch (computed and cached)."""
+    cached_before: int = 0
+    """Of which taken from the cache."""
+    started: float | None = None
+    """``time.perf_counter()`` when the study started (None: not shown)."""
+    labels: dict[str, str] = field(default_factory=dict)
+    """Run key -> the study's label of the run (``PB 3 (rep 1)``)."""
+    kinds: dict[str, str] = field(default_factory=dict)
+    """Run key -> what it runs (``procedure|fidelity|device``): runs of one kind share an estimate."""
+    history: dict[str, list[float]] = field(default_factory=dict)
+    """Kind -> recorded wall times [s] of earlier finished runs of that kind."""
+
+
+_STAGE: ContextVar[Stage | None] = ContextVar("warpdem_run_stage", default=None)
+
+
+@contextlib.contextmanager
+def stage(name: str, **fields) -> Iterator[Stage]:
+    """Every :class:`Progress` made inside the block belongs to the study step ``name``
+    (``fields``: those of :class:`Stage`)."""
+    st = Stage(name, **fields)
+    token = _STAGE.set(st)
+    try:
+        yield st
+    finally:
+        _STAGE.reset(token)
+
+
+def kind_of(spec) -> str:
+    """What a spec runs, for the run-time estimate: procedure, fidelity and device."""
+    return f"{spec.procedure}|{spec.fidelity}|{spec.device}"
+
+
+def _kind_name(kind: str) -> str:
+    proc, _, rest = kind.partition("|")
+    fid = rest.partition("|")[0]
+    return f"{proc.rpartition(':')[2]} ({fid})"
 
 
 class Progress:
     """Counts and shows a batch of ``total`` runs of which ``cached`` were already finished.
 
     ``enabled=False`` prints nothing (lines still go to the logger); ``bar=None`` shows the bar
-    only when ``file`` is a terminal.
+    only when ``file`` is a terminal. Made inside :func:`stage`, its lines name the study step
+    and give the time left; ``heartbeat_s`` (default :data:`HEARTBEAT_S`, 0 = none) is the
+    silence after which a line says what is running.
     """
 
     def __init__(
@@ -35,12 +117,20 @@ class Progress:
         enabled: bool = True,
         bar: bool | None = None,
         file: IO[str] | None = None,
+        heartbeat_s: float | None = None,
     ):
         self.total, self.cached, self.failed = total, cached, failed
         self.finished = cached
         self.running = 0
+        self.peak_running = 0
         self.enabled = enabled
         self.file = file if file is not None else sys.stderr
+        self.stage = _STAGE.get()
+        self._lock = threading.RLock()
+        self._flight: list[list] = []  # [monotonic start, unix start, key or None, description or None]
+        self._done_keys: set[str] = set()
+        self._walls: dict[str, list[float]] = {}  # kind -> this batch's measured wall times
+        self._last_line = time.monotonic()
         if bar is None:
             isatty = getattr(self.file, "isatty", None)
             bar = bool(isatty and isatty())
@@ -52,12 +142,104 @@ class Progress:
                 total=total,
                 initial=cached,
                 unit="run",
-                desc="runs",
+                desc=self.stage.name if self.stage else "runs",
                 file=self.file,
                 smoothing=0,  # ETA from the mean rate of the runs finished so far
                 dynamic_ncols=True,
             )
             self._postfix()
+        if self.stage is not None:
+            self._header()
+        self._beat_stop = threading.Event()
+        self._beat = None
+        beat = HEARTBEAT_S if heartbeat_s is None else heartbeat_s
+        if enabled and beat and beat > 0:
+            self._beat = threading.Thread(
+                target=self._heartbeat, args=(float(beat),), name="warpdem-progress", daemon=True
+            )
+            self._beat.start()
+
+    # -- estimates -------------------------------------------------------------------------------
+
+    def _mean_wall(self, kind: str) -> tuple[float | None, int]:
+        times = list(self.stage.history.get(kind, [])) if self.stage else []
+        times += self._walls.get(kind, [])
+        times = [t for t in times if t is not None and math.isfinite(t) and t >= 0]
+        return (sum(times) / len(times), len(times)) if times else (None, 0)
+
+    def _left_kinds(self) -> list[str | None]:
+        """The kind of each run of the batch not finished yet (None where not known)."""
+        left = self.total - self.finished
+        kinds = [
+            k for key, k in (self.stage.kinds.items() if self.stage else ()) if key not in self._done_keys
+        ]
+        # a stage lists the batch's runs still to compute; runs without a kind are unknown
+        kinds = kinds[:left]
+        return kinds + [None] * (left - len(kinds))
+
+    def eta(self) -> float | None:
+        """Seconds until the batch is finished, from the measured run times; None if unknown."""
+        with self._lock:
+            left = self._left_kinds()
+            if not left:
+                return 0.0
+            known = [self._mean_wall(k)[0] if k is not None else None for k in left]
+            values = [v for v in known if v is not None]
+            if not values:
+                fallback = self._batch_mean()
+                if fallback is None:
+                    return None
+                values, known = [fallback] * len(known), [fallback] * len(known)
+            fill = sum(values) / len(values)
+            work = sum(v if v is not None else fill for v in known)
+            now = time.monotonic()
+            for t0, *_ in self._flight:
+                work -= min(now - t0, fill)
+            at_once = max(self.peak_running, 1)
+            return max(work, 0.0) / at_once
+
+    def _batch_mean(self) -> float | None:
+        times = [t for ts in self._walls.values() for t in ts]
+        return sum(times) / len(times) if times else None
+
+    def _estimate_text(self) -> str:
+        eta = self.eta()
+        if eta is None:
+            return "time left known after the first run"
+        return f"about {duration(eta)} left"
+
+    def _study_text(self) -> str:
+        st = self.stage
+        if st is None:
+            return ""
+        runs = st.runs_before + self.finished
+        cached = st.cached_before + self.cached
+        text = f"study: {runs} runs so far ({cached} from the cache)"
+        if st.started is not None:
+            text += f", {duration(time.perf_counter() - st.started)}"
+        return text
+
+    def _header(self) -> None:
+        st = self.stage
+        todo = self.total - self.cached
+        parts = [f"== {st.name}: {self.total} runs, {self.cached} from the cache, {todo} to run"]
+        if todo:
+            kinds: dict[str, int] = {}
+            for k in st.kinds.values():
+                kinds[k] = kinds.get(k, 0) + 1
+            est = []
+            for k, n in kinds.items():
+                mean, count = self._mean_wall(k)
+                if mean is None:
+                    est.append(f"{n} x {_kind_name(k)}, no earlier run to time it by")
+                else:
+                    est.append(f"{n} x {_kind_name(k)} ~{duration(mean)} each ({count} earlier runs)")
+            if est:
+                parts.append("; ".join(est))
+        parts.append(self._study_text())
+        self.log(" | ".join(p for p in parts if p))
+
+    # -- events ----------------------------------------------------------------------------------
 
     def _postfix(self, refresh: bool = True) -> None:
         if self.bar is not None:
@@ -70,45 +252,123 @@ class Progress:
     def log(self, line: str) -> None:
         """One line above the bar (or on its own without one)."""
         logger.info(line)
-        if not self.enabled:
-            return
-        if self.bar is not None:
-            self.bar.write(line, file=self.file)
-        else:
-            print(line, file=self.file, flush=True)
+        with self._lock:
+            self._last_line = time.monotonic()
+            if not self.enabled:
+                return
+            if self.bar is not None:
+                self.bar.write(line, file=self.file)
+            else:
+                print(line, file=self.file, flush=True)
 
-    def started(self) -> None:
-        self.running += 1
-        self._postfix()
+    def started(self, spec=None) -> None:
+        """A run was handed to a worker (``spec``: which one, to name it in the heartbeat)."""
+        with self._lock:
+            self.running += 1
+            self.peak_running = max(self.peak_running, self.running)
+            key = spec.key() if spec is not None else None
+            desc = None
+            if key is not None:
+                desc = (self.stage.labels.get(key) if self.stage else None) or spec.describe(60)
+            self._flight.append([time.monotonic(), time.time(), key, desc])
+            self._postfix()
+
+    def _land(self, record: RunRecord) -> None:
+        """Drop the in-flight entry of a finished run: by key, else the one started nearest to
+        the record's start time (the driver's clock runs a little ahead of the worker's start)."""
+        if not self._flight:
+            return
+        for i, entry in enumerate(self._flight):
+            if entry[2] == record.key:
+                del self._flight[i]
+                return
+        anonymous = [i for i, e in enumerate(self._flight) if e[2] is None] or list(range(len(self._flight)))
+        if record.started is None:
+            del self._flight[anonymous[0]]
+            return
+        best = min(anonymous, key=lambda i: abs(self._flight[i][1] - record.started))
+        del self._flight[best]
 
     def requeued(self) -> None:
         """A started run goes back to the queue (its worker died with others in flight)."""
-        self.running -= 1
-        self._postfix()
+        with self._lock:
+            self.running -= 1
+            if self._flight:
+                self._flight.pop()
+            self._postfix()
 
     def done(self, record: RunRecord, *, was_running: bool = True) -> None:
         """A run finished (computed here, or by another process sharing the cache)."""
-        if was_running:
-            self.running -= 1
-        self.finished += 1
-        if record.cached:
-            self.cached += 1
-        if not record.ok:
-            self.failed += 1
-        self._postfix(refresh=False)
-        if self.bar is not None:
-            self.bar.update(1)
-        wall = f"{record.wall_s:7.1f} s" if record.wall_s is not None else "      - s"
-        state = "cached" if record.cached else ("done" if record.ok else "FAILED")
-        head = f"[{self.finished}/{self.total}] {state:<6} {wall}"
-        line = f"{head}  {record.key[:12]}  {record.spec.describe()}"
-        if not record.ok:
-            line += f"\n    {record.message}"
-            if record.run_dir is not None:
-                line += f"\n    (partial files in {record.run_dir})"
-        self.log(line)
+        with self._lock:
+            if was_running:
+                self.running -= 1
+                self._land(record)
+            self.finished += 1
+            self._done_keys.add(record.key)
+            if record.cached:
+                self.cached += 1
+            elif record.ok and record.wall_s is not None:
+                kind = self.stage.kinds.get(record.key) if self.stage else None
+                self._walls.setdefault(kind or kind_of(record.spec), []).append(float(record.wall_s))
+            if not record.ok:
+                self.failed += 1
+            self._postfix(refresh=False)
+            if self.bar is not None:
+                self.bar.update(1)
+            wall = f"{record.wall_s:7.1f} s" if record.wall_s is not None else "      - s"
+            state = "cached" if record.cached else ("done" if record.ok else "FAILED")
+            head = f"[{self.finished}/{self.total}] {state:<6} {wall}"
+            label = self.stage.labels.get(record.key) if self.stage else None
+            what = f"{label}: {record.spec.describe(70)}" if label else record.spec.describe()
+            line = f"{head}  {record.key[:12]}  {what}"
+            if self.stage is not None:
+                left = self.total - self.finished
+                tail = f"{self.stage.name}: {self.finished} done, {left} left"
+                if left:
+                    tail += f" ({self.running} running), {self._estimate_text()}"
+                line = f"{line}\n    {tail} | {self._study_text()}"
+            if not record.ok:
+                line += f"\n    {record.message}"
+                if record.run_dir is not None:
+                    line += f"\n    (partial files in {record.run_dir})"
+            self.log(line)
+
+    def heartbeat_line(self) -> str | None:
+        """What the heartbeat prints now (None when no run is in flight)."""
+        with self._lock:
+            if not self.running or not self._flight:
+                return None
+            now = time.monotonic()
+            t0, _, key, desc = min(self._flight, key=lambda e: e[0])
+            if desc is None and self.stage is not None:
+                kinds = {k for k in self._left_kinds() if k is not None}
+                if len(kinds) == 1:
+                    desc = _kind_name(kinds.pop())
+            name = f"{self.stage.name}: " if self.stage else ""
+            line = f"{name}{self.running} running, longest {duration(now - t0)}"
+            if desc:
+                line += f": {desc}"
+            left = self.total - self.finished
+            line += f" | {self.finished} done, {left} left, {self._estimate_text()}"
+            return line
+
+    def _heartbeat(self, every: float) -> None:
+        while not self._beat_stop.wait(min(every, 1.0) if every >= 1.0 else every / 2):
+            with self._lock:
+                quiet_for = time.monotonic() - self._last_line
+            if quiet_for >= every:
+                line = self.heartbeat_line()
+                if line is not None:
+                    self.log(line)
+                else:
+                    with self._lock:
+                        self._last_line = time.monotonic()
 
     def close(self) -> None:
+        self._beat_stop.set()
+        if self._beat is not None and self._beat is not threading.current_thread():
+            self._beat.join(timeout=5)
+            self._beat = None
         if self.bar is not None:
             self.bar.close()
             self.bar = None

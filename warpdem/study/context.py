@@ -188,18 +188,17 @@ class StudyContext:
                 specs_now = specs
         else:
             specs_now = specs
-        records = (
-            run_all(
-                specs_now,
-                cache,
-                executor=self.executor,
-                workers=self.workers,
-                scheduler=self.scheduler,
-                progress=self.progress,
-            )
-            if specs_now
-            else []
-        )
+        records = []
+        if specs_now:
+            with self._stage(step, specs_now, labels, specs, todo, cache):
+                records = run_all(
+                    specs_now,
+                    cache,
+                    executor=self.executor,
+                    workers=self.workers,
+                    scheduler=self.scheduler,
+                    progress=self.progress,
+                )
         by_key = {r.key: r for r in records}
         for spec, label in zip(specs, labels, strict=True):
             rec = by_key.get(spec.key())
@@ -232,6 +231,30 @@ class StudyContext:
                 f"computed, cached in {self.cache_dir}; run the study again to go on"
             )
         return [by_key[s.key()] for s in specs]
+
+    def _stage(self, step: str, specs_now: list, labels: list[str], specs: list, todo: list, cache):
+        """The progress stage of one batch: the step, the study's runs so far, the runs' labels and
+        the recorded wall times of earlier runs of the same procedure, fidelity and device."""
+        from warpdem.run.progress import kind_of, stage
+
+        todo_keys = {s.key() for s in todo}
+        kinds = {s.key(): kind_of(s) for s in specs_now if s.key() in todo_keys}
+        history: dict[str, list[float]] = {}
+        if kinds:
+            wanted = set(kinds.values())
+            for rec in cache.records("done"):
+                k = kind_of(rec.spec)
+                if k in wanted and rec.wall_s is not None and rec.key not in todo_keys:
+                    history.setdefault(k, []).append(float(rec.wall_s))
+        return stage(
+            step,
+            runs_before=self.computed + self.cached,
+            cached_before=self.cached,
+            started=self.t0,
+            labels={s.key(): label for s, label in zip(specs, labels, strict=True)},
+            kinds=kinds,
+            history=history,
+        )
 
     # -- results -------------------------------------------------------------------------------
 

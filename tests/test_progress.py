@@ -1,0 +1,99 @@
+"""warpdem.run.progress: a study step's lines name the step, the runs done and left of the batch and
+of the study, and the time left from measured run times; a heartbeat names the longest run."""
+
+from __future__ import annotations
+
+import io
+import time
+
+from warpdem.run import Progress, RunRecord, RunSpec
+from warpdem.run.progress import duration, kind_of, stage
+
+
+def _specs(n: int) -> list[RunSpec]:
+    return [
+        RunSpec("run_procs:compute", scene="dummy", params={}, seed=s, fidelity="smoke", code_version="t1")
+        for s in range(n)
+    ]
+
+
+def _done(spec: RunSpec, wall: float) -> RunRecord:
+    return RunRecord(spec.key(), spec, "done", result={}, wall_s=wall, started=time.time())
+
+
+def test_duration_text():
+    assert [duration(x) for x in (4.25, 42.0, 190.0, 3900.0, None)] == [
+        "4.2 s",
+        "42 s",
+        "3m10s",
+        "1h05m",
+        "-",
+    ]
+
+
+def test_stage_lines_name_the_step_totals_and_time_left_from_the_cache_history():
+    specs = _specs(4)
+    out = io.StringIO()
+    kinds = {s.key(): kind_of(s) for s in specs}
+    with stage(
+        "box-behnken",
+        runs_before=10,
+        cached_before=3,
+        kinds=kinds,
+        labels={s.key(): f"BBD {i + 1}" for i, s in enumerate(specs)},
+        history={kind_of(specs[0]): [100.0, 140.0]},  # earlier runs of the same kind: 120 s each
+    ):
+        bar = Progress(4, bar=False, file=out, heartbeat_s=0)
+    head = out.getvalue()
+    assert "== box-behnken: 4 runs, 0 from the cache, 4 to run" in head
+    assert "4 x compute (smoke) ~2m00s each (2 earlier runs)" in head
+    assert "study: 10 runs so far (3 from the cache)" in head
+    bar.started(specs[0])
+    bar.started(specs[1])
+    assert bar.eta() is not None and 230 < bar.eta() <= 240  # 4 x 120 s on 2 at once
+    bar.done(_done(specs[0], 60.0))
+    bar.close()
+    line = out.getvalue().splitlines()[-2:]
+    assert line[0].startswith("[1/4] done") and "BBD 1:" in line[0]
+    # three left, one of them running: mean of (100, 140, 60) = 100 s each, on two at once
+    assert "box-behnken: 1 done, 3 left (1 running), about 2m" in line[1]
+    assert "study: 11 runs so far (3 from the cache)" in line[1]
+
+
+def test_no_history_says_when_the_time_left_is_known():
+    specs = _specs(2)
+    out = io.StringIO()
+    with stage("plackett-burman", kinds={s.key(): kind_of(s) for s in specs}):
+        bar = Progress(2, bar=False, file=out, heartbeat_s=0)
+    bar.started(specs[0])
+    assert bar.eta() is None
+    assert "time left known after the first run" in bar.heartbeat_line()
+    bar.close()
+
+
+def test_heartbeat_names_the_longest_running_run():
+    specs = _specs(3)
+    out = io.StringIO()
+    with stage("verification and throwing", labels={specs[1].key(): "throwing 8 %"}):
+        bar = Progress(3, bar=False, file=out, heartbeat_s=0.1)
+    bar.started(specs[1])
+    time.sleep(0.05)
+    bar.started(specs[2])
+    time.sleep(0.4)
+    bar.close()
+    beats = [ln for ln in out.getvalue().splitlines() if "running, longest" in ln]
+    assert beats, out.getvalue()
+    assert beats[0].startswith("verification and throwing: 2 running, longest ")
+    assert ": throwing 8 %" in beats[0] and "0 done, 3 left" in beats[0]
+
+
+def test_quiet_progress_prints_nothing_not_even_a_heartbeat():
+    specs = _specs(1)
+    out = io.StringIO()
+    with stage("plackett-burman", kinds={specs[0].key(): kind_of(specs[0])}):
+        bar = Progress(1, bar=False, file=out, enabled=False, heartbeat_s=0.05)
+    bar.started(specs[0])
+    time.sleep(0.2)
+    bar.done(_done(specs[0], 1.0))
+    bar.close()
+    assert out.getvalue() == ""
