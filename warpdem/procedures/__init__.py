@@ -5,8 +5,9 @@ the plate-drawing angle-of-repose tests, with their fidelity presets and the pap
   folder (``frames.npz``, ``angle.png``, ``result.json``);
 - :func:`run_replicates`: the fidelity's replicates of either, with different seeds;
 - :data:`PRESETS`, :class:`Fidelity`, :func:`get_fidelity`: ``smoke``, ``quick`` (default), ``paper``;
-- :func:`warpdem.procedures.settle.settle`: run until the kinetic energy per clump is below a
-  threshold, with a time cap (not re-exported here: the name would hide the module);
+- :func:`warpdem.procedures.stages.settle`: run until the kinetic energy per clump is below a
+  threshold, with a time cap (:mod:`warpdem.procedures.stages`; the run skeleton every procedure
+  shares is :mod:`warpdem.procedures.run`);
 - :func:`stalk_scene`, :func:`resolve_parameters`, :data:`PAPER_FACTORS`: materials and parameters.
 """
 
@@ -19,7 +20,7 @@ from warpdem.procedures.fidelity import (
     run_replicates,
 )
 from warpdem.procedures.plate_draw import PlateDrawResult, PlateRig, run_plate_draw
-from warpdem.procedures.settle import SettleResult, SettleWarning, rest_energy_scale
+from warpdem.procedures.stages import SettleResult, SettleWarning, rest_energy_scale
 from warpdem.procedures.stalks import (
     PAPER_FACTORS,
     centre_parameters,

@@ -32,8 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from warpdem.errors import SceneError
+from warpdem.io.records import write_json
 from warpdem.materials import rayleigh_time_step
-from warpdem.procedures.settle import require_positive, write_json
+from warpdem.procedures.run import require_positive
 from warpdem.procedures.stalks import STALK_DIAMETER, STALK_POISSON, STALK_SHEAR_MODULUS
 
 __all__ = [
