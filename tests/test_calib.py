@@ -205,6 +205,9 @@ def test_hidden_liquid_bridge_is_found_and_adding_it_brings_the_error_into_the_n
     assert d.verdict == "effect_found", d.to_dict()
     assert d.candidates[0]["effect"] == "liquid_bridge"
     assert d.candidates[0]["plausible"] and d.candidates[0]["delta_bic"] < -10
+    # the winner's moisture law: the truth's is linear, and the data support linear
+    assert [f["form"] for f in d.forms] == ["linear", "hinge", "saturating"]
+    assert d.forms[0]["supported"] == "linear"
     assert s["before"].rmse / s["after"].rmse >= 3
     assert s["fit2"].chi2_dof < 2
     phi = s["fit2"].values["phi_liquid_bridge"]
