@@ -1,6 +1,6 @@
 """Per-contact reference tests: each contact ``wp.func`` of the engine, called through a small test
 kernel on random inputs, against a NumPy (float64) transcription of its equation as
-``warpdem/engine/contact.py``'s docstring and ``../shared/design/physics.md`` state it: Hertz–Mindlin
+``warpdem/engine/contact.py``'s docstring and ``docs/physics.md`` state it: Hertz–Mindlin
 with EDEM damping and the Coulomb cap, the rolling models (standard, EPSD, cdt) and the distance
 to a triangle of mesh walls. Each test also checks that the random inputs reach every branch of the
 equation (sticking and sliding, below and at the rolling cap, face and edge regions), so it cannot

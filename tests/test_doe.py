@@ -1,4 +1,4 @@
-"""warpdem.doe against the cotton-stalk paper's own tables (paper-data.md) and independent recomputation."""
+"""warpdem.doe against the cotton-stalk paper's own tables (docs/paper.md) and independent recomputation."""
 
 from __future__ import annotations
 

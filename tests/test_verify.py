@@ -28,7 +28,7 @@ def test_every_chung_ooi_test_is_present():
 
 @pytest.mark.parametrize("k", range(1, 9))
 def test_chung_ooi_checks_pass(k):
-    """Each Chung-Ooi test's quantities are within the physics.md tolerances of theory."""
+    """Each Chung-Ooi test's quantities are within the docs/physics.md §7 tolerances of theory."""
     failed = [
         (r.test, r.quantity, r.value, r.reference)
         for r in _rows()
@@ -48,7 +48,7 @@ def test_mfix_checks_pass():
 
 
 def test_hertz_peaks_within_one_percent():
-    """Tests 1-2: peak force, maximum overlap and contact time within 1 % (physics.md)."""
+    """Tests 1-2: peak force, maximum overlap and contact time within 1 % (docs/physics.md §7)."""
     rows = [r for r in _rows() if r.test.startswith(("chung-ooi-1", "chung-ooi-2")) and "[" in r.quantity]
     assert len(rows) >= 12 and all(r.rel_error < 0.01 and r.tolerance <= 0.01 for r in rows)
 

@@ -1,7 +1,7 @@
 """Throughput benchmarks on standard scenes: a settled pile of cotton-stalk-like clumps in the
 paper's 120 mm cylinder, and close-packed sphere piles of N spheres.
 
-Physics settings are those of the LIGGGHTS peer case (``../shared/peers/liggghts/``): 10 mm
+Physics settings are those of the LIGGGHTS peer case (``docs/liggghts_peer.md``): 10 mm
 spheres, rho = 1170 kg/m^3, E = 2.7e7 Pa, nu = 0.35; steel E = 2e11 Pa, nu = 0.3; mu_s = 0.4,
 mu_r = 0.07 (0.075 on steel), e = 0.5; Hertz-Mindlin with tangential history and constant-torque
 rolling friction; dt = 3.6e-5 s (0.198 T_R).

@@ -2,7 +2,7 @@
 
 A :class:`ClumpTemplate` lists sphere centres and radii in the template's own frame.
 :func:`mass_properties` integrates over the *union* of the spheres (overlaps counted once, as
-physics.md §Clumps requires) and returns the volume, mass, centre of mass and principal inertia,
+docs/physics.md §4 requires) and returns the volume, mass, centre of mass and principal inertia,
 with the principal frame in which the engine stores the body. Three methods, picked automatically:
 
 - ``"exact"``: no two spheres overlap (touching allowed): sum of spheres and the parallel-axis

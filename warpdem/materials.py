@@ -1,6 +1,6 @@
 """Material and material-pair parameters, mixing rules and time-step estimates (EDEM conventions).
 
-Equations (``../shared/design/physics.md``; EDEM "Hertz-Mindlin (no slip)" help page; LIGGGHTS
+Equations (``docs/physics.md``; EDEM "Hertz-Mindlin (no slip)" help page; LIGGGHTS
 ``global_properties.cpp`` and Chrono DEM-Engine ``matProxy2ContactParam`` for G*):
 
 * effective Young's modulus   1/E* = (1 - nu_i^2)/E_i + (1 - nu_j^2)/E_j          [Pa]

@@ -2,7 +2,7 @@
 
     python studies/benchmarks/benchmark.py [--out OUT] [--smoke] [--no-liggghts] [--device cpu]
 
-1. **The peer case** (``../shared/peers/liggghts/``): 3000 spheres of 10 mm poured into a 120 mm
+1. **The peer case** (``docs/liggghts_peer.md``): 3000 spheres of 10 mm poured into a 120 mm
    tube (Hertz with tangential history, constant-torque rolling friction, dt = 3.6e-5 s), then the
    first 0.5 s of lifting at 50 mm/s from the filled state. LIGGGHTS runs its ``timing`` variant on 1
    and 2 ranks; warpdem runs the same stages with the same materials, on one process and as two

@@ -3,7 +3,7 @@
     python studies/benchmarks/liggghts_angle.py [--out OUT] [--rolling cdt] [--also-standard]
         [--liggghts-post DIR | --no-liggghts] [--device cpu] [--smoke]
 
-The peer (``../shared/peers/liggghts/``: ``RESULTS.md``, ``in.cylinder_lift``) pours 3000 spheres of
+The peer (``docs/liggghts_peer.md``) pours 3000 spheres of
 10 mm (1170 kg/m^3, E = 2.7e7 Pa, nu = 0.35) into a 0.70 m steel fill tube of inner radius 60 mm,
 settles them for 1.0 s, swaps the tube for the 240 mm cylinder (same wall), settles 0.2 s, lifts the
 cylinder at 50 mm/s for 5 s (0.25 m) and lets the pile settle for 1 s: 7.2 s, dt = 3.6e-5 s,

@@ -1,4 +1,4 @@
-"""The paper's calibration chain (``../shared/design/calibration.md`` section 1), each step on the
+"""The paper's calibration chain (``docs/calibration.md`` section 1), each step on the
 paper's own numbers and on warpdem's simulations, written into the study report as it goes.
 
 1. moisture -> angle: quadratic least squares on Table 4 (Eq. 2);

@@ -658,7 +658,7 @@ def step_verification(ctx, d, sims: dict) -> None:
                 f"{test.replace('_', ' ')} at {m:g} % (warpdem, {s['mean']:.1f} deg)",
             )
     ctx.note(
-        "The plate-drawing rig's dimensions are not in the paper: warpdem uses rigs.md 6.1 "
+        "The plate-drawing rig's dimensions are not in the paper: warpdem uses docs/rigs.md §2 "
         "(250 x 150 x 250 mm box)."
     )
     ctx.summary["verification"] = summary
@@ -729,7 +729,7 @@ def step_throwing(ctx, d, checks: dict) -> None:
         caption="Throwing uniformity Y = (1 - s/mean) x 100 % [%]",
         notes=[
             "random-drop Y: what pieces dropped independently at random would give with this many pieces "
-            "per cell (counting noise); rigs.md 4 estimates about 78 % for 8 kg."
+            "per cell (counting noise); docs/rigs.md §4 estimates about 78 % for 8 kg."
         ],
     )
     if warp:

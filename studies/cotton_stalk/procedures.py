@@ -69,7 +69,7 @@ THROW_DEFAULTS = {
     "auger_speed_rpm": 1000.0,
     "feed_mass": 8.0,  # [kg]
     "work_time": 10.0,  # [s]
-    # the auger of assets/throwing_machine.usda (rigs.md 6.2; the paper gives no dimensions)
+    # the auger of assets/throwing_machine.usda (docs/rigs.md §3; the paper gives no dimensions)
     "auger_tip_radius": 0.125,  # OD 250 mm [m]
     "auger_shaft_radius": 0.030,  # [m]
     "axis_height": 0.60,  # [m]
@@ -78,7 +78,7 @@ THROW_DEFAULTS = {
     "azimuth_deg": [-15.0, 15.0],  # exit direction from +y (sideways), towards +x, uniform
     "elevation_deg": [-10.0, 20.0],  # exit direction above the horizontal, uniform
     # air and ground
-    "drag_coefficient": 1.1,  # broadside cylinder (rigs.md 5)
+    "drag_coefficient": 1.1,  # broadside cylinder (docs/rigs.md §3)
     "air_density": 1.2,  # [kg/m^3]
     "soil": {"density": 1600.0, "poisson": 0.3, "shear_modulus": 1e7},  # assets/materials.usda
     "stalk_soil": {"friction": 0.5, "rolling_friction": 0.1, "restitution": 0.3},  # materials.usda
@@ -177,7 +177,7 @@ def throwing(params: dict, fidelity: str, seed: int, out_dir, device: str) -> di
         speed    uniform in [omega r_shaft, omega R] = [3.1, 13.1] m/s at 1000 r/min (a piece
                  leaves the flight at any radius between the 30 mm shaft and the 125 mm tip);
         azimuth  uniform within +-15 deg of +y (the flight's helix scatters it along the travel);
-        elevation uniform in [-10, +20] deg above the horizontal (rigs.md 5-6: a near-horizontal
+        elevation uniform in [-10, +20] deg above the horizontal (docs/rigs.md §3: a near-horizontal
                  launch at tip speed from 0.6 m throws 2.5-4.5 m, the spreads of such machines).
 
     It flies under gravity with the engine's quadratic air drag (C_d 1.1 on the volume-equivalent

@@ -1,4 +1,4 @@
-"""The hidden-effect story on warpdem's DEM (``../../shared/design/calibration.md`` §5), at a budget:
+"""The hidden-effect story on warpdem's DEM (``docs/calibration.md`` §5), at a budget:
 
 1. **data**: ``warpdem synth truth.toml``: the truth's tests at Table 4's five moistures, 3
    replicates, with measurement noise; the truth (smoke: baseline + air drag, cylinder lifting and

@@ -5,7 +5,7 @@ warpdem: stalk-stalk rolling friction rising with moisture,
 
 a property law (it changes the pair parameters of the scene for the test's moisture before the
 scene is built). It is the classic look-alike of cohesion on an angle-of-repose test
-(``calibration-anchors.md`` §3.6): with one test type the diagnosis must call the two
+(``docs/calibration.md`` §6.3): with one test type the diagnosis must call the two
 indistinguishable; the plate-drawing test separates them.
 """
 
@@ -29,7 +29,7 @@ MOISTURE_ROLLING_FRICTION = Effect(
         Parameter("slope", "1/(unit moisture)", 0.0, (0.0, 0.3), (-1.0, 1.0), "d mu_r / dH (stalk-stalk)"),
     ),
     description="Stalk-stalk rolling friction rising with moisture, mu_r(H) = mu_r0 + slope H",
-    source="studies/hidden_effect (example of a user effect); calibration-anchors.md §4.3",
+    source="studies/hidden_effect (example of a user effect); docs/calibration.md §4",
     apply=_apply,
     tags=("moisture", "rolling"),
 )

@@ -1,6 +1,6 @@
 """``warpdem compare``, ``diagnose``, ``calibrate`` and ``synth``: compare a model specification
 with measurements, find the missing effect, fit the free coefficients (and add an effect), and make
-synthetic measurements from a truth model (``calibration.md`` §§2-5)."""
+synthetic measurements from a truth model (``docs/calibration.md`` §§2-5)."""
 
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ CALIBRATE_EPILOG += RUNS_FAILED_EPILOG
 def _common(p: argparse.ArgumentParser, meas: bool = True) -> None:
     p.add_argument("spec", metavar="SPEC.toml", help="model specification")
     if meas:
-        p.add_argument("meas", metavar="MEAS.csv", help="measurements (calibration.md §2 format)")
+        p.add_argument("meas", metavar="MEAS.csv", help="measurements (docs/calibration.md §2 format)")
     p.add_argument("--fidelity", help="override the spec's fidelity preset")
     p.add_argument("--seeds", type=int, help="override the spec's seeds per condition")
     p.add_argument("--cache", help="run cache folder (default: the spec's, or runs/ next to it)")

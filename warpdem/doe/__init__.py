@@ -1,6 +1,6 @@
 """Design of experiments and response surfaces: designs, effects, Design-Expert style ANOVA,
 inverse solving and the moisture → parameter composition (the paper's calibration chain, §1 of
-``calibration.md``)."""
+``docs/calibration.md``)."""
 
 from warpdem.doe.designs import (
     PB12_PAPER_TABLE5,

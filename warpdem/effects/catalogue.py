@@ -1,4 +1,4 @@
-"""The built-in effects (``../shared/design/calibration.md`` §4). Each states its law, units and
+"""The built-in effects (``docs/calibration.md`` §4). Each states its law, units and
 source; contact terms return the normal force F [N] added to Hertz–Mindlin (positive = repulsive).
 """
 
@@ -221,7 +221,7 @@ MOISTURE_DENSITY = Effect(
         ),
     ),
     description="Particle density rising with moisture, rho = rho_dry (1 + s H) (H dry basis)",
-    source="paper Eq. 1 (dry-basis moisture); calibration.md §4",
+    source="paper Eq. 1 (dry-basis moisture); docs/calibration.md §4",
     apply=_apply_density,
     tags=("moisture",),
 )
@@ -254,7 +254,7 @@ MOISTURE_RESTITUTION = Effect(
     kind="property",
     parameters=(Parameter("slope", "1/(unit moisture)", 0.0, (-1.0, 0.0), (-5.0, 5.0), "de/dH"),),
     description="Stalk-stalk restitution falling with moisture, e(H) = e_0 + slope H",
-    source="calibration.md §4",
+    source="docs/calibration.md §4",
     apply=_apply_pair("restitution"),
     tags=("moisture",),
 )
@@ -269,7 +269,7 @@ MOISTURE_WALL_FRICTION = Effect(
     kind="property",
     parameters=(Parameter("slope", "1/(unit moisture)", 0.0, (0.0, 1.0), (-5.0, 5.0), "d mu_wall/dH"),),
     description="Stalk-steel sliding friction rising with moisture, mu_w(H) = mu_0 + slope H",
-    source="calibration.md §4",
+    source="docs/calibration.md §4",
     apply=_wall_friction,
     tags=("moisture",),
 )

@@ -1,12 +1,12 @@
 """Chung & Ooi (2011), "Benchmark tests for verifying discrete element modelling codes at particle
 impact level", Granular Matter 13:643–656 — tests 1 to 8 run through warpdem's own engine.
 
-Parameters: ``../shared/research/dem-anchors.md`` §5.1; tolerances: ``../shared/design/physics.md``.
+Parameters: ``docs/physics.md`` §7; tolerances: ``docs/physics.md``.
 References are computed, not typed in: Hertz theory for tests 1–2 (peak force, maximum overlap and
 contact time of an elastic impact), the input restitution for test 3, and the rigid-body limits of
 oblique impacts in the gross-sliding regime (where they hold exactly: the tangential impulse is
 mu times the normal impulse) for tests 4–8. The digitised curves of the paper
-(``../shared/reference/chung-ooi/``) are compared too where they are curves of the same quantity.
+(``warpdem/verify/data/``) are compared too where they are curves of the same quantity.
 Test 5 uses R = 10 mm (the normalised results of a Hertz impact do not depend on R).
 """
 
