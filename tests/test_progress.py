@@ -55,8 +55,9 @@ def test_stage_lines_name_the_step_totals_and_time_left_from_the_cache_history()
     bar.close()
     line = out.getvalue().splitlines()[-2:]
     assert line[0].startswith("[1/4] done") and "BBD 1:" in line[0]
-    # three left, one of them running: mean of (100, 140, 60) = 100 s each, on two at once
-    assert "box-behnken: 1 done, 3 left (1 running), about 2m" in line[1]
+    # three left at the mean of (100, 140, 60) = 100 s each, one of them running, on two workers:
+    # one worker runs the running one, the other two queued ones one after the other: 200 s
+    assert "box-behnken: 1 done, 3 left, about 3m20s left" in line[1]
     assert "study: 11 runs so far (3 from the cache)" in line[1]
 
 
@@ -97,3 +98,19 @@ def test_quiet_progress_prints_nothing_not_even_a_heartbeat():
     bar.done(_done(specs[0], 1.0))
     bar.close()
     assert out.getvalue() == ""
+
+
+def test_time_left_queues_the_waiting_runs_behind_the_running_ones():
+    """Three 33 s runs on two workers, two of them 30 s in: the third starts in 3 s, ends at 36 s
+    (not the 19.5 s of the remaining work divided by two)."""
+    specs = _specs(3)
+    with stage(
+        "steepest ascent", kinds={s.key(): kind_of(s) for s in specs}, history={kind_of(specs[0]): [33.0]}
+    ):
+        bar = Progress(3, bar=False, file=io.StringIO(), heartbeat_s=0)
+    bar.started(specs[0])
+    bar.started(specs[1])
+    for entry in bar._flight:  # as if both had started 30 s ago
+        entry[0] -= 30.0
+    assert abs(bar.eta() - 36.0) < 0.5
+    bar.close()

@@ -10,16 +10,18 @@ A study runs each batch inside :func:`stage` (``with stage("plackett-burman", ..
 the batch's :class:`Progress` the step's name, the runs the study finished before it, the labels
 and procedures of the batch's runs and the recorded wall times of earlier runs of the same
 procedure, fidelity and device (from the run cache). Each line then names the step, the runs
-done and left of the batch and of the study so far, and the time left: the runs still to do
-times the mean measured wall time of their procedure (the cache's earlier runs and this batch's
-finished ones), less what the runs in flight have already run, divided by the number of runs
-that run at once. Every ``heartbeat_s`` seconds without a line while runs are in flight, one line
-says how many run and how long the longest has been running.
+done and left of the batch and of the study so far, and the time left: each run still to do
+takes the mean measured wall time of its procedure (the cache's earlier runs and this batch's
+finished ones; a run in flight less what it has run), the queued runs go in order to whichever
+of the workers (as many as have run at once) frees first, and the last to finish sets the time.
+Every ``heartbeat_s`` seconds without a line while runs are in flight, one line says how many
+run and how long the longest has been running.
 """
 
 from __future__ import annotations
 
 import contextlib
+import heapq
 import logging
 import math
 import sys
@@ -191,12 +193,20 @@ class Progress:
                     return None
                 values, known = [fallback] * len(known), [fallback] * len(known)
             fill = sum(values) / len(values)
-            work = sum(v if v is not None else fill for v in known)
+            est = [v if v is not None else fill for v in known]
+            # The runs in flight are the first ones not finished (the queue runs in the batch's
+            # order); each has its estimate less what it has run. The queued runs go, in order,
+            # to whichever worker frees first.
             now = time.monotonic()
-            for t0, *_ in self._flight:
-                work -= min(now - t0, fill)
-            at_once = max(self.peak_running, 1)
-            return max(work, 0.0) / at_once
+            flight = sorted(now - e[0] for e in self._flight)[::-1]  # longest first = earliest started
+            n_flight = min(len(flight), len(est))
+            workers = max(self.peak_running, self.running, 1)
+            free = [max(est[i] - flight[i], 0.0) for i in range(n_flight)]
+            free += [0.0] * max(0, workers - len(free))
+            heapq.heapify(free)
+            for t in est[n_flight:]:
+                heapq.heappush(free, heapq.heappop(free) + t)
+            return max(free)
 
     def _batch_mean(self) -> float | None:
         times = [t for ts in self._walls.values() for t in ts]
@@ -325,7 +335,7 @@ class Progress:
                 left = self.total - self.finished
                 tail = f"{self.stage.name}: {self.finished} done, {left} left"
                 if left:
-                    tail += f" ({self.running} running), {self._estimate_text()}"
+                    tail += f", {self._estimate_text()}"
                 line = f"{line}\n    {tail} | {self._study_text()}"
             if not record.ok:
                 line += f"\n    {record.message}"
