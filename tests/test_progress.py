@@ -114,3 +114,18 @@ def test_time_left_queues_the_waiting_runs_behind_the_running_ones():
         entry[0] -= 30.0
     assert abs(bar.eta() - 36.0) < 0.5
     bar.close()
+
+
+def test_heartbeat_names_the_first_unfinished_run_when_not_told_which():
+    """Without the spec, the longest-running run is the batch's first unfinished one (the queue
+    runs in order): the heartbeat names its label."""
+    specs = _specs(3)
+    out = io.StringIO()
+    labels = {s.key(): f"throwing {i}" for i, s in enumerate(specs)}
+    with stage("verification and throwing", kinds={s.key(): kind_of(s) for s in specs}, labels=labels):
+        bar = Progress(3, bar=False, file=out, heartbeat_s=0)
+    bar.started()
+    bar.started()
+    bar.done(_done(specs[0], 1.0))
+    assert ": throwing 1 |" in bar.heartbeat_line()
+    bar.close()

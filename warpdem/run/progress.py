@@ -351,9 +351,11 @@ class Progress:
             now = time.monotonic()
             t0, _, key, desc = min(self._flight, key=lambda e: e[0])
             if desc is None and self.stage is not None:
-                kinds = {k for k in self._left_kinds() if k is not None}
-                if len(kinds) == 1:
-                    desc = _kind_name(kinds.pop())
+                # not told which run it is: the queue runs in the batch's order, so the run
+                # started first is the first one of the batch not finished
+                first = next((k for k in self.stage.kinds if k not in self._done_keys), None)
+                if first is not None:
+                    desc = self.stage.labels.get(first) or _kind_name(self.stage.kinds[first])
             name = f"{self.stage.name}: " if self.stage else ""
             line = f"{name}{self.running} running, longest {duration(now - t0)}"
             if desc:
