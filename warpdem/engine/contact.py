@@ -1,6 +1,6 @@
 """Contact laws and the kernels that apply them to sphere pairs and to sphere–wall contacts.
 
-Hertz–Mindlin (no slip), EDEM conventions (``../shared/design/physics.md``; EDEM help "Hertz-Mindlin
+Hertz–Mindlin (no slip), EDEM conventions (``docs/physics.md``; EDEM help "Hertz-Mindlin
 (no slip)"; the same constants as LIGGGHTS ``normal_model_hertz.h`` and Chrono DEM-Engine
 ``FullHertzianForceModel.cu``). Per contact with overlap delta [m], unit normal n (from body i
 towards body j, or from the sphere into the wall), relative velocity v = v_i - v_j at the contact
@@ -9,8 +9,8 @@ point [m/s]:
 * F_n   = 4/3 E* sqrt(R*) delta^1.5 - 2 sqrt(5/6) beta sqrt(S_n m*) v_n,  S_n = 2 E* sqrt(R* delta)  [N]
 * F_t   = -S_t delta_t + 2 sqrt(5/6) beta sqrt(S_t m*) v_t,               S_t = 8 G* sqrt(R* delta)  [N]
   (beta = ln e / sqrt(ln^2 e + pi^2) <= 0: both damping terms oppose the relative motion; they are
-  physics.md's EDEM vector forms F^d = -2 sqrt(5/6) beta sqrt(S m*) v^rel on body i, v^rel = -v)
-* |F_t| <= mu_s F_n,el with the elastic normal force F_n,el = 4/3 E* sqrt(R*) delta^1.5 (physics.md's
+  docs/physics.md's EDEM vector forms F^d = -2 sqrt(5/6) beta sqrt(S m*) v^rel on body i, v^rel = -v)
+* |F_t| <= mu_s F_n,el with the elastic normal force F_n,el = 4/3 E* sqrt(R*) delta^1.5 (docs/physics.md's
   F_n; it is never negative, and since the damping force integrates to zero over a contact,
   integral F_n,el dt is the normal impulse, so a sliding impact transmits exactly mu_s times the
   normal impulse); when sliding, F_t is scaled back to the limit and delta_t is reset so that the
@@ -18,9 +18,9 @@ point [m/s]:
 * delta_t [m], the tangential spring, is kept in the contact history: every step it is projected on
   the current tangent plane (its length kept, as LIGGGHTS does) and incremented by v_t dt.
 * the force on i is -F_n n + F_t; on j the opposite. F_n is not clipped at 0 unless ``clip`` is set
-  (clipping raises the effective restitution: e = 0.1 gives 0.25, see dem-anchors §2).
+  (clipping raises the effective restitution: e = 0.1 gives 0.25, see docs/physics.md §1).
 
-Rolling resistance (``physics.md`` §Rolling friction):
+Rolling resistance (``docs/physics.md`` §2):
 
 * "standard" (EDEM, constant directional torque): tau_i = -mu_r F_n,el R_i omega_i/|omega_i|,
   R_i the distance from body i's centre of mass to the contact point. Every contact's torque on a
