@@ -45,6 +45,7 @@ __all__ = [
     "SCREENS",
     "Screen",
     "condition_free",
+    "moisture_law",
     "state_columns",
     "rank_screen",
     "close_call",
@@ -87,6 +88,22 @@ def condition_free(c, cond_cols) -> bool:
     return not (eff.kind == "property" and ("moisture" in eff.tags or not eff.tags))
 
 
+def moisture_law(c, cond_cols) -> bool:
+    """Whether candidate ``c`` reads the conditions through the moisture alone (a form or fixed
+    parameter naming ``moisture`` and no other condition column, or a property law), so that its
+    sensitivity can be emulated along the moisture from three of its conditions per group."""
+    if "moisture" not in cond_cols:
+        return False
+    used = set(Expression(c.form.replace("phi", "phi_"), c.effect).names)
+    for v in c.fixed.values():
+        used |= set(Expression(v, c.effect).names)
+    if used & (set(cond_cols) - {"moisture"}):
+        return False
+    from warpdem import effects as registry
+
+    return "moisture" in used or registry.get(c.effect).kind == "property"
+
+
 def _stats(values):
     n = np.sum(np.isfinite(values), axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -101,7 +118,7 @@ class Screen:
     simulated with evaluator ``ev``. After :meth:`run`: ``eta0``, ``u_sim`` [C], ``dEta0`` [C, p],
     ``dEtak``, ``err``, ``noise`` [C, K] (response units per unit phi) and ``info`` per candidate."""
 
-    def __init__(self, ev, spec, cands, theta, h, mode: str = "shared"):
+    def __init__(self, ev, spec, cands, theta, h, mode: str = "shared", cand_seeds: int | None = None):
         from warpdem.errors import InputError
 
         if mode not in SCREENS:
@@ -127,9 +144,50 @@ class Screen:
             z = np.where(hi > lo, (X - lo) / np.where(hi > lo, hi - lo, 1.0), 0.5) if st else X
             self.mid_of[sel] = sel[int(np.argmin(np.nansum((z - 0.5) ** 2, axis=1)))] if st else sel[0]
         self.mid_rows = np.unique(self.mid_of)
-        self.emulated = [mode == "shared" and condition_free(c, cols) for c in cands]
-        self.seeds = [1 if e else None for e in self.emulated]
+        free = [mode == "shared" and condition_free(c, cols) for c in cands]
+        self.law = [mode == "shared" and not f and moisture_law(c, cols) for c, f in zip(cands, free)]
+        self.emulated = [f or m for f, m in zip(free, self.law)]
+        self.seeds = [1 if f else None for f in free]
+        self.cand_seeds = cand_seeds
+        self._law_nodes(s, cols)
         self.info: list[dict] = [{} for _ in cands]
+
+    def _law_nodes(self, s, cols) -> None:
+        """The conditions a moisture-reading candidate is simulated at: per group (test, response
+        and every other condition column), the driest, the wettest and the one nearest the middle
+        moisture (every condition of a group of three or fewer moistures). ``law_t[c]`` is
+        condition c's position in its group's moisture range (0 driest, 1 wettest), ``law_nodes[c]``
+        the group's three simulated rows (lo, mid, hi) or None where c itself is simulated."""
+        C = len(s)
+        self.law_nodes: list = [None] * C
+        self.law_t = np.zeros(C)
+        if "moisture" not in cols:
+            self.law_rows = np.arange(C)
+            return
+        other = [c for c in cols if c != "moisture"]
+        key = np.array(
+            [
+                "/".join(map(str, [row["test"], row["response"]] + [row[c] for c in other]))
+                for _, row in s.iterrows()
+            ]
+        )
+        H = s["moisture"].to_numpy(float)
+        rows = []
+        for g in dict.fromkeys(key):
+            sel = np.flatnonzero(key == g)
+            hs = np.unique(H[sel][np.isfinite(H[sel])])
+            if len(hs) <= 3 or not np.all(np.isfinite(H[sel])):
+                rows += list(sel)
+                continue
+            lo, hi = hs[0], hs[-1]
+            mid = hs[1:-1][int(np.argmin(np.abs(hs[1:-1] - 0.5 * (lo + hi))))]
+            node = [int(sel[np.flatnonzero(H[sel] == v)[0]]) for v in (lo, mid, hi)]
+            rows += node
+            for c in sel:
+                self.law_t[c] = (H[c] - lo) / (hi - lo)
+                if int(c) not in node:
+                    self.law_nodes[c] = (node, np.array([lo, mid, hi]))
+        self.law_rows = np.unique(np.array(rows, int))
 
     # -- the points ------------------------------------------------------------------------------
     def _cand_point(self, k: int, seeds=None) -> Point:
@@ -140,13 +198,25 @@ class Screen:
         t = self.theta
         return [Point(dict(t))] + [Point(dict(t) | {k: t[k] + self.h[k]}) for k in self.spec.free]
 
-    def batches(self, ks=None) -> list:
-        """[(points, rows)] the screen evaluates (candidates ``ks``, default all) and the order of
-        the candidates in them."""
+    def _seeds(self, k):
+        """Candidate k's seeds: one more than settled for a condition-free one (1 at first), the
+        screen's candidate seeds (default the spec's) otherwise."""
+        return self.seeds[k] if self.emulated[k] and not self.law[k] else self.cand_seeds
+
+    def _rows(self, k):
+        if not self.emulated[k]:
+            return None
+        return self.ev.summary.loc[self.law_rows if self.law[k] else self.mid_rows]
+
+    def batches(self, ks=None, base: bool = True) -> list:
+        """[(points, rows)] the screen evaluates (candidates ``ks``, default all; ``base``: with
+        the baseline's free-coefficient differences) and the order of the candidates in them."""
         ks = range(len(self.cands)) if ks is None else ks
         full = [k for k in ks if not self.emulated[k]]
-        emul = [k for k in ks if self.emulated[k]]
-        out = [(self.base_points() + [self._cand_point(k) for k in full], None)]
+        emul = [k for k in ks if self.emulated[k] and not self.law[k]]
+        law = [k for k in ks if self.law[k]]
+        b0 = self.base_points() if base else [Point(dict(self.theta), seeds=self.cand_seeds)]
+        out = [(b0 + [self._cand_point(k, self.cand_seeds) for k in full], None)]
         if emul:
             rows = self.ev.summary.loc[self.mid_rows]
             seeds = max([self.spec.seeds] + [self.seeds[k] for k in emul])
@@ -157,27 +227,64 @@ class Screen:
                     rows,
                 )
             )
+        if law:
+            rows = self.ev.summary.loc[self.law_rows]
+            pts = [Point(dict(self.theta), seeds=self.cand_seeds)]
+            out.append((pts + [self._cand_point(k, self.cand_seeds) for k in law], rows))
         return out
 
     # -- simulation ------------------------------------------------------------------------------
     def run(self) -> Screen:
         ev, p = self.ev, len(self.spec.free)
-        (pts, _), *rest = self.batches()
-        vals = ev.values(pts)
+        full = [k for k in range(len(self.cands)) if not self.emulated[k]]
+        vals = ev.values(self.batches(full)[0][0])  # the baseline, its differences, the full columns
         mean, sd, n = _stats(vals)
         self.eta0, self.values0 = mean[0], vals[0]
         self.u_sim = ev.sim_uncertainty(sd[0], n[0])
         self.sd1 = self.u_sim * np.sqrt(np.maximum(n[0], 1))
         hs = [self.h[k] for k in self.spec.free]
         self.dEta0 = np.stack([(mean[1 + i] - mean[0]) / hs[i] for i in range(p)], axis=1) if p else None
+        return self.run_candidates(full_values=np.concatenate([vals[:1], vals[1 + p :]]))
+
+    def run_candidates(self, eta0=None, dEta0=None, u_sim=None, n=None, full_values=None) -> Screen:
+        """Simulate the candidates' columns. With ``eta0``, ``dEta0`` [C, p], ``u_sim`` and ``n``
+        [C] (a baseline and free-coefficient sensitivities found elsewhere, e.g. a design's
+        surrogate) the baseline is not differenced here: only the baseline runs the candidates
+        are paired with."""
+        if eta0 is not None:
+            self.eta0 = np.asarray(eta0, float)
+            self.dEta0 = None if dEta0 is None else np.asarray(dEta0, float)
+            self.u_sim = np.asarray(u_sim, float)
+            self.sd1 = self.u_sim * np.sqrt(np.maximum(np.asarray(n, float), 1))
         C, K = len(self.eta0), len(self.cands)
         self.dEtak, self.err, self.noise = np.zeros((C, K)), np.zeros((C, K)), np.zeros((C, K))
-        for j, k in enumerate(k for k in range(K) if not self.emulated[k]):
-            self.dEtak[:, k] = (mean[1 + p + j] - mean[0]) / self.cands[k].step
-            self._info(k, "every condition", self.spec.seeds, C)
-        if rest:
-            self._run_emulated([k for k in range(K) if self.emulated[k]])
+        full = [k for k in range(K) if not self.emulated[k]]
+        if full:
+            vals = full_values
+            if vals is None:
+                vals = self.ev.values(
+                    [Point(dict(self.theta), seeds=self.cand_seeds)]
+                    + [self._cand_point(k, self.cand_seeds) for k in full]
+                )
+            self._measure_full(full, vals)
+        free = [k for k in range(K) if self.emulated[k] and not self.law[k]]
+        if free:
+            self._run_emulated(free)
+        law = [k for k in range(K) if self.law[k]]
+        if law:
+            self._run_law(law)
         return self
+
+    def _measure_full(self, ks, vals, how="every condition") -> None:
+        """Columns ``ks`` from ``vals`` [1 + len(ks), C, S] (the baseline first): the paired
+        difference of the means over the seeds both have (common random numbers)."""
+        for j, k in enumerate(ks):
+            s = self.cand_seeds or vals.shape[2]
+            with np.errstate(invalid="ignore"):
+                d = np.nanmean(vals[1 + j][:, :s], axis=1) - np.nanmean(vals[0][:, :s], axis=1)
+            self.dEtak[:, k] = np.where(np.isfinite(d), d, 0.0) / self.cands[k].step
+            self.err[:, k] = self.noise[:, k] = 0.0
+            self._info(k, how, self.cand_seeds or self.spec.seeds, len(self.eta0))
 
     def _run_emulated(self, ks: list[int]) -> None:
         rows = self.ev.summary.loc[self.mid_rows]
@@ -188,15 +295,69 @@ class Screen:
             c, s = self.cands[k], self.seeds[k]
             d = (vals[1 + j][:, :s] - v0[:, :s]) / c.step  # paired differences per seed [M, s]
             dmid, _, nd = _stats(d)
-            noise = self._noise(d, dmid, nd, c.step, rows)
+            noise = self._noise(d, dmid, nd, c.step, rows, self.mid_rows)
             self._emulate(k, dmid, noise)
             self._info(k, "one condition per test and setup, emulated elsewhere", s, len(self.mid_rows))
 
-    def _noise(self, d, dmid, nd, step, rows) -> np.ndarray:
-        """Finite-difference noise of the mid rows' sensitivities [M]: the paired differences'
+    def _run_law(self, ks: list[int]) -> None:
+        """Moisture-reading candidates ``ks``: finite differences at the law rows (the driest,
+        middle and wettest moisture of each group), the other conditions emulated along the
+        moisture (:meth:`_emulate_law`)."""
+        rows = self.ev.summary.loc[self.law_rows]
+        pts, _ = self.batches(ks, base=False)[-1]
+        vals = self.ev.values(pts, rows)  # [1 + len(ks), L, S]
+        v0 = vals[0]
+        for j, k in enumerate(ks):
+            c = self.cands[k]
+            s = vals.shape[2]
+            d = (vals[1 + j][:, :s] - v0[:, :s]) / c.step
+            dn, _, nd = _stats(d)
+            noise = self._noise(d, dn, nd, c.step, rows, self.law_rows)
+            self._emulate_law(k, np.where(np.isfinite(dn), dn, 0.0), noise)
+            nodes = len(self.law_rows)
+            self._info(k, "three moistures per test and setup, emulated along the moisture between", s, nodes)
+
+    def _emulate_law(self, k: int, d: np.ndarray, noise: np.ndarray) -> None:
+        """Column k at every condition from its sensitivities ``d`` [L] at the law rows and their
+        noise [L]. A simulated condition keeps its own (error: its noise). Another one, at position
+        t in its group's moisture range, gets the piecewise-linear interpolation between the
+        simulated neighbours (weights w), whose error is
+
+            e^2 = sum_j (w_j noise_j)^2 + (|delta| g(t))^2,
+
+        delta = the middle's deviation from the chord between the extremes (the measured
+        curvature), g(t) = |4 t (1 - t) - tent(t)| the gap between the quadratic through the three
+        and the interpolation: the difference between two models of the same points taken as the
+        model's misfit."""
+        pos = {int(m): i for i, m in enumerate(self.law_rows)}
+        for c in range(len(self.eta0)):
+            if c in pos:
+                self.dEtak[c, k] = d[pos[c]]
+                self.err[c, k] = self.noise[c, k] = noise[pos[c]]
+                continue
+            node, hs = self.law_nodes[c]
+            i = [pos[m] for m in node]
+            dl, dm, dh = d[i]
+            t = float(self.law_t[c])
+            tm = (hs[1] - hs[0]) / (hs[2] - hs[0])
+            w = (
+                np.array([1 - t / tm, t / tm, 0.0])
+                if t <= tm
+                else np.array([0.0, (1 - t) / (1 - tm), (t - tm) / (1 - tm)])
+            )
+            self.dEtak[c, k] = float(w @ d[i])
+            delta = dm - (dl + tm * (dh - dl))
+            tent = t / tm if t <= tm else (1 - t) / (1 - tm)
+            quad = t * (1 - t) / (tm * (1 - tm))  # 1 at the middle node, 0 at the extremes
+            nz = math.sqrt(float(np.sum((w * noise[i]) ** 2)))
+            self.noise[c, k] = nz
+            self.err[c, k] = math.hypot(nz, abs(delta) * abs(quad - tent))
+
+    def _noise(self, d, dmid, nd, step, rows, at) -> np.ndarray:
+        """Finite-difference noise of the sensitivities at rows ``at`` [M]: the paired differences'
         scatter pooled per test and response (two seeds or more), else sqrt(2) sd_run / step."""
-        M = len(self.mid_rows)
-        out = np.sqrt(2.0) * self.sd1[self.mid_rows] / abs(step)
+        M = len(at)
+        out = np.sqrt(2.0) * self.sd1[at] / abs(step)
         if d.shape[1] < 2:
             return out
         grp = (rows["test"].astype(str) + "/" + rows["response"].astype(str)).to_numpy()
@@ -234,8 +395,7 @@ class Screen:
     def _info(self, k, how, seeds, conditions) -> None:
         from warpdem.calib.cost import run_keys
 
-        rows = self.ev.summary.loc[self.mid_rows] if self.emulated[k] else None
-        n = len(run_keys(self.ev, [self._cand_point(k, seeds if self.emulated[k] else None)], rows))
+        n = len(run_keys(self.ev, [self._cand_point(k, self._seeds(k))], self._rows(k)))
         self.info[k] = {"screen": how, "seeds": seeds, "conditions_simulated": int(conditions), "runs": n}
 
     # -- refinement ------------------------------------------------------------------------------
@@ -246,16 +406,17 @@ class Screen:
 
     def measure_full(self, ks: list[int]) -> None:
         """Replace the emulated columns ``ks`` by finite differences at every condition."""
-        mean, _, _ = self.ev.evaluate([Point(dict(self.theta))] + [self._cand_point(k) for k in ks])
-        for j, k in enumerate(ks):
-            self.emulated[k], self.seeds[k] = False, None
-            self.dEtak[:, k] = (mean[1 + j] - mean[0]) / self.cands[k].step
-            self.err[:, k] = self.noise[:, k] = 0.0
-            self._info(k, "every condition (after an emulated screen)", self.spec.seeds, len(self.eta0))
+        for k in ks:
+            self.emulated[k], self.law[k], self.seeds[k] = False, False, None
+        pts = [Point(dict(self.theta), seeds=self.cand_seeds)] + [
+            self._cand_point(k, self.cand_seeds) for k in ks
+        ]
+        self._measure_full(ks, self.ev.values(pts), "every condition (after an emulated screen)")
 
     def refine_batches(self, action: str, ks: list[int]) -> list:
         if action == "full column":
-            return [([Point(dict(self.theta))] + [self._cand_point(k) for k in ks], None)]
+            pts = [Point(dict(self.theta), seeds=self.cand_seeds)]
+            return [(pts + [self._cand_point(k, self.cand_seeds) for k in ks], None)]
         seeds = max([self.spec.seeds] + [self.seeds[k] + 1 for k in ks])
         pts = [Point(dict(self.theta), seeds=seeds)] + [self._cand_point(k, self.seeds[k] + 1) for k in ks]
         return [(pts, self.ev.summary.loc[self.mid_rows])]
@@ -362,7 +523,8 @@ def settle(
         by_action: dict[str, list[int]] = {}
         for k in cc["refine"]:
             share = float(np.sum(scr.noise[:, k] ** 2) / max(np.sum(scr.err[:, k] ** 2), 1e-300))
-            by_action.setdefault("seed" if share >= 0.5 else "full column", []).append(k)
+            seed = share >= 0.5 and not scr.law[k]  # a moisture-read column has the spec's seeds already
+            by_action.setdefault("seed" if seed else "full column", []).append(k)
         stop = False
         for action, ks in by_action.items():
             batches = scr.refine_batches(action, ks)
