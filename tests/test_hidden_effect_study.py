@@ -6,12 +6,16 @@ Default suite, on warpdem's DEM at smoke (a few minutes): the truth is the basel
 measured by cylinder lifting (100 pieces) and the throw test; the diagnosis must rank air drag first
 among four candidates (the user's effect file among them), the throw's RMSE must fall at least 3-fold
 and chi2/dof end below 2, and a second invocation must recompute nothing. Also in the default suite:
-the null case (nothing flagged), a second hidden effect (stalk-stalk restitution falling with
-moisture, cylinder lifting + the drop test) and a user's effect file written in the test's temporary
-folder (stalk-steel restitution) as the hidden truth, both found (about 2 min each), and the
-one-test case (the drop test's stalk plate alone) called indistinguishable with the separating
-measurement named. The study's
-wiring with the liquid-bridge truth is checked on the analytic stand-in of test_calib (seconds).
+the null case (nothing flagged; it shares the baseline's runs with the air-drag story through one
+run cache, ``--cache``), and the study's wiring with the liquid-bridge truth on the analytic stand-in
+of test_calib (seconds).
+
+Marked slow to keep the default suite under 12 minutes on 2 cores (each is 88-118 DEM runs, 450-640
+CPU s; their smoke versions are the air-drag story here and the stand-in cases of test_calib: the
+one-test-type case called indistinguishable with the separating test named, a user's effect file as
+the hidden truth): a second hidden effect (stalk-stalk restitution falling with moisture, cylinder
+lifting + the drop test), the one-test case (the drop test's stalk plate alone), and a user's effect
+file written in the test's temporary folder (stalk-steel restitution) as the hidden truth.
 
 Marked slow: the liquid-bridge truth on the DEM at smoke (``--fidelity smoke_lb``). It costs 78 runs
 (about 2250 CPU seconds; 38 min of wall time on this shared 2-core laptop) and its must-show did not
@@ -222,6 +226,7 @@ def test_the_null_case_flags_nothing(smoke_null):
 # --- the real DEM at smoke: restitution falling with moisture (default suite) -----------------
 
 
+@pytest.mark.slow  # 118 DEM runs (638 CPU s measured); smoke version: the air-drag story below + test_calib
 def test_the_hidden_restitution_trend_is_found_and_the_error_falls_into_the_noise(smoke_restitution):
     """The second hidden effect of the must-show on the DEM at smoke: stalk-stalk restitution
     falling with moisture (truth e = 0.5 - 0.6 H), measured by cylinder lifting and the drop test.
@@ -249,6 +254,7 @@ def test_the_hidden_restitution_trend_is_found_and_the_error_falls_into_the_nois
     assert all(c["ok"] for c in smoke_restitution["checks"]), smoke_restitution["checks"]
 
 
+@pytest.mark.slow  # 88 DEM runs (~450 CPU s); its smoke version: test_calib's one-test case on the stand-in
 def test_one_test_type_where_two_effects_look_alike_says_indistinguishable(smoke_one_test):
     """The must-show's one-test case on the DEM at smoke: the restitution truth measured by the drop
     test's stalk plate alone (5 moistures x 3 replicates). There a restitution falling with moisture
@@ -297,6 +303,7 @@ WET_WALL_RESTITUTION = Effect(
 '''
 
 
+@pytest.mark.slow  # 118 DEM runs (~640 CPU s); smoke version: test_calib's user effect file on the stand-in
 def test_a_users_effect_file_in_a_temporary_folder_is_found_on_the_dem(tmp_path, tmp_path_factory, capsys):
     """The must-show's user-written effect on the DEM at smoke: a file in this test's temporary
     folder (not in the catalogue, not in the study) is the hidden truth and is registered as a
@@ -350,7 +357,7 @@ def test_a_users_effect_file_in_a_temporary_folder_is_found_on_the_dem(tmp_path,
     reason="measured at smoke (82 DEM runs): verdict 'nothing_missing'; the user's rolling-friction "
     "trend (mu_r 0.154 -> 0.231 over 26-52 %) leaves a cylinder RMSE of 5.0 deg against u_val ~4 deg "
     "(chi2/dof 1.3): the 100-piece piles scatter by 4-5 deg between seeds (studies/hidden_effect/README.md)",
-    strict=False,
+    strict=True,  # a pass is reported (XPASS fails the run): then the marker must go
 )
 def test_a_users_effect_as_the_hidden_truth_is_found_on_the_dem(tmp_path_factory):
     res = _run(tmp_path_factory, "smoke_user")["results"]
@@ -364,7 +371,7 @@ def test_a_users_effect_as_the_hidden_truth_is_found_on_the_dem(tmp_path_factory
     reason="measured at smoke (78 DEM runs): verdict 'unexplained', liquid_bridge first with p = 0.16, "
     "RMSE before 6.6 deg, chi2/dof 3.7; the smoke scatter (cylinder 3-4 deg, plate 6-9 deg) hides the "
     "effect's signature with 3 replicates and 2 seeds (studies/hidden_effect/README.md)",
-    strict=False,
+    strict=True,  # a pass is reported (XPASS fails the run): then the marker must go
 )
 def test_the_hidden_liquid_bridge_is_found_and_the_error_falls_into_the_noise(smoke_lb):
     """The issue's must-show on the real DEM at smoke, for liquid bridges: verdict effect_found,
