@@ -32,7 +32,8 @@ def _new_runs(ev) -> int:
 def test_a_condition_free_candidate_costs_one_run(tmp_path):
     """epsd_rolling (on or off, the same at every moisture) on one test at five moistures, two
     seeds: the shared screen simulates it once (the middle moisture, the baseline's first seed);
-    the full screen ten times. A moisture law is simulated at every condition by both."""
+    the full screen ten times. A moisture law: the shared screen at three moistures (the driest,
+    the middle, the wettest) x two seeds, the full one at five."""
     spec, summary, _ = _fitted(tmp_path, "", ["cylinder_lift"])
     cands = candidates_for(spec, summary, ["epsd_rolling", "moisture_restitution"])
     counts = {}
@@ -43,12 +44,64 @@ def test_a_condition_free_candidate_costs_one_run(tmp_path):
         d = diagnose(spec, summary, evaluator=ev, candidates=cands, verify=0, max_extra_seeds=0, screen=mode)
         counts[mode] = _new_runs(ev)
         rows = {r["effect"]: r for r in d.candidates}
-        assert rows["moisture_restitution"]["screen"] == "every condition"
+        law = rows["moisture_restitution"]
+        assert law["screen"] == (
+            "every condition"
+            if mode == "full"
+            else "three moistures per test and setup, emulated between them"
+        )
+        assert law["screen_runs"] == (10 if mode == "full" else 6)
         if mode == "shared":
             assert rows["epsd_rolling"]["screen_runs"] == 1
             assert rows["epsd_rolling"]["screen"].startswith("one condition")
             assert rows["epsd_rolling"]["emulator_error"] > 0  # one seed: sqrt(2) sd_run / step
-    assert counts == {"shared": 1 + 10, "full": 10 + 10}
+    assert counts == {"shared": 1 + 6, "full": 10 + 10}
+
+
+def test_a_moisture_law_is_simulated_at_three_moistures_and_emulated_between(tmp_path):
+    """A hidden liquid bridge (volume proportional to moisture) on two tests at five moistures: the
+    shared screen simulates each moisture-reading candidate at the driest, middle and wettest
+    moisture (12 runs, not 20), its column elsewhere interpolated; the interpolation's error is
+    within its stated error plus the full screen's own finite-difference scale (the stand-in's
+    scatter is common to paired runs, so its measured noise is 0), the stated error is 0 at the
+    simulated moistures and not 0 where the law bends (the cohesions saturate); both screens say
+    effect_found, liquid_bridge, and the shared one runs 136 runs against 220."""
+    from test_calib import LB_HIDDEN
+
+    from warpdem.calib.calibrate import _steps
+    from warpdem.calib.screen import Screen
+
+    spec, summary, _ = _fitted(tmp_path, LB_HIDDEN, ["cylinder_lift", "plate_draw"])
+    out = {}
+    for mode in ("full", "shared"):
+        ev = Evaluator(spec, summary, cache=tmp_path / mode)
+        d = diagnose(spec, summary, evaluator=ev, screen=mode, verify=0, forms=False)
+        out[mode] = (d, _new_runs(ev))
+    full, shared = out["full"][0], out["shared"][0]
+    assert full.verdict == shared.verdict == "effect_found"
+    assert full.group == shared.group == ["liquid_bridge"]
+    assert (out["full"][1], out["shared"][1]) == (220, 136)
+    rows = {r["effect"]: r for r in shared.candidates}
+    assert rows["liquid_bridge"]["screen_runs"] == 12 and rows["moisture_density"]["screen_runs"] == 12
+    # the emulated columns against the simulated ones (all from the caches: no new run)
+    theta, h = spec.values(), _steps(spec, list(spec.free), spec.values())
+    names = ["liquid_bridge", "jkr_cohesion", "linear_cohesion", "moisture_restitution"]
+    cands = candidates_for(spec, summary, names)
+    scr = {
+        m: Screen(Evaluator(spec, summary, cache=tmp_path / m), spec, cands, theta, h, m).run() for m in out
+    }
+    sh, fu = scr["shared"], scr["full"]
+    nodes = np.zeros(len(sh.eta0), bool)
+    nodes[sh.law_rows] = True
+    assert nodes.sum() == 6 and all(sh.law)  # 3 moistures x 2 tests (x 2 seeds: 12 runs)
+    assert sh.dEtak[nodes] == pytest.approx(fu.dEtak[nodes], rel=1e-12, abs=1e-12)
+    scale = np.max(np.abs(fu.dEtak), axis=0)
+    assert np.all(sh.err[nodes] <= 1e-9 * scale)  # the paired runs' noise: 0 up to rounding
+    miss = np.abs(sh.dEtak - fu.dEtak)[~nodes]
+    assert np.all(miss <= sh.err[~nodes] + 0.05 * scale)
+    k = names.index("liquid_bridge")
+    assert np.max(sh.err[~nodes, k]) > 0
+    assert np.max(miss[:, k]) > 0  # the law bends: the interpolation is not exact
 
 
 def _fake_screen(err: float):
@@ -105,8 +158,9 @@ def test_the_emulator_error_enters_the_verdict():
 def test_seeds_are_added_where_the_decision_is_close_and_the_screens_agree(tmp_path):
     """A weak air drag in the throw (C_d 0.15): with one seed the shared screen's emulated drag
     column is too uncertain to decide (the best one's significance flips in a third of the draws),
-    so a seed is added to air_drag only; then both screens say effect_found, air_drag, and the
-    shared one ran fewer runs."""
+    so a seed is added to air_drag and the runner-up's (moisture_restitution's) column is
+    simulated at every condition; then both screens say effect_found, air_drag, and the shared one
+    ran fewer runs (292 against 440)."""
     spec, summary, _ = _fitted(tmp_path, DRAG.format(cd=0.15), ["cylinder_lift", "throwing"])
     out = {}
     for mode in ("full", "shared"):
@@ -116,19 +170,22 @@ def test_seeds_are_added_where_the_decision_is_close_and_the_screens_agree(tmp_p
     full, shared = out["full"][0], out["shared"][0]
     assert full.verdict == shared.verdict == "effect_found"
     assert full.group == shared.group == ["air_drag"]
-    assert [a["effects"] for a in shared.seeds_added] == [["air_drag"]]
+    assert [a["effects"] for a in shared.seeds_added] == [["air_drag"], ["moisture_restitution"]]
     assert shared.seeds_added[0]["action"] == "seed" and shared.seeds_added[0]["new_runs"] == 4
+    # the runner-up reads the moisture (three moistures simulated, its seeds the spec's): its
+    # column is completed at the other two moistures x 2 tests x 2 seeds
+    assert shared.seeds_added[1]["action"] == "full column" and shared.seeds_added[1]["new_runs"] == 16
     assert shared.seeds_added[0]["p_verdict_flip"] > 0.05
     assert full.seeds_added == []
-    assert out["shared"][1] < out["full"][1]
+    assert (out["shared"][1], out["full"][1]) == (292, 440)
 
 
 def test_budget_leaves_candidates_out_and_says_so(tmp_path, monkeypatch, capsys):
     """With 10 s a run (the cache's measured time, patched) and the serial executor: the baseline
     and its two free coefficients at five moistures x two seeds need 300 s; a budget of 9 min
-    screens the two condition-free candidates (one run each) and two of the moisture-dependent
-    ones (ten runs each; equal costs by name), and leaves out the other four, saying so in the
-    result, the JSON and the text."""
+    screens the two condition-free candidates (one run each) and three of the moisture-reading
+    ones (three moistures x two seeds each; equal costs by name), and leaves out the other three,
+    saying so in the result, the JSON and the text."""
     import json
 
     from warpdem.calib import cost
@@ -141,11 +198,11 @@ def test_budget_leaves_candidates_out_and_says_so(tmp_path, monkeypatch, capsys)
     names += ["moisture_restitution", "moisture_wall_friction", "epsd_rolling"]
     d = diagnose(spec, summary, evaluator=ev, names=names, budget_s=540, verify=0)
     kept = {r["effect"] for r in d.candidates}
-    assert kept == {"air_drag", "epsd_rolling", "jkr_cohesion", "linear_cohesion"}
+    assert kept == {"air_drag", "epsd_rolling", "jkr_cohesion", "linear_cohesion", "liquid_bridge"}
     left = {x["effect"] for x in d.left_out}
-    assert left == {"liquid_bridge", "moisture_density", "moisture_restitution", "moisture_wall_friction"}
+    assert left == {"moisture_density", "moisture_restitution", "moisture_wall_friction"}
     assert all(x["stage"] == "screen" and x["reason"].startswith("budget") for x in d.left_out)
-    assert d.cost["seconds"] == pytest.approx(520.0) and d.to_dict()["left_out"] == d.left_out
+    assert d.cost["seconds"] == pytest.approx(500.0) and d.to_dict()["left_out"] == d.left_out
     # a budget the baseline alone exceeds is refused, naming what it needs
     from warpdem.errors import InputError
 
@@ -161,11 +218,11 @@ def test_budget_leaves_candidates_out_and_says_so(tmp_path, monkeypatch, capsys)
     io = capsys.readouterr()
     out = json.loads(io.out)
     assert {x["effect"] for x in out["left_out"]} == left
-    assert "diagnose: the screen needs 52 runs (0 cached), about 8.7 min on this machine" in io.err
-    assert "left out by the budget: liquid_bridge" in io.err
+    assert "diagnose: the screen needs 50 runs (0 cached), about 8.3 min on this machine" in io.err
+    assert "left out by the budget: moisture_density" in io.err
     assert main(args + ["--cache", str(tmp_path / "cli2")]) == 0  # a new cache: the same choice
     text = capsys.readouterr().out
-    assert "left out by the budget: liquid_bridge (screen: budget" in text
+    assert "left out by the budget: moisture_density (screen: budget" in text
 
 
 def test_cost_estimate_counts_cached_runs_and_uses_their_time(tmp_path):

@@ -315,7 +315,7 @@ class Screen:
             noise = self._noise(d, dn, nd, c.step, rows, self.law_rows)
             self._emulate_law(k, np.where(np.isfinite(dn), dn, 0.0), noise)
             nodes = len(self.law_rows)
-            self._info(k, "three moistures per test and setup, emulated along the moisture between", s, nodes)
+            self._info(k, "three moistures per test and setup, emulated between them", s, nodes)
 
     def _emulate_law(self, k: int, d: np.ndarray, noise: np.ndarray) -> None:
         """Column k at every condition from its sensitivities ``d`` [L] at the law rows and their
