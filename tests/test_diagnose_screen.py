@@ -61,9 +61,9 @@ def test_a_condition_free_candidate_costs_one_run(tmp_path):
 def test_a_moisture_law_is_simulated_at_three_moistures_and_emulated_between(tmp_path):
     """A hidden liquid bridge (volume proportional to moisture) on two tests at five moistures: the
     shared screen simulates each moisture-reading candidate at the driest, middle and wettest
-    moisture (12 runs, not 20), its column elsewhere interpolated; the interpolation's error is
-    within its stated error plus the full screen's own finite-difference scale (the stand-in's
-    scatter is common to paired runs, so its measured noise is 0), the stated error is 0 at the
+    moisture (12 runs, not 20), its column elsewhere interpolated; the interpolation's actual error
+    is within 1.5 times its stated one (the stand-in's scatter is common to paired runs, so its
+    measured noise is 0 and the stated error is the model's misfit), the stated error is 0 at the
     simulated moistures and not 0 where the law bends (the cohesions saturate); both screens say
     effect_found, liquid_bridge, and the shared one runs 136 runs against 220."""
     from test_calib import LB_HIDDEN
@@ -98,7 +98,8 @@ def test_a_moisture_law_is_simulated_at_three_moistures_and_emulated_between(tmp
     scale = np.max(np.abs(fu.dEtak), axis=0)
     assert np.all(sh.err[nodes] <= 1e-9 * scale)  # the paired runs' noise: 0 up to rounding
     miss = np.abs(sh.dEtak - fu.dEtak)[~nodes]
-    assert np.all(miss <= sh.err[~nodes] + 0.05 * scale)
+    # the stated error is the size of the actual one (measured: 0.8 to 1.24 times it)
+    assert np.all(miss <= 1.5 * sh.err[~nodes] + 1e-9 * scale)
     k = names.index("liquid_bridge")
     assert np.max(sh.err[~nodes, k]) > 0
     assert np.max(miss[:, k]) > 0  # the law bends: the interpolation is not exact
