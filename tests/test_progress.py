@@ -129,3 +129,24 @@ def test_heartbeat_names_the_first_unfinished_run_when_not_told_which():
     bar.done(_done(specs[0], 1.0))
     assert ": throwing 1 |" in bar.heartbeat_line()
     bar.close()
+
+
+def test_runs_not_timed_yet_are_named_and_overdue_runs_said():
+    """A mixed batch: the time left covers the timed procedure and names the ones not timed yet;
+    a run past its estimate is said to be, instead of a time left of zero."""
+    cyl, throw = (
+        _specs(1)[0],
+        RunSpec("run_procs:flaky", scene="dummy", seed=0, fidelity="smoke", code_version="t1"),
+    )
+    with stage(
+        "verification and throwing",
+        kinds={cyl.key(): kind_of(cyl), throw.key(): kind_of(throw)},
+        history={kind_of(cyl): [40.0]},
+    ):
+        bar = Progress(2, bar=False, file=io.StringIO(), heartbeat_s=0)
+    bar.started(cyl)
+    text = bar._estimate_text()
+    assert text.startswith("about 40 s left + 1 x flaky (smoke) not timed yet"), text
+    bar._flight[0][0] -= 50.0  # the cylinder run has run 50 s, past its 40 s estimate
+    assert "(1 running past its estimate)" in bar._estimate_text()
+    bar.close()

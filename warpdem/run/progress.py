@@ -179,44 +179,65 @@ class Progress:
         kinds = kinds[:left]
         return kinds + [None] * (left - len(kinds))
 
-    def eta(self) -> float | None:
-        """Seconds until the batch is finished, from the measured run times; None if unknown."""
-        with self._lock:
-            left = self._left_kinds()
-            if not left:
-                return 0.0
-            known = [self._mean_wall(k)[0] if k is not None else None for k in left]
-            values = [v for v in known if v is not None]
-            if not values:
-                fallback = self._batch_mean()
-                if fallback is None:
-                    return None
-                values, known = [fallback] * len(known), [fallback] * len(known)
-            fill = sum(values) / len(values)
-            est = [v if v is not None else fill for v in known]
-            # The runs in flight are the first ones not finished (the queue runs in the batch's
-            # order); each has its estimate less what it has run. The queued runs go, in order,
-            # to whichever worker frees first.
-            now = time.monotonic()
-            flight = sorted(now - e[0] for e in self._flight)[::-1]  # longest first = earliest started
-            n_flight = min(len(flight), len(est))
-            workers = max(self.peak_running, self.running, 1)
-            free = [max(est[i] - flight[i], 0.0) for i in range(n_flight)]
-            free += [0.0] * max(0, workers - len(free))
-            heapq.heapify(free)
-            for t in est[n_flight:]:
+    def _schedule(self) -> tuple[float | None, list[str], int]:
+        """(seconds until the timed runs are finished or None, the kinds of the runs left that
+        no measured run times yet, how many runs in flight have run past their estimate)."""
+        left = self._left_kinds()
+        if not left:
+            return 0.0, [], 0
+        if self.stage is None or not self.stage.kinds:
+            # runs of unknown kinds: this batch's finished runs time them all
+            mean = self._batch_mean()
+            est = [mean] * len(left)
+        else:
+            est = [self._mean_wall(k)[0] if k is not None else None for k in left]
+        untimed = [_kind_name(k) if k else "runs" for k, e in zip(left, est, strict=True) if e is None]
+        if all(e is None for e in est):
+            return None, untimed, 0
+        # The runs in flight are the first ones not finished (the queue runs in the batch's
+        # order); each has its estimate less what it has run. The queued runs go, in order, to
+        # whichever worker frees first; a run not timed yet is left out (and named).
+        now = time.monotonic()
+        flight = sorted(now - e[0] for e in self._flight)[::-1]  # longest first = started first
+        n_flight = min(len(flight), len(est))
+        workers = max(self.peak_running, self.running, 1)
+        free, overdue = [], 0
+        for i in range(n_flight):
+            if est[i] is None:
+                continue
+            overdue += flight[i] > est[i]
+            free.append(max(est[i] - flight[i], 0.0))
+        free += [0.0] * max(0, workers - len(free))
+        heapq.heapify(free)
+        for t in est[n_flight:]:
+            if t is not None:
                 heapq.heappush(free, heapq.heappop(free) + t)
-            return max(free)
+        return max(free), untimed, overdue
+
+    def eta(self) -> float | None:
+        """Seconds until the batch's timed runs are finished, from the measured run times; None
+        when no run left can be timed yet."""
+        with self._lock:
+            return self._schedule()[0]
 
     def _batch_mean(self) -> float | None:
         times = [t for ts in self._walls.values() for t in ts]
         return sum(times) / len(times) if times else None
 
     def _estimate_text(self) -> str:
-        eta = self.eta()
+        eta, untimed, overdue = self._schedule()
         if eta is None:
-            return "time left known after the first run"
-        return f"about {duration(eta)} left"
+            what = ", ".join(sorted(set(untimed))) or "runs"
+            return f"time left known after the first run ({what})"
+        text = f"about {duration(eta)} left"
+        if untimed:
+            counts = {k: untimed.count(k) for k in sorted(set(untimed))}
+            text += " + " + ", ".join(f"{n} x {k}" for k, n in counts.items()) + " not timed yet"
+        if overdue:
+            text += (
+                f" ({overdue} running past its estimate)" if overdue == 1 else f" ({overdue} past estimates)"
+            )
+        return text
 
     def _study_text(self) -> str:
         st = self.stage
