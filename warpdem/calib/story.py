@@ -15,11 +15,14 @@ real DEM runs at the parameters the surrogate proposed, with the runs' own scatt
    spec's seeds). A proposal on the edge of the trust box starts another round there.
    Runs of the baseline are shared between conditions that simulate the same thing (no
    moisture-dependent effect: one run per test and seed, :meth:`ModelSpec.request`).
-2. **diagnosis** (:func:`design_diagnose`): the calibrated sensitivities J0 are the surrogate's
-   slopes (no new run); each candidate's column J_k is a finite difference with common random
-   numbers, (eta(theta^, phi_k = step) - eta(theta^)) / step over the first ``candidate_seeds``
-   seeds; the projected score test, linearised nested refits, collinearity and the verdict are
-   those of :func:`warpdem.calib.diagnose.rank_candidates` / :func:`~warpdem.calib.diagnose.decide`.
+2. **diagnosis** (:func:`~warpdem.calib.story_diagnose.design_diagnose`): the calibrated
+   sensitivities J0 are the surrogate's slopes (no new run); each candidate's column J_k is a
+   finite difference with common random numbers, (eta(theta^, phi_k = step) - eta(theta^)) /
+   step, from the shared diagnosis screen (``docs/diagnosis.md``): a condition-free candidate at
+   one condition per test and setup, a moisture-reading one at three moistures per group (over
+   the first ``candidate_seeds`` seeds), emulated at the other conditions with the emulator's
+   error in its sigma; the projected score test, linearised nested refits, collinearity and the
+   verdict are those of :mod:`warpdem.calib.diagnose` / :mod:`warpdem.calib.screen`.
 3. **recalibration with the effect** (:func:`secant_refit`): Gauss-Newton in (theta, phi) on the
    Jacobian [J0, J_k] from the linearised nested refit, updated after each real simulation
    (Broyden's rank-one secant update), one simulated point (every condition, the spec's seeds) per
@@ -39,20 +42,15 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
 
 from warpdem.calib.calibrate import Fit, rmse, waterfall_step
 from warpdem.calib.compare import Comparison, comparison_from_arrays
 from warpdem.calib.diagnose import (
     Candidate,
     Diagnosis,
-    candidates_for,
-    decide,
-    rank_candidates,
-    rows_phi,
-    separating_tests,
 )
 from warpdem.calib.spec import Evaluator, ModelSpec, Point, pooled_sim_uncertainty
+from warpdem.calib.story_diagnose import _chi2, _sigma, design_diagnose
 from warpdem.errors import InputError
 
 __all__ = [
@@ -80,16 +78,6 @@ def factorial(p: int) -> np.ndarray:
     from pyDOE3 import pbdesign
 
     return np.asarray(pbdesign(p), dtype=float)
-
-
-def _sigma(u_meas: np.ndarray, u_sim: np.ndarray) -> np.ndarray:
-    s = np.sqrt(u_meas**2 + u_sim**2)
-    return np.where(s > 0, s, 1.0)
-
-
-def _chi2(y, eta, sigma) -> float:
-    ok = np.isfinite(eta)
-    return float(np.sum(((y[ok] - eta[ok]) / sigma[ok]) ** 2))
 
 
 def _rank_chi2(y, eta, sigma) -> float:
@@ -297,112 +285,6 @@ def design_calibrate(
     return fit, sur, {"mean": eta, "sd": sd, "n": n, "u_sim": u_sim}
 
 
-def design_diagnose(
-    spec: ModelSpec,
-    summary,
-    sur: Surrogate,
-    at: dict,
-    *,
-    evaluator: Evaluator,
-    names=None,
-    candidates: list[Candidate] | None = None,
-    candidate_seeds: int = 1,
-    alpha: float = 0.01,
-    collinear: float = 0.95,
-    separate: bool = True,
-    log=None,
-) -> tuple[Diagnosis, list[Candidate], np.ndarray]:
-    """Diagnose at the spec's free values with J0 from the surrogate (module docstring, 2).
-    ``at``: the real simulation of that point (:func:`design_calibrate`'s third result).
-    Returns (diagnosis, candidates, Jk in response units [C, K])."""
-    ev = evaluator
-    ev.spec = spec
-    runs0, cached0 = ev.runs, ev.cached
-    cands = candidates if candidates is not None else candidates_for(spec, ev.summary, names)
-    if not cands:
-        raise InputError(f"{spec._name()}: no candidate effect to test")
-    theta = spec.values()
-    names_free = list(sur.names)
-    y = ev.summary["mean"].to_numpy(float)
-    u_meas = ev.summary["u"].to_numpy(float)
-    eta0 = np.asarray(at["mean"], float)
-    sigma = _sigma(u_meas, np.asarray(at["u_sim"], float))
-    nS = int(candidate_seeds)
-    pts = [Point(dict(theta), seeds=nS)]
-    pts += [Point(dict(theta) | {c.phi: c.step}, (c.effect_spec(),), (c.free(),), seeds=nS) for c in cands]
-    vals = ev.values(pts)  # [1 + K, C, S]
-    with np.errstate(invalid="ignore"):
-        base_crn = np.nanmean(vals[0, :, :nS], axis=1)
-        Jk = np.stack(
-            [(np.nanmean(vals[1 + i, :, :nS], axis=1) - base_crn) / c.step for i, c in enumerate(cands)],
-            axis=1,
-        )
-    Jk = np.where(np.isfinite(Jk), Jk, 0.0)
-    r = (y - eta0) / sigma
-    J0 = sur.B / sigma[:, None]
-    rows, cos = rank_candidates(cands, r, J0, Jk / sigma[:, None], sigma, names_free)
-    for row in rows:
-        row["refit"] = "linearised (design surrogate + finite difference with common random numbers)"
-    nC = len(y)
-    p = len(names_free)
-    dof = nC - p
-    chi2_now = _chi2(y, eta0, sigma)
-    # "nothing missing" is judged on the real chi^2 at the calibrated point (the baseline is
-    # calibrated already; the surrogate's linearised refit of theta alone would claim what no
-    # simulation showed)
-    verdict, group = decide(rows, chi2_now, dof, alpha=alpha, collinear=collinear, cos=cos)
-    separating = []
-    if verdict == "indistinguishable" and separate:
-        h = {k: abs(spec.free[k].fd_step()) for k in names_free}
-        separating = separating_tests(
-            ev, spec, cands, group, theta, h, sigma, J0, Jk / sigma[:, None], log=log
-        )
-    K = len(cands)
-    # what each candidate would change with the free coefficients refitted beside it (the nested
-    # linear refit's d_theta), in the response's units: the pattern to hold against the residual
-    by_effect = {row["effect"]: row for row in rows}
-    patterns = {
-        c.effect: (
-            Jk[:, i] * rows_phi(rows, c.effect)
-            + sur.B @ np.array([by_effect[c.effect]["d_theta"][k] for k in names_free])
-        ).tolist()
-        for i, c in enumerate(cands)
-    }
-    baseline = {
-        "chi2": chi2_now,
-        "dof": dof,
-        "chi2_dof": chi2_now / dof if dof > 0 else math.nan,
-        "p_fit": float(stats.chi2.sf(chi2_now, dof)) if dof > 0 else math.nan,
-        "rmse": float(np.sqrt(np.nanmean((y - eta0) ** 2))),
-        "conditions": nC,
-        "conditions_failing": int(np.sum(np.abs(y - eta0) > 2 * sigma)),
-        "free": names_free,
-    }
-    diag = Diagnosis(
-        verdict=verdict,
-        candidates=rows,
-        group=group,
-        separating=separating,
-        baseline=baseline,
-        cosines={
-            cands[i].effect: {cands[j].effect: float(cos[i, j]) for j in range(K) if j != i} for i in range(K)
-        },
-        runs=ev.runs - runs0,
-        runs_cached=ev.cached - cached0,
-        residual_patterns=patterns,
-        notes=[
-            "sensitivities: J0 from the baseline's design surrogate; each candidate by one finite "
-            f"difference over {nS} seed(s) with common random numbers (step = the candidate's)"
-        ],
-    )
-    if log:
-        log(
-            f"diagnosis: {verdict}; ranking "
-            + ", ".join(f"{r_['effect']} ({r_['score']:.3g})" for r_ in rows)
-        )
-    return diag, cands, Jk
-
-
 def secant_refit(
     spec: ModelSpec,
     summary,
@@ -584,10 +466,12 @@ def run_story(
     alpha: float = 0.01,
     collinear: float = 0.95,
     separate: bool = True,
+    screen: str = "shared",
     log=None,
 ) -> Story:
-    """Calibrate the baseline on a design, compare, diagnose, add the best candidate when the
-    verdict is ``effect_found``, recalibrate and compare again (module docstring)."""
+    """Calibrate the baseline on a design, compare, diagnose (``screen``: "shared" or "full", see
+    :func:`~warpdem.calib.story_diagnose.design_diagnose`), add the best candidate when the verdict
+    is ``effect_found``, recalibrate and compare again (module docstring)."""
     ev = evaluator or Evaluator(spec, summary)
     t0 = time.perf_counter()
     r0 = ev.runs
@@ -606,6 +490,7 @@ def run_story(
         alpha=alpha,
         collinear=collinear,
         separate=separate,
+        screen=screen,
         log=log,
     )
     t2 = time.perf_counter()
