@@ -205,7 +205,8 @@ class Progress:
         for i in range(n_flight):
             if est[i] is None:
                 continue
-            overdue += flight[i] > est[i]
+            # past it by more than the driver's own start-up lag and the runs' usual spread
+            overdue += flight[i] > 1.2 * est[i] + 2.0
             free.append(max(est[i] - flight[i], 0.0))
         free += [0.0] * max(0, workers - len(free))
         heapq.heapify(free)
