@@ -27,8 +27,19 @@ sigma_k^2 = u_meas^2 + u_sim^2 + u_emul,k^2 (phi_k and sigma_k solved together b
 steps). The errors are treated as independent between conditions (an emulated column's noise is in
 truth common to its group: a pure rescaling of a column, which the fitted phi absorbs).
 
-A candidate that reads the conditions is simulated at every condition (its form may be non-linear
-in the moisture). :func:`settle` then spends seeds where a decision is close.
+A candidate that reads the moisture alone (:func:`moisture_law`: a form naming ``moisture``, or a
+property law that is not condition-free) is simulated at three conditions of each moisture group
+(test, response and the other condition columns): the driest, the middle and the wettest
+moisture, with the spec's seeds (or ``cand_seeds``). Between them its sensitivity is the
+piecewise-linear interpolation (weights w_j), with the error
+
+    e_k(c)^2 = sum_j (w_j noise_j)^2 + (|delta| g(t))^2,
+
+delta the middle node's deviation from the chord between the extremes, g(t) the gap between the
+quadratic through the three nodes and the interpolation at the condition's place t in the range.
+It enters sigma_k as the condition-free emulator's error does. A candidate that reads another
+condition column is simulated at every condition. :func:`settle` then spends seeds where a
+decision is close.
 """
 
 from __future__ import annotations
