@@ -274,3 +274,31 @@ def test_calibrate_says_its_cost_before_it_runs(tmp_path, capsys):
     runs, cached, at_most = map(int, m.groups())
     assert cached == 0 and 30 <= runs <= at_most
     assert "min) (no cached run of cylinder_lift at this fidelity: 60 s a run assumed)" in err
+
+
+def test_the_story_route_uses_the_shared_screen(tmp_path):
+    """The hidden-effect story's diagnosis (design surrogate for J0, one seed per candidate): with
+    the shared screen a condition-free candidate costs one run per test and a moisture-reading
+    one three moistures per test; its diagnosis step runs 50 runs against the full screen's 90,
+    and both find the hidden liquid bridge and bring the error down as far."""
+    from test_calib import LB_HIDDEN
+
+    from warpdem.calib.story import run_story
+
+    truth, base = _specs(tmp_path, LB_HIDDEN, ["cylinder_lift", "plate_draw"])
+    synth(load_spec(truth), tmp_path / "meas.csv")
+    summary = load_measurements(tmp_path / "meas.csv").summary()
+    out = {}
+    for mode in ("full", "shared"):
+        ev = Evaluator(load_spec(base), summary, cache=tmp_path / mode)
+        out[mode] = run_story(load_spec(base), summary, evaluator=ev, screen=mode)
+    full, shared = out["full"], out["shared"]
+    assert full.diagnosis.verdict == shared.diagnosis.verdict == "effect_found"
+    assert full.added == shared.added == "liquid_bridge"
+    assert (full.runs["diagnose"], shared.runs["diagnose"]) == (90, 50)
+    assert shared.rmse_ratio() == pytest.approx(full.rmse_ratio(), rel=0.05)
+    rows = {r["effect"]: r for r in shared.diagnosis.candidates}
+    assert rows["air_drag"]["screen_runs"] == 2 and rows["air_drag"]["screen_seeds"] == 1
+    assert rows["liquid_bridge"]["screen_runs"] == 6 and rows["liquid_bridge"]["screen"].startswith("three")
+    assert {r["screen"] for r in full.diagnosis.candidates} == {"every condition"}
+    assert shared.diagnosis.screen == "shared" and "emulator_error" in rows["liquid_bridge"]
