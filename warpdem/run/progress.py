@@ -351,7 +351,11 @@ class Progress:
             state = "cached" if record.cached else ("done" if record.ok else "FAILED")
             head = f"[{self.finished}/{self.total}] {state:<6} {wall}"
             label = self.stage.labels.get(record.key) if self.stage else None
-            what = f"{label}: {record.spec.describe(70)}" if label else record.spec.describe()
+            if label:  # the study's label says which point; the parameters are in the run cache
+                proc = record.spec.procedure.rpartition(":")[2]
+                what = f"{label}: {proc} seed={record.spec.seed}"
+            else:
+                what = record.spec.describe()
             line = f"{head}  {record.key[:12]}  {what}"
             if self.stage is not None:
                 left = self.total - self.finished
