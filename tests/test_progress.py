@@ -68,7 +68,7 @@ def test_no_history_says_when_the_time_left_is_known():
         bar = Progress(2, bar=False, file=out, heartbeat_s=0)
     bar.started(specs[0])
     assert bar.eta() is None
-    assert "time left known after the first run" in bar.heartbeat_line()
+    assert "time left unknown: no compute (smoke) run timed yet" in bar.heartbeat_line()
     bar.close()
 
 

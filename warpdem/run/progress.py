@@ -228,8 +228,9 @@ class Progress:
     def _estimate_text(self) -> str:
         eta, untimed, overdue = self._schedule()
         if eta is None:
-            what = ", ".join(sorted(set(untimed))) or "runs"
-            return f"time left known after the first run ({what})"
+            if self.stage is None or not self.stage.kinds:
+                return "time left known after the first run"
+            return f"time left unknown: no {' or '.join(sorted(set(untimed)))} run timed yet"
         text = f"about {duration(eta)} left"
         if untimed:
             counts = {k: untimed.count(k) for k in sorted(set(untimed))}
