@@ -385,12 +385,13 @@ def test_machine_fast_landing_map_and_uniformity(fast_run, tmp_path):
 
 @pytest.mark.slow
 def test_machine_smoke_full_uniformity(tmp_path):
-    """The whole smoke run (the preset's 200 pieces fed over 10 s, 13 s simulated, ~9 min on 2 shared
-    cores) through warpdem.procedures.throwing: no jam, every piece lands, a map and result.json with
-    three Y values, each in (0, 100) %: the paddle thrower and its spout throw the pieces sideways,
-    a median 2.6 m past the outlet (measured: Y 23.2, 29.6, 26.6 %, cells of ~35 pieces, 198 of 200
-    landed; with the bare auger outlet before it the pieces dribbled out at ~3.4 m/s, a 1.65 m
-    median throw, and Y was 16, -38, -23 %)."""
+    """The whole smoke run (the preset's 200 pieces fed over 10 s, 13 s simulated: 1.28 M steps of
+    1388 spheres, 1351 CPU s measured 2026-12-18, 79 min wall on 2 cores shared at load 8-12)
+    through warpdem.procedures.throwing: no jam, every piece lands, a map and result.json with three
+    Y values, each in (0, 100) %: the paddle thrower and its spout throw the pieces sideways, a
+    median 2.6 m past the outlet (measured then: Y 22.8, 10.5, 25.6 %, 198 of 200 landed; an earlier
+    engine gave 23.2, 29.6, 26.6 %; with the bare auger outlet before the thrower the pieces
+    dribbled out at ~3.4 m/s, a 1.65 m median throw, and Y was 16, -38, -23 %)."""
     from warpdem.procedures.throwing import run_throwing
 
     r = run_throwing(fidelity="smoke", out_dir=tmp_path / "run")
