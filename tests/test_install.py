@@ -150,7 +150,7 @@ def test_installed_simulate_of_every_rig_at_smoke(installed, asset):
 def test_installed_throwing_procedure(installed):
     """The throwing procedure of the installed copy, run outside the checkout, finds its machine in
     warpdem.assets and measures three uniformity values (the whole smoke feed: 200 pieces over
-    10 s, 13 s simulated, about 10 CPU minutes)."""
+    10 s, 13 s simulated, about 23 CPU minutes)."""
     cwd = installed[1]
     code = (
         "import json\n"
