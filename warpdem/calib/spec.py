@@ -245,6 +245,9 @@ class ModelSpec:
     executor: str | None = None
     workers: int | None = None
     cache: str | None = None
+    scheduler: str | None = None
+    """Address of a Dask scheduler (``tcp://host:8786``): the runs go to that cluster (executor
+    ``dask``); the commands' ``--scheduler``."""
     effect_files: list[str] = field(default_factory=list)
     sim_sd: dict[str, float] = field(default_factory=dict)
     """Prior simulation scatter per response: the sd of one run between seeds, measured beforehand.
@@ -334,7 +337,7 @@ class ModelSpec:
             "base_seed": self.base_seed,
             "device": self.device,
         }
-        for k in ("executor", "workers", "cache"):
+        for k in ("executor", "workers", "cache", "scheduler"):
             if getattr(self, k) is not None:
                 model[k] = getattr(self, k)
         if self.effect_files:
@@ -426,6 +429,7 @@ _MODEL_KEYS = {
     "executor",
     "workers",
     "cache",
+    "scheduler",
     "effect_files",
     "sim_sd",
     "sim_sd_dof",
@@ -579,6 +583,7 @@ def spec_from_dict(doc: dict, path: Path | None = None, *, register_effects: boo
         executor=model.get("executor"),
         workers=model.get("workers"),
         cache=model.get("cache"),
+        scheduler=model.get("scheduler"),
         effect_files=list(model.get("effect_files", [])),
         sim_sd={k: float(v) for k, v in sim_sd.items()},
         sim_sd_dof=int(sim_sd_dof),
@@ -803,7 +808,12 @@ class Evaluator:
             grid.append(self.run_specs(spec, p.values, summary, self._seeds(p)))
         flat = [s for per_point in grid for per_cond in per_point for s in per_cond]
         records = run_all(
-            flat, self.cache, executor=self.executor, workers=self.spec.workers, progress=self.progress
+            flat,
+            self.cache,
+            executor=self.executor,
+            workers=self.spec.workers,
+            scheduler=self.spec.scheduler,
+            progress=self.progress,
         )
         # a run whose worker was killed (Ctrl-C, a killed job, out of memory) did not fail on its own:
         # compute it again instead of serving the failure from the cache
@@ -814,6 +824,7 @@ class Evaluator:
                 self.cache,
                 executor=self.executor,
                 workers=self.spec.workers,
+                scheduler=self.spec.scheduler,
                 progress=self.progress,
                 retry_failed=True,
             )

@@ -85,6 +85,12 @@ def _common(p: argparse.ArgumentParser, meas: bool = True) -> None:
     p.add_argument("--cache", help="run cache folder (default: the spec's, or runs/ next to it)")
     p.add_argument("--executor", choices=["local", "serial", "dask", "batched"], help="how runs are executed")
     p.add_argument("--workers", type=int, help="worker processes (default one per core)")
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        help="Dask scheduler address, e.g. tcp://host:8786: the runs go to that cluster (implies "
+        "--executor dask; needs the dask extra)",
+    )
     p.add_argument("--device", type=device_name, help=DEVICE_HELP + " (default: the spec's)")
     p.add_argument("--json", action="store_true", help="print a JSON object (keys below)")
     p.add_argument("--plots", metavar="DIR", help="write PNG plots into DIR")
@@ -162,10 +168,16 @@ def _load(args, meas: bool = True):
         from warpdem.calib.spec_check import check_fidelity
 
         check_fidelity(args.fidelity, "--fidelity")
-    for k in ("fidelity", "seeds", "cache", "executor", "workers", "device"):
+    if getattr(args, "scheduler", None) and getattr(args, "executor", None) not in (None, "dask"):
+        from warpdem.errors import InputError
+
+        raise InputError(f"--scheduler is only used by --executor dask (got --executor {args.executor})")
+    for k in ("fidelity", "seeds", "cache", "executor", "workers", "device", "scheduler"):
         v = getattr(args, k, None)
         if v is not None:
             setattr(spec, k, v)
+    if spec.scheduler:
+        spec.executor = "dask"  # a scheduler address (command line or [model]) means its cluster
     if not meas:
         return spec, None
     responses = set(KNOWN_RESPONSES) | {r for t in spec.tests.values() for r in t.responses}
