@@ -178,8 +178,9 @@ def point_seconds(ev, point, rows=None, timing: dict | None = None) -> float:
 
 def within_budget(scr, budget_s: float):
     """The candidates of screen ``scr`` whose screening fits in ``budget_s`` seconds, chosen
-    cheapest first (condition-free candidates, one run per test and setup, before those simulated
-    at every condition; then by their new runs' time; then by name). Returns (indices kept in
+    cheapest first (emulated candidates first: the condition-free ones, one run per test and
+    setup, and the moisture-reading ones, three moistures per group; then those simulated at every
+    condition; then by their new runs' time; then by name). Returns (indices kept in
     their original order, [{effect, stage, reason, runs, seconds}] of those left out, the kept
     screen's estimate as a dict). The baseline and the free coefficients' differences are always
     run: a budget they alone exceed is refused."""

@@ -410,7 +410,9 @@ def diagnose(
     ``"full"``: 1 + p + K points at every condition x the spec's seeds), then up to
     ``max_extra_seeds`` rounds of seeds where a decision is close (:func:`~warpdem.calib.screen.settle`);
     for each of the ``verify`` best candidates a refit over simulations of at most
-    ``refit_iterations`` Levenberg-Marquardt iterations (1 + (p + 1) points each), and, for an
+    ``refit_iterations`` Levenberg-Marquardt iterations (at most
+    :func:`warpdem.calib.calibrate.planned_points` points: one finite-difference batch, then one
+    point an iteration with Broyden updates), and, for an
     indistinguishable pair, 3 + p points per other test. ``budget_s``: the candidates screened are
     chosen cheapest first to fit (:func:`~warpdem.calib.cost.within_budget`), refits and seeds only
     while the budget lasts; what it leaves out is in ``left_out``. ``on_estimate(cost, left_out)``

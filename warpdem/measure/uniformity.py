@@ -11,7 +11,7 @@ travel; the pieces in each cell are weighed and
 
 The paper's Eq. 5 defines M as the *sum* of the five cell masses, but Eq. 6 subtracts M from each
 cell mass, which only makes sense if M is the *mean*; and the paper calls Y "unevenness" although a
-larger Y means a more even spread (``shared/reference/paper-data.md``). We follow Eq. 6 with M the
+larger Y means a more even spread (``docs/paper.md``). We follow Eq. 6 with M the
 mean, so Y = 1 - CV: this is the only reading under which the paper's 83-87 % fits the few tens of
 pieces per cell it had (with M the sum, Y would be ~97 % for any spread). Y is 100 % for equal cells
 and has no lower bound: it is negative whenever s > m_bar, e.g. (1 - sqrt(5)) * 100 = -123.6 % when

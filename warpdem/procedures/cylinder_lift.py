@@ -1,16 +1,16 @@
 """The paper's cylinder-lifting test (section 2.2), run end to end and measured as the paper did.
 
-Rig (``../shared/reference/paper-data.md``): a Q235 steel tube, inner diameter 120 mm, 240 mm high,
+Rig (``docs/paper.md``): a Q235 steel tube, inner diameter 120 mm, 240 mm high,
 3 mm wall, standing on a steel platform. The platform is the infinite plane z = 0, so no piece can
 fall off; pieces farther than 0.3 m from the axis (off a test-bench platform of the LIGGGHTS peer's
 size, 0.6 x 0.6 m) are counted and not measured.
 
-Sequence (as the LIGGGHTS peer ``../shared/peers/liggghts/in.cylinder_lift``):
+Sequence (as the LIGGGHTS peer ``docs/liggghts_peer.md``):
 
 1. **fill**: the pieces are placed without overlap (orientations as
    :func:`~warpdem.packing.clumps_in_cylinder` draws them), in a column
    inside a *fill tube* of the same radius but taller than the 240 mm cylinder (500 loosely placed
-   stalks stand about 1.2 m high; settled they overfill 240 mm, ``rigs.md`` section 2), and fall
+   stalks stand about 1.2 m high; settled they overfill 240 mm, ``docs/rigs.md`` section 1), and fall
    and settle (rest criterion of :mod:`warpdem.procedures.stages`);
 2. **swap**: the tube is cut to 240 mm (same wall, new height); pieces with their centre of mass
    above the rim are counted, and the bed settles again, for at most ``swap_cap`` (pieces above the

@@ -1,7 +1,7 @@
 """The plate-drawing (plate-pulling, 抽板法) angle-of-repose test: a box of stalks whose front plate
 is drawn up; the angle is that of the slope left inside the box.
 
-Rig (``../shared/research/rigs.md`` section 6.1; the paper gives no dimensions): inner length 250 mm
+Rig (``docs/rigs.md`` section 2; the paper gives no dimensions): inner length 250 mm
 along the outflow (x), width 150 mm (y), height 250 mm; back and side walls 5 mm steel (the paper's
 stalk-steel pair parameters are used for the side windows too); the front plate, 3 mm steel, is
 drawn vertically up at 50 mm/s. The box stands on the platform z = 0, an infinite steel plane, so
@@ -9,7 +9,7 @@ the run-out floor in front of the box is unlimited. Origin: the inner back-botto
 the box's inside is 0 < x < 250 mm, |y| < 75 mm.
 
 Sequence: **fill** (pieces placed without overlap over the whole floor of the box, the walls raised
-to the column's height so that no piece leaves, then settled to about 80 mm, ``rigs.md``'s 84 mm),
+to the column's height so that no piece leaves, then settled to about 80 mm, ``docs/rigs.md``'s 84 mm),
 **trim** (walls cut to 250 mm, settled), **draw** (the front plate rises at 50 mm/s until its bottom
 edge is one sphere diameter above every piece under or beside it, or 300 mm, then is held),
 **final** (settle), then **measure** the slope of the spheres left inside the box (centre
@@ -50,7 +50,7 @@ __all__ = ["PlateRig", "PlateDrawResult", "run_plate_draw", "run_for_runner", "m
 
 @dataclass(frozen=True)
 class PlateRig:
-    """Dimensions and motion of the plate-drawing box (``rigs.md`` 6.1 by default)."""
+    """Dimensions and motion of the plate-drawing box (``docs/rigs.md`` §2 by default)."""
 
     length: float = 0.250
     """Inner length along the outflow, back wall to front plate [m]."""

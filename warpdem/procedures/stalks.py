@@ -1,6 +1,6 @@
 """The cotton-stalk paper's materials, pair parameters and clump templates, as a scene factory.
 
-Source: ``../shared/reference/paper-data.md`` (Table 1 materials, Table 2 factor ranges, Table 3
+Source: ``docs/paper.md`` (Table 1 materials, Table 2 factor ranges, Table 3
 coding). Every test procedure builds its particles here, so a parameter set means the same thing in
 the cylinder-lifting and the plate-drawing test.
 

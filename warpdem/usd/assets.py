@@ -9,7 +9,7 @@ Regenerate after changing a dimension::
 
 Every dimension is a keyword of :func:`write_throwing_machine` (SI units); the values used are
 also recorded in the meshes' ``customData["warpdemGenerator"]`` so the file says how it was made.
-Dimensions: ``../shared/research/rigs.md`` §6.2.
+Dimensions: ``docs/rigs.md`` §3.
 """
 
 from __future__ import annotations
@@ -353,7 +353,7 @@ def _write_spout(
 _MACHINE_DOC = """Simplified side-throwing stalk machine (the paper's throwing test, section 3.7:
 screw auger at 1000 r/min, forward speed 8 km/h, feed 8 kg over 10 s; EDEM model "simplified" from
 SolidWorks).
-The paper gives no dimensions; these follow ../shared/research/rigs.md section 6.2 (Chinese straw
+The paper gives no dimensions; these follow docs/rigs.md section 3 (Chinese straw
 augers and returners), with the housing changed where rigid DEM pieces jammed (below):
   axes: x = travel (+x at 8 km/h = {speed:.4g} m/s, /World/Machine physics:velocity), y = auger axis
   (conveys +y), z = up; auger axis {axis_height:g} m above the ground.
@@ -368,7 +368,7 @@ augers and returners), with the housing changed where rigid DEM pieces jammed (b
   plate on the tube's crest, both up to the top of the feed region, open at the outlet end); closed
   end plate at y = 0 (Cube, tube and chute); the tube ends with the flight at y = {length:g} m (the generator's
   window_arc_deg cuts a window over the last pitch on the rear-lower side; here {arc:g} deg: none).
-  outlet, a paddle thrower on the same shaft (rigs.md 6.2's outlet_type = paddle) with a spout: why:
+  outlet, a paddle thrower on the same shaft (docs/rigs.md section 3's paddle outlet) with a spout: why:
   at the ~1 % fill of this feed the flight barely turns the pieces (they slide along the housing at
   ~2.9 m/s with ~1 m/s around it), and a rim's tangent lies across the axis (in x-z), so the open end
   or a window alone lets them dribble out at the axial ~3 m/s into a narrow strip (Y 16, -38, -23 %
@@ -396,7 +396,7 @@ augers and returners), with the housing changed where rigid DEM pieces jammed (b
   {a_len:g} m: a piece thrown down glances off it sideways instead of striking the ground (the
   soil's 10 MPa at the paddles' speed overlaps past the guard).
   Why this housing (the jams it removes, each found at smoke fidelity with the overlap guard of
-  0.25 R): (1) rigs.md's U-trough with 15 mm clearance let two pieces stack in the gap under the rim
+  0.25 R): (1) docs/rigs.md's U-trough with 15 mm clearance let two pieces stack in the gap under the rim
   (the rim pressed the upper one onto the lower at the trough bottom); (2) with 5 mm clearance, the
   vertical front side of the U-trough meets the rim's circle in a thin wedge (8 deg half-angle, below
   the stalk-steel friction angle of 24 deg) into which the rim drags pieces down: self-locking;
