@@ -190,13 +190,13 @@ def test_infeasible_rate_is_refused_with_the_highest_feasible_rate(tmp_path):
     """A rate needing more pieces per clear time than the region takes is refused naming prim,
     attribute, value and the highest feasible rate; a rate below that one loads."""
     with pytest.raises(InputError) as e:
-        wu.load_scene(_stage(tmp_path, _factory(count=400, rate=50.0, size=0.1)))
+        wu.load_scene(_stage(tmp_path, _factory(count=150, rate=50.0, size=0.1)))
     msg = str(e.value)
     assert "/World/Factory.warpdem:factory:rate = 50.0 is not allowed" in msg
     best = float(msg.split("the highest feasible rate is about ")[1].split(" kg/s")[0])
     assert 0 < best < 50
-    ls = wu.load_scene(_stage(tmp_path, _factory(count=400, rate=0.8 * best, size=0.1)))
-    assert ls.scene.body_count == 400 and _min_gap_at_releases(ls.scene) >= -1e-9
+    ls = wu.load_scene(_stage(tmp_path, _factory(count=150, rate=0.8 * best, size=0.1)))
+    assert ls.scene.body_count == 150 and _min_gap_at_releases(ls.scene) >= -1e-9
 
 
 def test_timed_release_refusals(tmp_path):

@@ -835,11 +835,12 @@ SHORT = [
     "PhysicsScene.afterRestTime=0.1",
     "PhysicsScene.outputInterval=0.02",
 ]
-THROW = [  # 60 pieces (at 0.8 kg/s: 3 batches) over the last 0.5 m of the feed, 2 s: thrown, landed
+THROW = [  # 60 pieces (at 0.8 kg/s: 3 batches) over the last 0.5 m of the feed, the first 0.25 s (the
+    # asset loads, runs and records; the whole machine's feed, throw and landing: tests/test_throwing.py)
     "Feed.count=60",
     "Feed.translate=-0.0645,1.25,0.86",
     "Feed.scale=0.109,0.5,0.2",
-    "PhysicsScene.endTime=2.0",
+    "PhysicsScene.endTime=0.25",
     "PhysicsScene.outputInterval=0.05",
 ]
 SMOKE = PRESETS["smoke"]
@@ -868,7 +869,7 @@ def _simulate_cli(name: str, out: Path, sets) -> tuple[dict, str]:
 
 @pytest.fixture(scope="module")
 def throwing_run(tmp_path_factory):
-    """The throwing machine at smoke fidelity: auger and trough as mesh walls, 60 pieces, 2 s."""
+    """The throwing machine at smoke fidelity: auger and trough as mesh walls, 60 pieces, 0.25 s."""
     out = tmp_path_factory.mktemp("throwing")
     summary, printed = _simulate_cli("throwing_machine.usda", out, THROW)
     return out, summary, printed

@@ -535,7 +535,7 @@ def calibrate_estimate(spec, ev, free, max_iter: int) -> dict:
     cal = importlib.import_module("warpdem.calib.calibrate")  # the module (the package exports the function)
     from warpdem.calib.spec import Point
 
-    names = list(spec.free) if free is None else list(free)
+    names = cal._free_names(spec, free)  # an unknown name is an InputError before any estimate
     theta = spec.values()
     h = cal._steps(spec, names, theta)
     first = [Point(dict(theta))] + [Point(dict(theta) | {k: theta[k] + h[k]}) for k in names]
