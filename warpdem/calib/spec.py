@@ -40,22 +40,21 @@ moisture-dependent effects, at two moistures) share one cached run.
 
 from __future__ import annotations
 
-import ast
 import copy
 import functools
 import hashlib
 import importlib
 import math
-import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import tomllib
 
+from warpdem.calib.expressions import Expression
 from warpdem.calib.spec_check import check_spec, import_procedure_file, procedure_file
-from warpdem.errors import InputError, RunsFailedError
+from warpdem.calib.spec_toml import dump_toml
+from warpdem.errors import InputError
 
 __all__ = [
     "ADAPTER_VERSION",
@@ -67,9 +66,9 @@ __all__ = [
     "ModelSpec",
     "load_spec",
     "run_condition",
-    "Evaluator",
-    "Point",
-    "pooled_sim_uncertainty",
+    "Evaluator",  # noqa: F822 (from warpdem.calib.evaluator, through __getattr__ below)
+    "Point",  # noqa: F822
+    "pooled_sim_uncertainty",  # noqa: F822
 ]
 
 ADAPTER_VERSION = 2
@@ -86,101 +85,6 @@ DEFAULT_TESTS = {
     ),
 }
 """Tests warpdem can simulate out of the box: procedure and response -> result field."""
-
-_FUNCS = {
-    "min": min,
-    "max": max,
-    "abs": abs,
-    "sqrt": math.sqrt,
-    "exp": math.exp,
-    "log": math.log,
-    "tanh": math.tanh,
-    "interp": lambda x, xs, ys: float(np.interp(x, xs, ys)),
-}
-_BINOPS = {
-    ast.Add: lambda a, b: a + b,
-    ast.Sub: lambda a, b: a - b,
-    ast.Mult: lambda a, b: a * b,
-    ast.Div: lambda a, b: a / b,
-    ast.Pow: lambda a, b: a**b,
-}
-
-
-class Expression:
-    """A number, or an arithmetic expression in conditions and free coefficients (see the module
-    docstring); parsed once, evaluated without ``eval``."""
-
-    def __init__(self, source: Any, where: str):
-        self.where = where
-        if isinstance(source, bool) or not isinstance(source, (int, float, str)):
-            raise InputError(
-                f"{where} = {source!r} is not allowed: expected a number or an expression string"
-            )
-        self.source = source
-        if isinstance(source, str):
-            try:
-                self._tree = ast.parse(source, mode="eval").body
-            except SyntaxError as exc:
-                raise InputError(f"{where} = {source!r} is not a valid expression: {exc.msg}") from None
-            self.names = sorted(self._names(self._tree))
-        else:
-            self._tree = None
-            self.names = []
-
-    def _names(self, node) -> set[str]:
-        if isinstance(node, ast.Name):
-            return {node.id}
-        if isinstance(node, ast.Call):
-            if not isinstance(node.func, ast.Name) or node.func.id not in _FUNCS or node.keywords:
-                raise InputError(
-                    f"{self.where} = {self.source!r}: only the functions {sorted(_FUNCS)} may be called"
-                )
-            return set().union(*(self._names(a) for a in node.args)) if node.args else set()
-        if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
-            return self._names(node.left) | self._names(node.right)
-        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
-            return self._names(node.operand)
-        if isinstance(node, ast.List):
-            return set().union(*(self._names(e) for e in node.elts)) if node.elts else set()
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
-            return set()
-        raise InputError(
-            f"{self.where} = {self.source!r}: {ast.unparse(node)!r} is not allowed "
-            "(numbers, names, + - * / **, lists and the listed functions only)"
-        )
-
-    def __call__(self, env: dict[str, float]) -> float:
-        if self._tree is None:
-            return float(self.source)
-        try:
-            return float(self._eval(self._tree, env))
-        except KeyError as exc:
-            raise InputError(
-                f"{self.where} = {self.source!r} uses {exc.args[0]!r}, which is neither a condition of "
-                f"the measurements nor a free coefficient (known: {sorted(env)})"
-            ) from None
-        except (ValueError, ZeroDivisionError, OverflowError, TypeError) as exc:
-            raise InputError(f"{self.where} = {self.source!r} cannot be evaluated at {env}: {exc}") from None
-
-    def _eval(self, node, env):
-        if isinstance(node, ast.Constant):
-            return node.value
-        if isinstance(node, ast.Name):
-            value = env[node.id]
-            if isinstance(value, float) and math.isnan(value):
-                raise ValueError(f"{node.id} is not given for this condition")
-            return value
-        if isinstance(node, ast.BinOp):
-            return _BINOPS[type(node.op)](self._eval(node.left, env), self._eval(node.right, env))
-        if isinstance(node, ast.UnaryOp):
-            v = self._eval(node.operand, env)
-            return -v if isinstance(node.op, ast.USub) else v
-        if isinstance(node, ast.List):
-            return [self._eval(e, env) for e in node.elts]
-        return _FUNCS[node.func.id](*(self._eval(a, env) for a in node.args))
-
-    def to_toml(self):
-        return self.source
 
 
 @dataclass(frozen=True)
@@ -600,65 +504,6 @@ def spec_from_dict(doc: dict, path: Path | None = None, *, register_effects: boo
 # --- a small TOML writer (for the specifications this module writes) ----------------------------
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        if math.isnan(v):
-            return "nan"
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {v!r} to TOML")
-
-
-def _key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() else _toml_value(k)
-
-
-def dump_toml(doc: dict) -> str:
-    """TOML text of ``doc``: top-level scalars, tables of scalars / inline tables, one level of
-    sub-tables, and arrays of tables."""
-    lines: list[str] = []
-
-    def table(prefix: str, body: dict):
-        scalars = {k: v for k, v in body.items() if not (isinstance(v, dict) and _has_tables(v))}
-        subs = {k: v for k, v in body.items() if k not in scalars}
-        lines.append(f"[{prefix}]")
-        lines.extend(f"{_key(k)} = {_toml_value(v)}" for k, v in scalars.items())
-        lines.append("")
-        for k, v in subs.items():
-            table(f"{prefix}.{_key(k)}", v)
-
-    for k, v in doc.items():
-        if isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
-            for item in v:
-                lines.append(f"[[{_key(k)}]]")
-                lines.extend(f"{_key(a)} = {_toml_value(b)}" for a, b in item.items())
-                lines.append("")
-        elif isinstance(v, dict):
-            table(_key(k), v)
-        else:
-            lines.insert(0, f"{_key(k)} = {_toml_value(v)}")
-    return "\n".join(lines).rstrip() + "\n"
-
-
-def _has_tables(d: dict) -> bool:
-    """Whether a dict is written as a [table] (it holds dicts of dicts) rather than inline."""
-    return any(isinstance(v, dict) for v in d.values()) and any(
-        isinstance(v, dict) and any(isinstance(x, (dict, list)) for x in v.values()) or len(d) > 3
-        for v in d.values()
-    )
-
-
 # --- the runner adapter -------------------------------------------------------------------------
 
 
@@ -703,234 +548,20 @@ def run_condition(params: dict, fidelity: str, seed: int, out_dir, device: str) 
     return result
 
 
-# --- evaluation of many points at once ----------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Point:
-    """One model variant to simulate at every condition: free-coefficient values and effects
-    (the spec's own, replaced by name by ``effects``)."""
-
-    values: dict = field(default_factory=dict)
-    effects: tuple = ()
-    """Extra :class:`EffectSpec` objects (replace the spec's effect of the same name)."""
-    free: tuple = ()
-    """Extra :class:`Free` coefficients the extra effects use."""
-    seeds: int | None = None
-    """Seeds of this point (the first ``seeds`` of the spec's: common random numbers with the
-    points that have more); None: the spec's ``seeds``."""
-
-
-class Evaluator:
-    """Simulates a :class:`ModelSpec` at the conditions of a :class:`~warpdem.calib.measurements.Measurements`
-    summary: every point x condition x seed is one cached run of :func:`run_condition`; all points
-    of one call are run in one batch (parallel). Seeds are shared between points (common random
-    numbers), so differences between points are sharper than their scatter."""
-
-    def __init__(
-        self,
-        spec: ModelSpec,
-        summary,
-        *,
-        cache=None,
-        progress: bool = False,
-        executor=None,
-        strict: bool = False,
-    ):
-        self.spec = spec
-        self.strict = strict
-        """Raise :class:`~warpdem.errors.RunsFailedError` when a run of a batch fails (the commands:
-        no verdict on missing runs); False: a failed run's value is NaN (design studies)."""
-        self.summary = summary.reset_index(drop=True)
-        self.cache = Path(cache) if cache else spec.cache_root()
-        self.progress = progress
-        self.executor = executor or spec.executor
-        self.runs = 0
-        """Runs requested so far (cached or not)."""
-        self.cached = 0
-        self.failed = 0
-        """Runs that failed (their value is left out)."""
-        self.records: dict = {}
-        """Every run this evaluator asked for, by key, as first returned (``cached`` False: computed
-        by this evaluator)."""
-        self.condition_columns = [
-            c for c in self.summary.columns if c not in ("test", "response", "n", "mean", "sd", "u")
-        ]
-
-    def _conditions(self, row) -> dict:
-        return {c: float(row[c]) for c in self.condition_columns if not _isnan(float(row[c]))}
-
-    def run_specs(self, spec: ModelSpec, values: dict, rows=None, seeds: int | None = None) -> list[list]:
-        from warpdem.run import RunSpec
-
-        files = [[str(f), _file_digest(f)] for f in spec.resolved_effect_files()]
-        out = []
-        for _, row in (self.summary if rows is None else rows).iterrows():
-            req = spec.request(row["test"], self._conditions(row), values)
-            req["effect_files"] = files
-            req["adapter"] = ADAPTER_VERSION
-            out.append(
-                [
-                    RunSpec(
-                        "warpdem.calib.spec:run_condition",
-                        scene=row["test"],
-                        params=req,
-                        seed=spec.base_seed + k,
-                        fidelity=spec.fidelity,
-                        device=spec.device,
-                    )
-                    for k in range(spec.seeds if seeds is None else seeds)
-                ]
-            )
-        return out
-
-    def evaluate(self, points: list[Point], rows=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(mean, sd, n) per point and condition, shapes [P, C]; sd is NaN with one seed."""
-        values = self.values(points, rows)
-        P, C = values.shape[:2]
-        n = np.sum(np.isfinite(values), axis=2)
-        with np.errstate(invalid="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            mean = np.nanmean(values, axis=2)
-            sd = np.where(n > 1, np.nanstd(values, axis=2, ddof=1), np.nan)
-        return mean, sd, n
-
-    def values(self, points: list[Point], rows=None) -> np.ndarray:
-        """The result of every seed, shape [P, C, seeds]; NaN for a failed run."""
-        from warpdem.run import result_value, run_all
-
-        summary = self.summary if rows is None else rows.reset_index(drop=True)
-        grid = []
-        for p in points:
-            spec = self.spec
-            for e in p.effects:
-                spec = spec.with_effect(e, list(p.free))
-            grid.append(self.run_specs(spec, p.values, summary, self._seeds(p)))
-        flat = [s for per_point in grid for per_cond in per_point for s in per_cond]
-        records = run_all(
-            flat,
-            self.cache,
-            executor=self.executor,
-            workers=self.spec.workers,
-            scheduler=self.spec.scheduler,
-            progress=self.progress,
-        )
-        # a run whose worker was killed (Ctrl-C, a killed job, out of memory) did not fail on its own:
-        # compute it again instead of serving the failure from the cache
-        died = {r.spec.key(): r.spec for r in records if r.status == "failed" and _worker_died(r)}
-        if died:
-            again = run_all(
-                list(died.values()),
-                self.cache,
-                executor=self.executor,
-                workers=self.spec.workers,
-                scheduler=self.spec.scheduler,
-                progress=self.progress,
-                retry_failed=True,
-            )
-            fresh = {r.spec.key(): r for r in again}
-            records = [fresh.get(r.spec.key(), r) for r in records]
-        by_key = {r.spec.key(): r for r in records}
-        for k, r in by_key.items():
-            self.records.setdefault(k, r)
-        # a run shared by several conditions (same simulation) counts once
-        self.runs += len(by_key)
-        self.cached += sum(bool(r.cached) for r in by_key.values())
-        out = np.full((len(points), len(summary), max([self._seeds(p) for p in points] or [1])), np.nan)
-        for i, per_point in enumerate(grid):
-            for j, per_cond in enumerate(per_point):
-                test, resp = summary.loc[j, "test"], summary.loc[j, "response"]
-                field_ = self.spec.tests[test].responses.get(resp)
-                if field_ is None:
-                    raise InputError(
-                        f"{self.spec._name()}: test {test!r} has no response {resp!r} "
-                        f"(its responses: {sorted(self.spec.tests[test].responses)})"
-                    )
-                for k, s in enumerate(per_cond):
-                    rec = by_key[s.key()]
-                    if rec.status == "done":
-                        out[i, j, k] = float(result_value(rec.result, field_))
-        self.failed += sum(r.status != "done" for r in by_key.values())
-        if self.strict and any(r.status != "done" for r in by_key.values()):
-            raise RunsFailedError(self._failures(grid, summary, by_key), len(by_key), self.spec._name())
-        return out
-
-    def _failures(self, grid, summary, by_key) -> list[dict]:
-        """One entry per failed run: its test, the conditions of its first row, seed, key, error."""
-        out, seen = [], set()
-        for per_point in grid:
-            for j, per_cond in enumerate(per_point):
-                for s in per_cond:
-                    rec = by_key[s.key()]
-                    if rec.status == "done" or s.key() in seen:
-                        continue
-                    seen.add(s.key())
-                    row = summary.loc[j]
-                    out.append(
-                        {
-                            "test": str(row["test"]),
-                            "conditions": self._conditions(row),
-                            "seed": s.seed,
-                            "key": s.key(),
-                            "error": rec.error or rec.status,
-                        }
-                    )
-        return out
-
-    def _seeds(self, point: Point) -> int:
-        if point.seeds is None:
-            return self.spec.seeds
-        if isinstance(point.seeds, bool) or not isinstance(point.seeds, int) or point.seeds < 1:
-            raise InputError(f"Point.seeds = {point.seeds!r} is not allowed: expected an integer >= 1")
-        return point.seeds
-
-    def sim_uncertainty(self, sd: np.ndarray, n: np.ndarray, rows=None) -> np.ndarray:
-        """u_sim of each condition's simulated mean: the scatter over seeds pooled per test and
-        response (a few seeds per condition give a poor sd each) with the spec's ``sim_sd`` prior
-        (:func:`pooled_sim_uncertainty`), over sqrt(n); 0 where nothing is known."""
-        summary = self.summary if rows is None else rows.reset_index(drop=True)
-        n = np.asarray(n)
-        u = pooled_sim_uncertainty(
-            summary, [(np.asarray(sd, float), n)], n, self.spec.sim_sd, self.spec.sim_sd_dof
-        )
-        return np.where(np.isfinite(u), u, 0.0)
-
-
-def pooled_sim_uncertainty(
-    summary, scatter: list, n: np.ndarray, prior: dict | None = None, prior_dof: int = 0
-) -> np.ndarray:
-    """u_sim [C] of a point simulated with ``n`` [C] seeds from the seed scatter of several points,
-    ``scatter`` = [(sd [C], n [C]), ...]: the variance pooled per test and response with n - 1
-    degrees of freedom each, conditions that share their runs (equal sd within a point) counted
-    once, plus the spec's ``sim_sd`` prior of the response (``prior``) worth ``prior_dof``; over
-    sqrt(n). With no scatter at all, the prior alone;
-    NaN where nothing is known of a response."""
-    keys = (summary["test"].astype(str) + "/" + summary["response"].astype(str)).to_numpy()
-    resp = summary["response"].astype(str).to_numpy()
-    prior = prior or {}
-    out = np.full(len(keys), np.nan)
-    for g in set(keys):
-        sel = np.flatnonzero(keys == g)
-        s0 = prior.get(resp[sel[0]])
-        ss, dof = (prior_dof * s0**2, prior_dof) if s0 is not None else (0.0, 0)
-        for sd_p, n_p in scatter:
-            seen = set()
-            for c in sel:
-                if not (n_p[c] > 1 and np.isfinite(sd_p[c])):
-                    continue
-                tag = float(f"{sd_p[c]:.12g}")
-                if tag in seen:
-                    continue
-                seen.add(tag)
-                ss += (n_p[c] - 1) * sd_p[c] ** 2
-                dof += n_p[c] - 1
-        if dof > 0:
-            out[sel] = math.sqrt(ss / dof) / np.sqrt(np.maximum(n[sel], 1))
-        elif s0 is not None:
-            out[sel] = s0 / np.sqrt(np.maximum(n[sel], 1))
-    return out
-
-
 def import_procedure(name: str):
     module, _, func = name.partition(":")
     return getattr(importlib.import_module(module), func)
+
+
+_EVALUATION = ("Point", "Evaluator", "pooled_sim_uncertainty")
+
+
+def __getattr__(name: str):
+    """``Point``, ``Evaluator`` and ``pooled_sim_uncertainty`` live in :mod:`warpdem.calib.evaluator`
+    (which imports this module): imported on first use, so ``from warpdem.calib.spec import
+    Evaluator`` keeps working."""
+    if name in _EVALUATION:
+        from warpdem.calib import evaluator
+
+        return getattr(evaluator, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
