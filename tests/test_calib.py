@@ -453,6 +453,7 @@ def test_real_adapter_runs_the_procedure_with_an_effect_and_caches(tmp_path, cap
             """
             [model]
             fidelity = "smoke"
+            fidelity_overrides = { clump_count = 100 }
             seeds = 1
             cache = "runs"
             sim_sd = { angle_deg = 1.5 }

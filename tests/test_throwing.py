@@ -326,6 +326,8 @@ def fast_run(tmp_path_factory):
     return out, summary
 
 
+@pytest.mark.slow  # the whole machine, 3.5 s simulated: ~200 s; smoke versions: test_usd's asset
+# run at smoke (0.25 s), this module's feed and release checks, test_uniformity on landings
 def test_machine_fast_feeds_throws_and_lands(fast_run):
     """CI-size machine run (the whole machine, 60 pieces, 3.5 s): pieces stay parked until their
     batch's release, pass through the auger and leave at its outlet end (they land beyond y = 2.2 m,
@@ -360,6 +362,8 @@ def test_machine_fast_feeds_throws_and_lands(fast_run):
     assert np.ptp(x) > 2.0  # spread along the travel (the machine moves 2.2 m/s)
 
 
+@pytest.mark.slow  # the whole machine, 3.5 s simulated: ~200 s; smoke versions: test_usd's asset
+# run at smoke (0.25 s), this module's feed and release checks, test_uniformity on landings
 def test_machine_fast_landing_map_and_uniformity(fast_run, tmp_path):
     """The landing of the CI-size run gives a map and three Y values (Eqs. 5-6) on points laid over
     its short landed strip; with ~40 landed pieces a point holds about 10, so Y is bounded by the
