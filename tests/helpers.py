@@ -24,3 +24,32 @@ def soft_scene(
 
 def sphere(r=0.005) -> ClumpTemplate:
     return ClumpTemplate.sphere(r)
+
+
+def gated_world(friction: float, seed: int, pieces: int = 12, gate_start: float = 0.05) -> Scene:
+    """A batched-world test scene: ``pieces`` 30 mm stalks stacked in a column on the floor next to a
+    box gate that starts moving along +x at ``gate_start`` [s] (tests/test_batch.py,
+    tests/test_bit_identical.py)."""
+    import numpy as np
+
+    from warpdem.scene import Box, Motion
+
+    scene = soft_scene(friction=friction, rolling=0.05, restitution=0.4, dt=5e-5)
+    scene.add_wall(
+        Box(
+            material="w",
+            half_extents=(0.005, 0.05, 0.03),
+            position=(0.04, 0, 0.03),
+            motion=Motion.constant(velocity=(0.05, 0, 0), start=gate_start),
+        )
+    )
+    rng = np.random.default_rng(seed)
+    tpl = scene.add_template(ClumpTemplate.stalk(0.030))
+    for k in range(pieces):
+        scene.add_body(
+            tpl,
+            (rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), 0.008 + 0.011 * k),
+            "p",
+            orientation=(0, 0, np.sin(k), np.cos(k)),
+        )
+    return scene

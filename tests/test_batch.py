@@ -2,35 +2,15 @@
 
 import numpy as np
 import pytest
+from helpers import gated_world
 
-from helpers import soft_scene
-from warpdem.clumps import ClumpTemplate
 from warpdem.engine import Simulation
 from warpdem.engine.batch import BatchedSimulation, combine_scenes
 from warpdem.errors import SceneError
-from warpdem.scene import Box, Motion
 
 
 def _world(friction: float, seed: int):
-    scene = soft_scene(friction=friction, rolling=0.05, restitution=0.4, dt=5e-5)
-    scene.add_wall(
-        Box(
-            material="w",
-            half_extents=(0.005, 0.05, 0.03),
-            position=(0.04, 0, 0.03),
-            motion=Motion.constant(velocity=(0.05, 0, 0), start=0.05),
-        )
-    )
-    rng = np.random.default_rng(seed)
-    tpl = scene.add_template(ClumpTemplate.stalk(0.030))
-    for k in range(12):
-        scene.add_body(
-            tpl,
-            (rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), 0.008 + 0.011 * k),
-            "p",
-            orientation=(0, 0, np.sin(k), np.cos(k)),
-        )
-    return scene
+    return gated_world(friction, seed)
 
 
 def test_batched_worlds_match_separate_runs():

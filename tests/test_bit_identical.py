@@ -18,7 +18,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import warp as wp
-from helpers import soft_scene, sphere
+from helpers import gated_world, soft_scene, sphere
 
 from warpdem.engine import Simulation, default_device
 
@@ -177,30 +177,10 @@ def mesh_cohesion() -> str:
 
 def batch() -> str:
     """Two batched worlds of clumps with a moving gate (tests/test_batch.py's worlds, shorter)."""
-    from warpdem.clumps import ClumpTemplate
     from warpdem.engine.batch import BatchedSimulation
-    from warpdem.scene import Box, Motion
 
     def world(friction, seed):
-        scene = soft_scene(friction=friction, rolling=0.05, restitution=0.4, dt=5e-5)
-        scene.add_wall(
-            Box(
-                material="w",
-                half_extents=(0.005, 0.05, 0.03),
-                position=(0.04, 0, 0.03),
-                motion=Motion.constant(velocity=(0.05, 0, 0), start=0.02),
-            )
-        )
-        rng = np.random.default_rng(seed)
-        tpl = scene.add_template(ClumpTemplate.stalk(0.030))
-        for k in range(8):
-            scene.add_body(
-                tpl,
-                (rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.02), 0.008 + 0.011 * k),
-                "p",
-                orientation=(0, 0, np.sin(k), np.cos(k)),
-            )
-        return scene
+        return gated_world(friction, seed, pieces=8, gate_start=0.02)
 
     b = BatchedSimulation([world(0.3, 1), world(0.7, 2)])
     b.step(1200)
