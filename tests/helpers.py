@@ -53,3 +53,25 @@ def gated_world(friction: float, seed: int, pieces: int = 12, gate_start: float 
             orientation=(0, 0, np.sin(k), np.cos(k)),
         )
     return scene
+
+
+def grid_mesh(n: int = 6, half: float = 0.05, height=None):
+    """A square of 2 n^2 triangles over [-half, half]^2 facing +z: (vertices (V, 3), triangles
+    (T, 3)); ``height(x, y)`` lifts the vertices (default: flat at z = 0)."""
+    import numpy as np
+
+    g = np.linspace(-half, half, n + 1)
+    xx, yy = np.meshgrid(g, g, indexing="ij")
+    x, y = xx.ravel(), yy.ravel()
+    z = np.zeros(x.size) if height is None else height(x, y)
+    t = []
+    for i in range(n):
+        for j in range(n):
+            a, b, c, d = (
+                i * (n + 1) + j,
+                (i + 1) * (n + 1) + j,
+                (i + 1) * (n + 1) + j + 1,
+                i * (n + 1) + j + 1,
+            )
+            t += [(a, b, c), (a, c, d)]
+    return np.stack([x, y, z], axis=1), np.array(t)

@@ -18,7 +18,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import warp as wp
-from helpers import gated_world, soft_scene, sphere
+from helpers import gated_world, grid_mesh, soft_scene, sphere
 
 from warpdem.engine import Simulation, default_device
 
@@ -140,21 +140,8 @@ def mesh_cohesion() -> str:
         plane=False, friction=0.4, rolling=0.05, restitution=0.2, rolling_model="epsd", dt=2e-5
     )
     scene.add_effect("jkr_cohesion", surface_energy=0.05)
-    n = 4
-    g = np.linspace(-0.04, 0.04, n + 1)
-    xx, yy = np.meshgrid(g, g, indexing="ij")
-    v = np.stack([xx.ravel(), yy.ravel(), 0.002 * np.sin(40 * xx.ravel())], axis=1)
-    tri = []
-    for i in range(n):
-        for j in range(n):
-            a, b, c, d = (
-                i * (n + 1) + j,
-                (i + 1) * (n + 1) + j,
-                (i + 1) * (n + 1) + j + 1,
-                i * (n + 1) + j + 1,
-            )
-            tri += [(a, b, c), (a, c, d)]
-    scene.add_wall(MeshWall(material="w", vertices=v, triangles=np.array(tri)))
+    v, tri = grid_mesh(4, 0.04, height=lambda x, y: 0.002 * np.sin(40 * x))
+    scene.add_wall(MeshWall(material="w", vertices=v, triangles=tri))
     scene.add_wall(Box(material="w", half_extents=(0.005, 0.03, 0.01), position=(0.025, 0, 0.01)))
     rng = np.random.default_rng(11)
     tpl = scene.add_template(sphere())

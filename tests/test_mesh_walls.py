@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 import trimesh
+from helpers import grid_mesh, soft_scene, sphere
 
-from helpers import soft_scene, sphere
 from warpdem.clumps import ClumpTemplate
 from warpdem.engine import Simulation
 from warpdem.errors import SceneError
@@ -13,20 +13,7 @@ from warpdem.scene import Box, MeshWall, Plane
 
 def _grid_plane(n=6, half=0.05):
     """A flat square of 2 n^2 triangles at z = 0, facing +z."""
-    g = np.linspace(-half, half, n + 1)
-    xx, yy = np.meshgrid(g, g, indexing="ij")
-    v = np.stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)], axis=1)
-    t = []
-    for i in range(n):
-        for j in range(n):
-            a, b, c, d = (
-                i * (n + 1) + j,
-                (i + 1) * (n + 1) + j,
-                (i + 1) * (n + 1) + j + 1,
-                i * (n + 1) + j + 1,
-            )
-            t += [(a, b, c), (a, c, d)]
-    return v, np.array(t)
+    return grid_mesh(n, half)
 
 
 @pytest.mark.parametrize("where", [(0.001, 0.002), (0.0, 0.0), (1 / 60, 0.0)])
