@@ -489,17 +489,7 @@ def diagnose(
     cos_named = {
         cands[i].effect: {cands[j].effect: float(cos[i, j]) for j in range(K) if j != i} for i in range(K)
     }
-    n_fail = int(np.sum(np.abs(y - eta0) > 2 * sigma))
-    baseline = {
-        "chi2": chi2_now,
-        "dof": dof,
-        "chi2_dof": chi2_now / dof if dof > 0 else math.nan,
-        "p_fit": float(stats.chi2.sf(chi2_now, dof)) if dof > 0 else math.nan,
-        "rmse": float(np.sqrt(np.mean((y - eta0) ** 2))),
-        "conditions": nC,
-        "conditions_failing": n_fail,
-        "free": names_free,
-    }
+    baseline = baseline_fit(y, eta0, sigma, chi2_now, dof, names_free)
     found_forms = None
     if forms:
         found_forms = compare_winning_forms(
@@ -577,3 +567,20 @@ def separating_tests(ev: Evaluator, spec, cands, group, theta, h, sigma, J0, Jk,
             log(f"diagnose: adding {test}/{response} leaves |cos({a.effect}, {b.effect})| = {c:.3f}")
     out.sort(key=lambda d: (d["cos"] is None, d["cos"] if d["cos"] is not None else 2.0))
     return [d | {"separates": a.effect + " / " + b.effect} for d in out]
+
+
+def baseline_fit(y, eta0, sigma, chi2: float, dof: int, names_free, *, skip_nan: bool = False) -> dict:
+    """The calibrated baseline's fit as a diagnosis reports it: chi2, dof, chi2/dof, its p value,
+    the RMSE [response units] (``skip_nan``: over the conditions that have a simulated mean), the
+    conditions and those beyond 2 sigma, and the free coefficients."""
+    mean = np.nanmean if skip_nan else np.mean
+    return {
+        "chi2": chi2,
+        "dof": dof,
+        "chi2_dof": chi2 / dof if dof > 0 else math.nan,
+        "p_fit": float(stats.chi2.sf(chi2, dof)) if dof > 0 else math.nan,
+        "rmse": float(np.sqrt(mean((y - eta0) ** 2))),
+        "conditions": len(y),
+        "conditions_failing": int(np.sum(np.abs(y - eta0) > 2 * sigma)),
+        "free": names_free,
+    }

@@ -15,13 +15,18 @@ every condition over ``candidate_seeds`` seeds, paired with the baseline's runs 
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import stats
 
-from warpdem.calib.diagnose import Candidate, Diagnosis, candidates_for, decide, separating_tests
+from warpdem.calib.diagnose import (
+    Candidate,
+    Diagnosis,
+    baseline_fit,
+    candidates_for,
+    decide,
+    separating_tests,
+)
 from warpdem.calib.spec import Evaluator, ModelSpec
 from warpdem.errors import InputError
 
@@ -106,16 +111,7 @@ def design_diagnose(
             ev, spec, cands, group, theta, h, sigma, J0, Jk / sigma[:, None], log=log
         )
     K = len(cands)
-    baseline = {
-        "chi2": chi2_now,
-        "dof": dof,
-        "chi2_dof": chi2_now / dof if dof > 0 else math.nan,
-        "p_fit": float(stats.chi2.sf(chi2_now, dof)) if dof > 0 else math.nan,
-        "rmse": float(np.sqrt(np.nanmean((y - eta0) ** 2))),
-        "conditions": nC,
-        "conditions_failing": int(np.sum(np.abs(y - eta0) > 2 * sigma)),
-        "free": names_free,
-    }
+    baseline = baseline_fit(y, eta0, sigma, chi2_now, dof, names_free, skip_nan=True)
     how = (
         "the shared screen (condition-free candidates at one condition per test and setup, "
         "moisture-reading ones at three moistures, emulated elsewhere, the emulator's error in sigma)"
