@@ -99,54 +99,54 @@ def test_plan_count_equals_the_runs_the_study_requests_at_its_default_fidelity(f
     assert s["status"] == "complete", s["message"]
     assert s["fidelity"] == load_study(STUDY).default_fidelity == "quick"
     plan = s["plan"]
-    assert plan["planned"] == plan["least"] == 41
-    assert plan["total"] == plan["requested"] == s["runs"]["total"] == s["runs"]["computed"] == 41
+    assert plan["planned"] == plan["least"] == 81
+    assert plan["total"] == plan["requested"] == s["runs"]["total"] == s["runs"]["computed"] == 81
     by_step = {p["step"]: p for p in plan["steps"]}
     assert {k: v["planned"] for k, v in by_step.items()} == {
-        "plackett-burman": 12,
-        "steepest ascent": 5,
-        "box-behnken": 17,
-        "verification and throwing": 7,
+        "plackett-burman": 24,
+        "steepest ascent": 10,
+        "box-behnken": 34,
+        "verification and throwing": 13,
     }
     assert all(p["requested"] == p["planned"] == len(p["keys"]) for p in plan["steps"])
     assert by_step["verification and throwing"]["procedures"] == {
         "throwing": 1,
-        "cylinder_lift": 3,
-        "plate_draw": 3,
+        "cylinder_lift": 6,
+        "plate_draw": 6,
     }
     on_disk = json.loads((faked["out"] / "summary.json").read_text())
-    assert on_disk["plan"]["planned"] == 41
+    assert on_disk["plan"]["planned"] == 81
 
 
 def test_plan_is_printed_before_the_first_run_with_its_time(faked):
     head = faked["lines"].splitlines()[0]
-    assert head.startswith("== study cotton_stalk (quick): 41 runs planned: plackett-burman 12, ")
+    assert head.startswith("== study cotton_stalk (quick): 81 runs planned: plackett-burman 24, ")
     # a fresh cache: no run of the three procedures timed yet, so the default is said
-    assert "| 41 runs (0 cached), about " in head and "60 s a run assumed" in head
+    assert "| 81 runs (0 cached), about " in head and "60 s a run assumed" in head
     est = faked["summary"]["plan"]["estimate"]
-    assert est["runs"] == 41 and est["cached"] == 0 and est["assumed"] == 41
+    assert est["runs"] == 81 and est["cached"] == 0 and est["assumed"] == 81
 
 
 def test_progress_lines_give_runs_of_the_total_and_the_time_left(faked):
     lines = faked["lines"].splitlines()
     parts = _study_parts(faked["lines"])
     header = next(ln for ln in lines if ln.startswith("== plackett-burman"))
-    # the first batch's header: nothing done, 41 planned, every run at the assumed 60 s
-    assert "study: 0 of 41 runs, about " in header and "; 41 runs not timed yet taken at 60 s each)" in header
-    assert parts[-1].startswith("41 of 41 runs (0 from the cache, ") and "left" not in parts[-1]
+    # the first batch's header: nothing done, 81 planned (2 replicates a point), every run at the assumed 60 s
+    assert "study: 0 of 81 runs, about " in header and "; 81 runs not timed yet taken at 60 s each)" in header
+    assert parts[-1].startswith("81 of 81 runs (0 from the cache, ") and "left" not in parts[-1]
     # the first run timed (40 s) times every cylinder lift left, in this batch and the later
-    # steps: 11 + 5 + 17 + 3 at 40 s, the throw and 3 plate drawings at 60 s, one at a time
-    first = next(p for p in parts if p.startswith("1 of 41 runs"))
-    assert first.startswith("1 of 41 runs, about 28m00s left (0 from the cache")
-    assert "; 4 runs not timed yet taken at 60 s each)" in first
+    # steps: 23 + 10 + 34 + 6 at 40 s, the throw and 6 plate drawings at 60 s, one at a time
+    first = next(p for p in parts if p.startswith("1 of 81 runs"))
+    assert first.startswith("1 of 81 runs, about 55m40s left (0 from the cache")
+    assert "; 7 runs not timed yet taken at 60 s each)" in first
     # once the Plackett-Burman runs are timed (40 s each, one at a time on the serial executor):
-    # at the steepest ascent's first run, 28 runs are left: 4 + 17 + 3 cylinder lifts at 40 s,
-    # the throw and 3 plate drawings not timed yet at 60 s: 24 x 40 + 4 x 60 = 1200 s
-    mid = next(p for p in parts if p.startswith("13 of 41 runs"))
-    assert mid.startswith("13 of 41 runs, about 20m00s left (0 from the cache")
-    assert "4 runs not timed yet taken at 60 s each" in mid
+    # at the steepest ascent's first run, 56 runs are left: 9 + 34 + 6 cylinder lifts at 40 s,
+    # the throw and 6 plate drawings not timed yet at 60 s: 49 x 40 + 7 x 60 = 2380 s
+    mid = next(p for p in parts if p.startswith("25 of 81 runs"))
+    assert mid.startswith("25 of 81 runs, about 39m40s left (0 from the cache")
+    assert "7 runs not timed yet taken at 60 s each" in mid
     counts = [int(p.split(" of ")[0]) for p in parts]
-    assert counts == sorted(counts) and counts[-1] == 41
+    assert counts == sorted(counts) and counts[-1] == 81
 
 
 def test_a_repeated_study_plans_its_cached_runs_as_cached(faked, monkeypatch):
@@ -164,8 +164,8 @@ def test_a_repeated_study_plans_its_cached_runs_as_cached(faked, monkeypatch):
         ctx.plan_from(study.chain())
     finally:
         ctx.close()
-    assert ctx.plan_estimate["cached"] == 41 and ctx.plan_estimate["seconds"] == 0.0
-    assert "| 41 runs (41 cached), about 0 s on this machine" in err.getvalue()
+    assert ctx.plan_estimate["cached"] == 81 and ctx.plan_estimate["seconds"] == 0.0
+    assert "| 81 runs (81 cached), about 0 s on this machine" in err.getvalue()
 
 
 def test_time_left_comes_from_the_measured_costs():

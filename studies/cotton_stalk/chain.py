@@ -40,10 +40,17 @@ def _introduction(ctx, d) -> None:
     lines = []
     if not ctx.from_paper:
         fid = study_fidelity(ctx.fidelity_name, s.get("overrides"))
-        lines = fid.describe()
+        from warpdem.procedures.fidelity import PAPER_REPLICATES
+
+        # the preset's replicates are not the chain's: the study's own `replicates` setting counts
+        lines = [ln for ln in fid.describe() if "replicate(s) instead" not in ln]
         if s.get("overrides"):
             lines.append(f"  study changes to the '{ctx.fidelity_name}' preset: {s['overrides']}")
-        lines.append(f"  replicates per design point: {s.get('replicates', 1)} (seeds differ run by run)")
+        reps = int(s.get("replicates", 1))
+        lines.append(
+            f"  {'changed' if reps != PAPER_REPLICATES else 'kept'}: {reps} replicate(s) per design "
+            f"point (the paper: {PAPER_REPLICATES}; seeds differ run by run, a point is their mean)"
+        )
         lines.append(
             f"  designs: PB 12 runs; steepest ascent {s['steepest_steps']} steps; Box-Behnken "
             f"{12 + int(s['bbd_centre_points'])} runs ({s['bbd_centre_points']} centre points); "

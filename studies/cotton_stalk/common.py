@@ -29,7 +29,8 @@ RULE_BBD = (
     "paper's Table 8 is this rule with m = 1 applied to its step 3), kept inside the factor's "
     "physical range; m is the smallest of 1..5 whose Box-Behnken design, on the Plackett-Burman "
     "effects (linear), expects a model F of at least F(0.01; 9, 7) against the fidelity's stated "
-    "seed sd of one pile (pile_sd_deg; m = 1 when none is stated): a box one step wide is noise "
+    "seed sd of one pile (pile_sd_deg) over the square root of the replicates per design point "
+    "(m = 1 when none is stated): a box one step wide is noise "
     "when a pile scatters by degrees; the design rows and run order are Table 9's"
 )
 RULE_INVERSE = (

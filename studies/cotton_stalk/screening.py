@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 
@@ -263,6 +265,35 @@ def ranking_against_paper_fidelity(ctx, d, warp: pd.DataFrame, pf: pd.DataFrame,
         f"({src}): {', '.join(f'{f} {eff(pf, f):+.1f}' for f in top_pf)} deg"
     )
     agree = sum(a == b for a, b in zip(top_w, top_pf, strict=True))
+    # what the two rankings can resolve: a 12-run effect's standard error is 2 sd / sqrt(12 n) for
+    # a pile's seed sd (pile_sd_deg) and n piles per run (the reference file has one seed a run)
+    settings = getattr(ctx, "settings", {}) or {}
+    sd = settings.get("pile_sd_deg")
+    resolution = {}
+    if isinstance(sd, (int, float)) and not isinstance(sd, bool) and sd > 0:
+        reps = int(settings.get("replicates", 1))
+        se_w, se_pf = 2 * sd / math.sqrt(12 * reps), 2 * sd / math.sqrt(12)
+        z = {f: (eff(warp, f) - eff(pf, f)) / math.hypot(se_w, se_pf) for f in pf["factor"]}
+        mags = list(pf["effect"].abs())
+        # ranks of the reference whose effect stands clear of the next one (difference > 2 s.e.)
+        resolved = 0
+        for a, b in zip(mags, mags[1:]):
+            if a - b <= 2 * math.sqrt(2) * se_pf:
+                break
+            resolved += 1
+        worst = max(z, key=lambda f: abs(z[f]))
+        resolution = {
+            "effect_se_deg": se_w,
+            "paper_fidelity_effect_se_deg": se_pf,
+            "effect_difference_z": z,
+            "paper_fidelity_ranks_resolved": resolved,
+        }
+        detail += (
+            f"; standard errors {se_w:.2g} deg (this fidelity, {reps} pile(s) a run) and {se_pf:.2g} "
+            f"deg (paper fidelity, one): the paper-fidelity ranking is resolved to rank {resolved} "
+            f"(an effect clear of the next by 2 s.e.), the largest difference of one effect is "
+            f"{worst} at {z[worst]:+.1f} s.e."
+        )
     finding = Finding(
         f"plackett-burman (warpdem): top {k} effects ranked as at paper fidelity",
         top_w == top_pf,
@@ -277,6 +308,7 @@ def ranking_against_paper_fidelity(ctx, d, warp: pd.DataFrame, pf: pd.DataFrame,
         "paper_fidelity_effects": dict(zip(pf["factor"], pf["effect"], strict=True)),
         f"top{k}_as_paper_fidelity": top_w == top_pf,
         f"top{k}_set_as_paper_fidelity": set(top_w) == set(top_pf),
+        **resolution,
     }
     return numbers, finding
 

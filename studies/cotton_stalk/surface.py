@@ -201,7 +201,8 @@ def step_bbd(ctx, d, steepest) -> dict:
         r.text(
             f"Box half-width: {m_steps} path step(s). With the Plackett-Burman effects as a linear "
             f"response and a pile's seed sd of {power['pile_sd_deg']:.2g} deg (the fidelity's "
-            f"pile_sd_deg), this box expects a model F of {power['expected_model_f']:.3g} against "
+            f"pile_sd_deg; {power['replicates']} pile(s) per design point, so "
+            f"{power['point_sd_deg']:.2g} deg per point), this box expects a model F of {power['expected_model_f']:.3g} against "
             f"F(0.01; 9, 7) = {power['f_crit']:.3g}"
             + ("" if power["reached"] else " (not reached even at 5 steps: expect a surface in the noise)")
             + "."
@@ -235,7 +236,12 @@ def step_bbd(ctx, d, steepest) -> dict:
         for rec in res[i]["records"]
         if rec.ok
     ]
-    centre_sd = _centre_sd(np.zeros((len(centre_angles), 3)), centre_angles)
+    # the design's rows are the points' means (replicates averaged): the centre *points'* sd is the
+    # pure error the surface is fitted against; one pile's sd at the centre is reported beside it
+    centre_means = [res[i]["mean"] for i in range(len(rows9)) if (zc[i] == 0).all() and res[i]["n"]]
+    centre_sd = _centre_sd(np.zeros((len(centre_means), 3)), centre_means)
+    centre_pile_sd = _centre_sd(np.zeros((len(centre_angles), 3)), centre_angles)
+    reps = int(ctx.settings.get("replicates", 1))
     r.text(
         "Does warpdem's surface beat a constant? The full quadratic's statistics, before any term is "
         "dropped (the reduced model below is chosen by its p values and so looks better than it is):"
@@ -243,8 +249,14 @@ def step_bbd(ctx, d, steepest) -> dict:
     r.bullets(
         [
             *findings_bullets(found_w),
-            f"sd of the {len(centre_angles)} centre runs: {centre_sd:.2f} deg (paper, Table 9: "
-            f"{ctx.summary['bbd']['paper_centre_sd']:.2f} deg)",
+            f"sd of the {len(centre_means)} centre points: {centre_sd:.2f} deg (paper, Table 9: "
+            f"{ctx.summary['bbd']['paper_centre_sd']:.2f} deg, one EDEM run a point)"
+            + (
+                f"; each point is the mean of {reps} piles, and one pile's sd over the "
+                f"{len(centre_angles)} centre piles is {centre_pile_sd:.2f} deg"
+                if reps > 1
+                else ""
+            ),
         ]
     )
     _surface_section(ctx, "warpdem", quad_w, red_w)
@@ -263,7 +275,10 @@ def step_bbd(ctx, d, steepest) -> dict:
             "warpdem_model_p": fig_w["model_p"],
             "warpdem_adeq_precision": fig_w["adeq_precision"],
             "warpdem_centre_sd": centre_sd,
-            "warpdem_centre_n": len(centre_angles),
+            "warpdem_centre_n": len(centre_means),
+            "warpdem_centre_pile_sd": centre_pile_sd,
+            "warpdem_centre_piles": len(centre_angles),
+            "warpdem_replicates": reps,
             "warpdem_reduced_terms": red_w.term_names,
             "warpdem_equation_actual": red_w.equation("actual", digits=6),
         }
@@ -290,7 +305,8 @@ def _steps_for_power(ctx, d, warp) -> tuple[int, dict]:
     1..5 for which the expected model mean square of the full quadratic on Table 9's 17 rows, with
     the Plackett-Burman effects of the selected factors as a linear response (coded coefficient
     b_j = effect_j / (Table 3 range_j) x m x step_j), reaches F(0.01; 9, 7) times the pile's seed
-    variance. Returns (m, the figures behind it for the report and summary.json)."""
+    variance divided by the replicates per design point (each row of the design is the mean of
+    ``replicates`` piles). Returns (m, the figures behind it for the report and summary.json)."""
     from scipy.stats import f as f_dist
 
     sd = ctx.settings.get("pile_sd_deg")
@@ -301,6 +317,8 @@ def _steps_for_power(ctx, d, warp) -> tuple[int, dict]:
             f"study.toml: pile_sd_deg = {sd!r} is not allowed: expected one pile's seed sd in deg, "
             "a number > 0"
         )
+    reps = int(ctx.settings.get("replicates", 1))
+    point_sd = float(sd) / math.sqrt(reps)
     eff = warp["pb_effects"].set_index("factor")["effect"]
     path = warp["path"]
     slope_steps = []
@@ -313,12 +331,14 @@ def _steps_for_power(ctx, d, warp) -> tuple[int, dict]:
     ss_one = 8.0 * float(np.sum(np.square(slope_steps)))
     m = 5
     for k in range(1, 6):
-        if ss_one * k * k / 9.0 >= f_crit * float(sd) ** 2:
+        if ss_one * k * k / 9.0 >= f_crit * point_sd**2:
             m = k
             break
-    expected_f = ss_one * m * m / 9.0 / float(sd) ** 2
+    expected_f = ss_one * m * m / 9.0 / point_sd**2
     return m, {
         "pile_sd_deg": float(sd),
+        "replicates": reps,
+        "point_sd_deg": point_sd,
         "f_crit": f_crit,
         "expected_model_f": expected_f,
         "coded_effect_per_step_deg": dict(zip(warp["selected"], slope_steps, strict=True)),
