@@ -5,6 +5,9 @@ import warp as wp
 
 sys.path.insert(0, os.path.dirname(__file__))
 wp.config.quiet = True
+# the machine's run-time ledger (warpdem.run.costs) stays out of the tests' estimates: a test
+# that needs it points WARPDEM_COSTS at a file of its own
+os.environ["WARPDEM_COSTS"] = "off"
 
 from warpdem.calib.spec_check import trust_procedures  # noqa: E402
 

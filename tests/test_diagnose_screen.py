@@ -252,6 +252,58 @@ def test_cost_estimate_counts_cached_runs_and_uses_their_time(tmp_path):
     assert math.isfinite(after.per_test["cylinder_lift"]["seconds_per_run"])
 
 
+def test_a_new_cache_is_estimated_from_this_machines_ledger(tmp_path, monkeypatch):
+    """A cache that has never finished a test borrows the time of this machine's runs of the same
+    kind in other caches (warpdem.run.costs): the median of the newest 20, said so in the text; a
+    run of another host, a torn line or other settings (a piece count) are not counted."""
+    import json
+    import socket
+
+    from warpdem.calib.calibrate import _steps
+    from warpdem.calib.cost import estimate
+    from warpdem.calib.screen import Screen
+    from warpdem.run import costs
+
+    spec, summary, _ = _fitted(tmp_path, "", ["cylinder_lift"])
+    ledger = tmp_path / "costs.jsonl"
+    monkeypatch.setenv(costs.ENV, str(ledger))
+    spec.executor = "serial"
+    ev = Evaluator(spec, summary, cache=tmp_path / "first")
+    cands = candidates_for(spec, summary, ["epsd_rolling"])
+    scr = Screen(ev, spec, cands, spec.values(), _steps(spec, list(spec.free), spec.values()))
+    scr.run()  # 31 runs into the first cache, each recorded in the ledger
+    lines = ledger.read_text().splitlines()
+    assert len(lines) == 31
+    walls = [json.loads(ln)["wall_s"] for ln in lines]
+    one = json.loads(lines[0])
+    assert one["host"] == socket.gethostname() and "|cylinder_lift|" in one["kind"]
+    with ledger.open("a") as fh:  # noise the lookup must ignore
+        fh.write('{"kind": "torn\n')
+        fh.write(json.dumps({**one, "host": "another-node", "wall_s": 1e6}) + "\n")
+        fh.write(json.dumps({**one, "kind": one["kind"] + "x", "wall_s": 1e6}) + "\n")
+    ev2 = Evaluator(spec, summary, cache=tmp_path / "second")
+    scr2 = Screen(ev2, spec, cands, spec.values(), _steps(spec, list(spec.free), spec.values()))
+    est = estimate(ev2, scr2.batches())
+    d = est.per_test["cylinder_lift"]
+    assert (est.runs, est.cached) == (31, 0)
+    assert d["seconds_per_run"] == pytest.approx(float(np.median(walls[-20:])))
+    assert d["source"] == "ledger: this machine's 20 newest runs of its kind in other caches"
+    assert "s a run, this machine's 20 newest runs" in est.text() and "assumed" not in est.text()
+    monkeypatch.setenv(costs.ENV, "off")  # switched off: the default again
+    assert estimate(ev2, scr2.batches()).per_test["cylinder_lift"]["source"] == "default"
+
+
+def test_the_ledger_kind_holds_the_settings_not_the_physics():
+    from warpdem.run import RunSpec, costs
+
+    proc = "warpdem.procedures.cylinder_lift:run_for_runner"
+    a = RunSpec(proc, params={"static_friction_stalk_stalk": 0.3, "_fidelity": {"clump_count": 500}}, fidelity="smoke")
+    b = RunSpec(proc, params={"static_friction_stalk_stalk": 0.6, "_fidelity": {"clump_count": 500}}, fidelity="smoke")
+    c = RunSpec(proc, params={"static_friction_stalk_stalk": 0.3, "_fidelity": {"clump_count": 100}}, fidelity="smoke")
+    assert costs.kind_of(a) == costs.kind_of(b) != costs.kind_of(c)
+    assert costs.kind_of(a) != costs.kind_of(RunSpec(proc, params=dict(a.params), fidelity="quick"))
+
+
 def test_calibrate_says_its_cost_before_it_runs(tmp_path, capsys):
     """`warpdem calibrate` prints the runs and the time it expects on stderr before its first run:
     the first finite-difference batch (1 + p = 3 points x 5 moistures x 2 seeds, none cached in a

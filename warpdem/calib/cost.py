@@ -3,8 +3,9 @@ the run cache already holds, and the time of the others on this machine.
 
 A run's time is the median ``wall_s`` (the procedure call's duration, recorded by
 :mod:`warpdem.run.cache`) of the cache's newest finished runs (:data:`RECENT`) of the same test
-(the run's ``scene``) and fidelity preset; with none cached, :data:`DEFAULT_RUN_S`, and the
-estimate says so. The new runs' time is divided by the workers that run them in parallel
+(the run's ``scene``) and fidelity preset; with none cached, the median of this machine's
+measured runs of the same kind in any cache (:mod:`warpdem.run.costs`, the ledger), and with none
+there either :data:`DEFAULT_RUN_S`; the estimate says which. The new runs' time is divided by the workers that run them in parallel
 (``[model] workers``, else one per core; one for the serial executor).
 """
 
@@ -54,6 +55,14 @@ class Estimate:
 
     def text(self) -> str:
         out = f"{self.runs} runs ({self.cached} cached), about {_minutes(self.seconds)} on this machine"
+        ledger = sorted(
+            (t, d) for t, d in self.per_test.items() if d["source"].startswith("ledger") and d["new"]
+        )
+        if ledger:
+            out += " (" + "; ".join(
+                f"{t}: {d['seconds_per_run']:.3g} s a run, {d['source'].removeprefix('ledger: ')}"
+                for t, d in ledger
+            ) + ")"
         defaults = sorted(t for t, d in self.per_test.items() if d["source"] == "default" and d["new"])
         if defaults:
             out += (
@@ -151,28 +160,56 @@ def estimate(ev, batches, *, exclude: set | None = None, timing: dict | None = N
     timing = run_seconds(ev.cache, ev.spec.fidelity) if timing is None else timing
     per_test: dict = {}
     total = 0.0
+    sample: dict = {}
     for k, s in specs.items():
         t = str(s.scene)
         d = per_test.setdefault(t, {"runs": 0, "new": 0})
+        sample.setdefault(t, s)
         d["runs"] += 1
         if k in done:
             continue
         d["new"] += 1
+    machine = _machine(sample, timing)
     for t, d in per_test.items():
-        sec, n = timing.get(t, (DEFAULT_RUN_S, 0))
+        sec, n, source = _seconds(t, timing, machine)
         d["seconds_per_run"] = sec
-        d["source"] = f"measured ({n} cached runs)" if n else "default"
+        d["source"] = source
         total += d["new"] * sec
     new = sum(d["new"] for d in per_test.values())
     w = workers_of(ev.spec, new)
     return Estimate(len(specs), len(specs) - new, total / w, w, per_test, set(specs))
 
 
+def _machine(sample: dict, timing: dict) -> dict:
+    """test -> (seconds, runs) from this machine's ledger for the tests ``timing`` lacks (one
+    sample spec per test: the runs of one evaluator share their settings)."""
+    from warpdem.run import costs
+
+    kinds = {t: costs.kind_of(s) for t, s in sample.items() if t not in timing}
+    found = costs.lookup(set(kinds.values()))
+    return {t: found[k] for t, k in kinds.items() if k in found}
+
+
+def _seconds(test: str, timing: dict, machine: dict) -> tuple[float, int, str]:
+    """(seconds a new run of ``test`` is taken to last, the runs behind it, where it comes from)."""
+    if test in timing:
+        sec, n = timing[test]
+        return sec, n, f"measured ({n} cached runs)"
+    if test in machine:
+        sec, n = machine[test]
+        return sec, n, f"ledger: this machine's {n} newest runs of its kind in other caches"
+    return DEFAULT_RUN_S, 0, "default"
+
+
 def point_seconds(ev, point, rows=None, timing: dict | None = None) -> float:
     """The time of one point's runs (at every condition of ``rows``) were they all new."""
     timing = run_seconds(ev.cache, ev.spec.fidelity) if timing is None else timing
     specs = run_keys(ev, [point], rows)
-    total = sum(timing.get(str(s.scene), (DEFAULT_RUN_S, 0))[0] for s in specs.values())
+    sample: dict = {}
+    for s in specs.values():
+        sample.setdefault(str(s.scene), s)
+    machine = _machine(sample, timing)
+    total = sum(_seconds(str(s.scene), timing, machine)[0] for s in specs.values())
     return total / workers_of(ev.spec, len(specs))
 
 

@@ -506,4 +506,8 @@ class RunCache:
                     (outcome["error"], outcome.get("traceback"), *common, key),
                 )
             row = conn.execute("SELECT * FROM runs WHERE key = ?", (key,)).fetchone()
+        if outcome["ok"]:
+            from warpdem.run import costs
+
+            costs.record(spec, outcome["wall_s"], outcome["host"])
         return self._record(row)
