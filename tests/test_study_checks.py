@@ -346,3 +346,48 @@ def test_pb_top_three_is_checked_against_the_paper_fidelity_runs(study, same):
     assert finding.value == (3.0 if same else 1.0) and finding.threshold == 3.0
     assert "x2 +12.0" in finding.reason and "pb_paper_fidelity.csv" in finding.reason
     assert finding.to_dict()["status"] == ("pass" if same else "flagged")
+
+
+def test_the_throw_model_setting_picks_the_procedure_and_refuses_a_misspelling(checks):
+    """``throw_model``: "machine" runs the DEM of the whole machine (the study's
+    procedures.throwing_machine on assets/throwing_machine.usda), "ejection" the simplified
+    ejection model; anything else is refused naming the setting, the value and what is allowed."""
+    from warpdem.study import StudyError
+
+    class Ctx:
+        def __init__(self, **settings):
+            self.settings = settings
+
+    assert checks._throw_procedure(Ctx(throw_model="machine")) == "throwing_machine"
+    assert checks._throw_procedure(Ctx(throw_model="ejection")) == "throwing"
+    assert checks._throw_procedure(Ctx()) == "throwing"
+    with pytest.raises(StudyError, match=r"throw_model = 'machin' is not allowed: expected one of \['ejection', 'machine'\]"):
+        checks._throw_procedure(Ctx(throw_model="machin"))
+
+
+def test_the_machine_throw_gives_the_keys_the_study_reads(study, monkeypatch):
+    """procedures.throwing_machine hands the DEM machine's record to the study with the keys its
+    throwing step reads for either model (a stand-in for run_throwing: its record's own keys)."""
+    import warpdem.procedures.throwing as machine
+
+    procs = importlib.import_module(f"{study.package}.procedures")
+    seen = {}
+
+    def fake(params, fidelity, seed, out_dir, device, *, point_length="auto", **_):
+        seen.update(params=params, fidelity=fidelity, seed=seed, point_length=point_length)
+        uni = {"n_total": 12, "n_landed": 10, "n_airborne": 2, "n_moving": 1, "mass_landed_kg": 0.3}
+        return {
+            "uniformity_pct": [70.0, 60.0, 50.0],
+            "mean_uniformity_pct": 60.0,
+            "uniformity": uni,
+            "release": [{"mass_kg": 0.2}, {"mass_kg": 0.16}],
+            "simulated_time_s": 11.5,
+        }
+
+    monkeypatch.setattr(machine, "run_throwing", fake)
+    rec = procs.throwing_machine({"x2": 0.4, "_throw": {"point_length": 1.0}}, "smoke", 7, ".", "cpu")
+    assert seen == {"params": {"x2": 0.4}, "fidelity": "smoke", "seed": 7, "point_length": 1.0}
+    assert rec["points"] == [70.0, 60.0, 50.0] and rec["mean_pct"] == 60.0
+    assert (rec["pieces"], rec["n_landed"], rec["n_airborne"], rec["n_moving"]) == (12, 10, 2, 1)
+    assert rec["feed_mass_kg"] == pytest.approx(0.36) and rec["simulated_seconds"] == 11.5
+    assert rec["files"]["landing_map"] == "landing.png"

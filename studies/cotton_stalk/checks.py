@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from warpdem.report import fmt
-from warpdem.study import StudyContext
+from warpdem.study import StudyContext, StudyError
 
 from .common import PAPER_SIGNIFICANT, SEED, collect, picture, prepare, rel_error, run_params
 
@@ -455,6 +455,25 @@ def findings_bullets(findings: list[Finding]) -> list[str]:
 # --- steps 7 and 8 ---------------------------------------------------------------------------------
 
 
+THROW_MODELS = {"machine": "throwing_machine", "ejection": "throwing"}
+"""The study's ``throw_model`` setting -> its procedure: the DEM of the whole machine, or the
+simplified ejection model."""
+
+
+def _throw_model(ctx) -> str:
+    model = ctx.settings.get("throw_model", "ejection")
+    if model not in THROW_MODELS:
+        raise StudyError(
+            f"study.toml: throw_model = {model!r} is not allowed: expected one of {sorted(THROW_MODELS)} "
+            "(machine: the DEM of assets/throwing_machine.usda; ejection: the simplified ejection model)"
+        )
+    return model
+
+
+def _throw_procedure(ctx) -> str:
+    return THROW_MODELS[_throw_model(ctx)]
+
+
 def _throw_point(ctx, d, composed) -> tuple[dict, str]:
     m = float(d["paper"]["throwing_moisture"])
     comp = composed["warpdem"]
@@ -484,7 +503,7 @@ def plan_checks(ctx, d):
 
     reps = int(ctx.settings.get("replicates", 1))
     moistures = [float(m) for m in ctx.settings["verification_moistures"]]
-    runs = {ctx.procedure("throwing"): 1}
+    runs = {ctx.procedure(_throw_procedure(ctx)): 1}
     t1213 = d["t1213"]
     for test in ("cylinder_lift", "plate_draw"):
         n = len(moistures)
@@ -544,7 +563,7 @@ def run_checks(ctx, d, composed) -> dict:
     params = run_params(ctx, d, point)
     params.pop("_fidelity", None)
     params["_throw"] = dict(ctx.settings.get("throw") or {})
-    throw_spec = ctx.spec(ctx.procedure("throwing"), params, SEED["throw"])
+    throw_spec = ctx.spec(ctx.procedure(_throw_procedure(ctx)), params, SEED["throw"])
     specs, names = [throw_spec], ["throw 30 %"]
     for _ms, b in batches.values():
         specs += b["specs"]
@@ -692,21 +711,34 @@ def step_throwing(ctx, d, checks: dict) -> None:
     r = ctx.report
     r.heading("8. Throwing uniformity at 30 % moisture (Table 14)")
     t14 = d["t14"]
-    r.note(
-        "This study's throwing run is a **simplified ejection model**, not a DEM of the auger (the DEM of "
-        "the whole machine, assets/throwing_machine.usda with its triangle-mesh auger, housing and "
-        "paddles, is warpdem.procedures.throwing; this report does not use it). Pieces are "
-        "released sideways from the auger's outlet at speeds between the shaft's and the flight tip's "
-        "(3.1-13.1 m/s at 1000 r/min), within +-15 deg of the side and -10..+20 deg of the horizontal, "
-        "while the outlet moves at 8 km/h for 10 s; they fly with the engine's air drag onto a soil plane "
-        "and settle there (DEM). The release distribution is an assumption and sets the spread; the "
-        "calibrated parameters barely act (no steel is simulated, pieces rarely meet). Its uniformity is "
-        "therefore not a test of the calibration."
-    )
-    ctx.note(
-        "Throwing: simplified ejection model (the study's procedures.throwing), not the machine's DEM "
-        "(warpdem.procedures.throwing)."
-    )
+    machine = _throw_model(ctx) == "machine"
+    if machine:
+        r.note(
+            "This study's throwing run is the **DEM of the whole machine** (warpdem.procedures.throwing "
+            "on assets/throwing_machine.usda): the stalks are fed at the paper's rate into the "
+            "triangle-mesh auger while the machine travels at 8 km/h, conveyed, struck by the paddles, "
+            "thrown, and measured where they land. The machine's dimensions are assumed (docs/rigs.md "
+            "§3: the paper gives none), the stalks are at least 2e8 Pa stiff (the paddles strike at "
+            "up to 23 m/s) and the feed is the fidelity preset's piece count: the uniformity is a "
+            "test of the calibrated parameters only as far as the assumed machine is the paper's."
+        )
+        ctx.note("Throwing: the DEM of the machine (warpdem.procedures.throwing, assets/throwing_machine.usda).")
+    else:
+        r.note(
+            "This study's throwing run is a **simplified ejection model**, not a DEM of the auger (the DEM "
+            "of the whole machine, assets/throwing_machine.usda with its triangle-mesh auger, housing and "
+            "paddles, is warpdem.procedures.throwing, chosen with throw_model = \"machine\"). Pieces are "
+            "released sideways from the auger's outlet at speeds between the shaft's and the flight tip's "
+            "(3.1-13.1 m/s at 1000 r/min), within +-15 deg of the side and -10..+20 deg of the horizontal, "
+            "while the outlet moves at 8 km/h for 10 s; they fly with the engine's air drag onto a soil "
+            "plane and settle there (DEM). The release distribution is an assumption and sets the spread; "
+            "the calibrated parameters barely act (no steel is simulated, pieces rarely meet). Its "
+            "uniformity is therefore not a test of the calibration."
+        )
+        ctx.note(
+            "Throwing: simplified ejection model (the study's procedures.throwing), not the machine's DEM "
+            "(warpdem.procedures.throwing)."
+        )
     warp, rec = None, checks.get("throw")
     if rec is not None:
         cfg = {**THROW_DEFAULTS, **checks["throw_params"]["_throw"]}
@@ -763,18 +795,18 @@ def step_throwing(ctx, d, checks: dict) -> None:
                 f"(measured where they were); simulated {warp['simulated_seconds']:.2f} s",
                 f"spread width {u['spread_width_m']:.2f} m; measuring points at x = "
                 + ", ".join(f"{c:.2f}" for c in u["point_centres_m"])
-                + " m (1 m long)",
+                + f" m ({u.get('point_length_m', 1.0):.3g} m long)",
                 f"throw distance from the outlet: median {tp['p50']:.2f} m, "
                 f"5-95 % {tp['p5']:.2f}-{tp['p95']:.2f} m",
                 f"mean Y: warpdem {warp['mean_pct']:.1f} %, paper sim "
                 f"{t14['sim_uniformity_pct'].mean():.1f} %, field {t14['field_uniformity_pct'].mean():.1f} %",
             ]
         )
-        path = ctx.copy_run_file(rec, "landing_map.png", "landing_map.png")
+        picture = (warp.get("files") or {}).get("landing_map", "landing_map.png")
+        path = ctx.copy_run_file(rec, picture, "landing_map.png")
         if path is not None:
-            r.figure(
-                path, "Landing map of the simplified ejection model (mass per cell, measuring points in red)"
-            )
+            what = "the machine's DEM" if machine else "the simplified ejection model"
+            r.figure(path, f"Landing map of {what} (mass per cell, measuring points in red)")
         ok = all(0.0 < y <= 100.0 for y in warp["points"])
         ctx.check(
             "throwing: uniformity between 0 and 100 %",
@@ -792,7 +824,9 @@ def step_throwing(ctx, d, checks: dict) -> None:
             "warpdem_mean_pct": warp["mean_pct"],
             "field_points": t14["field_uniformity_pct"].tolist(),
             "paper_sim_points": t14["sim_uniformity_pct"].tolist(),
-            "model": "simplified ejection",
-            "feed_mass_kg": cfg["feed_mass"],
+            "model": "DEM of the machine" if machine else "simplified ejection",
+            "feed_mass_kg": warp["feed_mass_kg"] if machine else cfg["feed_mass"],
+            "pieces": warp["pieces"],
+            "simulated_seconds": warp["simulated_seconds"],
         }
     ctx.step("throwing", mean_pct=warp["mean_pct"] if warp else None)

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["cylinder_lift", "plate_draw", "throwing", "study_fidelity", "THROW_DEFAULTS"]
+__all__ = ["cylinder_lift", "plate_draw", "throwing", "throwing_machine", "study_fidelity", "THROW_DEFAULTS"]
 
 
 def study_fidelity(name: str, overrides: dict | None):
@@ -59,6 +59,38 @@ def plate_draw(params: dict, fidelity: str, seed: int, out_dir, device: str) -> 
     from warpdem.procedures import run_plate_draw
 
     return _angle_test(run_plate_draw, params, fidelity, seed, out_dir, device)
+
+
+def throwing_machine(params: dict, fidelity: str, seed: int, out_dir, device: str) -> dict:
+    """The paper's throwing test on the **DEM of the whole machine**
+    (:func:`warpdem.procedures.throwing.run_throwing` on ``assets/throwing_machine.usda``: the
+    stalks fed at the paper's 8 kg over 10 s into the triangle-mesh auger, conveyed, struck by the
+    paddles and thrown while the machine travels at 8 km/h; the uniformity measured on where they
+    land). ``params``: the paper's factors; ``params["_throw"]``: ``point_length`` (m or
+    ``"auto"``), the ejection model's other settings ignored (the stalks' shear modulus is the
+    fidelity preset's, not below the asset's minimum of 2e8 Pa). Returns run_throwing's record with the keys the
+    study reads for either model (``points``, ``mean_pct``, ``pieces``, ``n_landed``, ...)."""
+    from warpdem.procedures.throwing import run_throwing
+
+    phys, opts = _split(params)
+    cfg = dict(opts.get("throw") or {})
+    rec = run_throwing(phys, fidelity, seed, out_dir, device, point_length=cfg.get("point_length", "auto"))
+    u = rec["uniformity"]
+    rec.update(
+        {
+            "procedure": "throwing (DEM of the machine, warpdem.procedures.throwing)",
+            "points": list(rec["uniformity_pct"]),
+            "mean_pct": float(rec["mean_uniformity_pct"]),
+            "pieces": int(u["n_total"]),
+            "feed_mass_kg": float(sum(r["mass_kg"] for r in rec["release"])),
+            "n_landed": int(u["n_landed"]),
+            "n_airborne": int(u["n_airborne"]),
+            "n_moving": int(u["n_moving"]),
+            "simulated_seconds": float(rec["simulated_time_s"]),
+            "files": {"frames": "frames.npz", "landing_map": "landing.png"},
+        }
+    )
+    return rec
 
 
 # --- the throwing machine: simplified ejection model ------------------------------------------
