@@ -395,3 +395,30 @@ def test_a_users_usd_rig_is_a_test_of_a_specification_and_compare_runs_on_it(my_
     bad.write_text(SPEC.replace("MU", "0.5").replace("beads_steel.rolling", "beads_glass.rolling"))
     with pytest.raises(InputError, match=r"\[tests.my_lift\].parameters.*beads_glass"):
         load_spec(bad)
+
+
+def test_the_final_stage_keeps_its_min_time(my_rig):
+    """A rig's final stage with ``warpdem:stage:minTime`` settles at least that long (the stage
+    runner hands the final stage its minTime and warnAtCap like every other settling stage); the
+    same rig without it ends as soon as the pile is at rest."""
+    from warpdem.procedures.fidelity import with_overrides
+    from warpdem.procedures.rig import run_scene
+
+    text = MY_RIG.replace(
+        'uniform token warpdem:stage:kind = "final"\n            double warpdem:stage:cap = 1\n',
+        'uniform token warpdem:stage:kind = "final"\n            double warpdem:stage:cap = 1\n'
+        "            double warpdem:stage:minTime = 0.8\n",
+    )
+    assert text != MY_RIG
+    (my_rig / "my_rig_min.usda").write_text(text)
+    durations = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for name in ("my_rig.usda", "my_rig_min.usda"):
+            fid = with_overrides("smoke", {**FID, "final_cap": 1.0})
+            rec = run_scene(my_rig / name, [], fidelity=fid, seed=0).record
+            final = rec["stages"][-1]
+            assert final["name"] == "final"
+            durations[name] = final["end_time"] - final["start_time"]
+    assert durations["my_rig_min.usda"] >= 0.8 - 1e-9, durations
+    assert durations["my_rig.usda"] < 0.8, durations

@@ -249,7 +249,7 @@ def run_stages(run, loaded: LoadedRig, device: str = "cpu") -> RigState:
         elif st.kind in ("settle", "final"):
             cap = loaded.cap(run.preset, st)
             if st.kind == "final":
-                run.final_stage(st.name, cap)
+                run.final_stage(st.name, cap, min_time=st.min_time, warn=st.warn_at_cap)
             else:
                 settled = run.settle(st.name, cap, min_time=st.min_time, warn=st.warn_at_cap)
                 run.end_stage(st.name, settled)

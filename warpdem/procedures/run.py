@@ -284,10 +284,13 @@ class ProcedureRun:
         self.end_stage(name, None, distance_m=distance, clear_of_pieces=cleared)
         return distance, cleared
 
-    def final_stage(self, name: str = "final", cap: float | None = None) -> SettleResult:
+    def final_stage(
+        self, name: str = "final", cap: float | None = None, *, min_time: float = 0.0, warn: bool = True
+    ) -> SettleResult:
         """The last settling (``name``, capped by ``cap`` [s], by default the fidelity's
-        ``final_cap``); saves the frames."""
-        settled = self.settle(name, self.fid.final_cap if cap is None else cap)
+        ``final_cap``; at least ``min_time`` [s]; ``warn``: a SettleWarning at the cap); saves the
+        frames."""
+        settled = self.settle(name, self.fid.final_cap if cap is None else cap, min_time=min_time, warn=warn)
         self.end_stage(name, settled)
         self.save_frames()
         return settled
