@@ -150,6 +150,29 @@ def test_some_runs_failing_gives_no_verdict(tmp_path, capsys):
     assert {f["conditions"]["moisture"] for f in e["failed"]} == {50.0}
 
 
+def test_a_run_whose_response_is_not_a_number_gives_no_verdict(tmp_path, capsys):
+    """A run that finished but could not measure the response the spec reads (NaN, with the
+    procedure's reason, as a plate run whose side view has no slope) counts as failed: no verdict,
+    the response and the reason named, never a mean over the seeds that happened to measure."""
+    spec = _spec(tmp_path)
+    (tmp_path / "rig.py").write_text(
+        "def run(params, fidelity, seed, out_dir, device):\n"
+        "    wet = params.get('conditions', {}).get('moisture', 0.0) > 40.0\n"
+        "    out = {'angle_deg': float('nan') if wet and seed % 2 else 40.0 + 0.01 * seed}\n"
+        "    if wet and seed % 2:\n"
+        "        out['silhouette_error'] = 'side view: the largest region is only 3 px tall'\n"
+        "    return out\n"
+    )
+    assert main(["compare", str(spec), str(tmp_path / "meas.csv"), "--json"]) == 3
+    e = _json_error(capsys)
+    assert e["type"] == "RunsFailedError" and e["runs_failed"] == 1 and e["runs"] == 4
+    (f,) = e["failed"]
+    assert f["conditions"]["moisture"] == 50.0 and f["seed"] % 2 == 1
+    assert f["error"] == (
+        "response 'angle_deg' (angle_deg) is nan, not a number: side view: the largest region is only 3 px tall"
+    )
+
+
 def test_library_comparison_text_gives_no_verdict_without_runs(tmp_path):
     """compare() (tolerant, for studies) says 'no verdict', never 'agrees', when runs are missing."""
     from warpdem.calib import compare

@@ -126,10 +126,14 @@ def test_plate_run_is_measured_the_way_the_procedure_does(capsys):
     assert rc == 0
     data = json.loads(out)
     assert data["method"] == "box" and data["source"]["procedure"] == "plate_draw"
+    # the recorded run was measured on another CPU: numpy's reductions (the strips' mean and sd)
+    # may differ there in the last bit, so those compare to 1e-12, the rest float for float
     assert data["angle_deg"] == record["angle_deg"]
-    assert data["sd_deg"] == record["sd_deg"] and data["sd_of"] == record["sd_of"]
-    assert data["heightmap"]["angle_deg"] == record["heightmap_angle_deg"]
-    assert data["heightmap"]["strips"] == record["heightmap"]["strips"]
+    assert data["sd_deg"] == pytest.approx(record["sd_deg"], rel=1e-12) and data["sd_of"] == record["sd_of"]
+    assert data["heightmap"]["angle_deg"] == pytest.approx(record["heightmap_angle_deg"], rel=1e-12)
+    got, want = data["heightmap"]["strips"], record["heightmap"]["strips"]
+    assert len(got) == len(want) and all(g.keys() == w.keys() for g, w in zip(got, want, strict=True))
+    assert all(g[k] == pytest.approx(w[k], rel=1e-12) for g, w in zip(got, want, strict=True) for k in w)
     assert data["window"] == record["window"]
     assert data["views"] == record["silhouette"]["views"]
     rc, out, _ = _cli(["measure", "angle", str(PLATE_RUN), "--method", "box"], capsys)

@@ -322,3 +322,35 @@ def test_box_slope_of_a_built_slope(angle):
     assert abs(slope["silhouette"].angle_deg - angle) < 2.0
     assert abs(slope["heightmap_angle_deg"] - angle) < 2.0 and len(slope["heightmap"]["strips"]) == 3
     assert 0.025 < slope["window"]["silhouette_cut_height_m"] < 0.045
+
+
+def test_box_slope_without_a_side_slope_keeps_the_height_map():
+    """A bed whose one side stands full height to the front (the side view's projection has no
+    slope above its cut) but whose other strips slope: the side silhouette is None with its reason,
+    the height map's strips that slope are measured; with no slope at all, InputError names both."""
+    from warpdem.errors import InputError
+    from warpdem.measure import measure_box_slope
+
+    pos, r = _box_slope(35, seed=3)
+    flat, _ = _box_slope(89.9, seed=4)  # stands to the front at full height
+    pos = np.vstack([pos[pos[:, 1] < 0.0], flat[flat[:, 1] >= 0.0]])
+    rig = {"length": 0.25, "width": 0.15}
+    slope = measure_box_slope(pos, np.full(len(pos), r), rig)
+    assert slope["silhouette"] is None and "side view" in slope["silhouette_error"]
+    strips = slope["heightmap"]["strips"]
+    sloped = [s for s in strips if s["y_to_m"] < 0.0]  # the strip wholly on the sloping side
+    assert len(strips) < 3 and len(sloped) == 1 and abs(sloped[0]["angle_deg"] - 35) < 3.0
+    with pytest.raises(InputError, match="no strip has a slope to fit.*side view"):
+        measure_box_slope(flat, np.full(len(flat), r), rig)
+
+
+def test_box_spheres_leave_out_pieces_above_the_box():
+    """A piece carried up by the drawn plate (above the box's height) is not in the box."""
+    from warpdem.measure.box import box_spheres
+
+    body = np.array([[0.1, 0.0, 0.05], [0.24, 0.0, 0.31], [0.1, 0.0, 0.05]])
+    sph = np.repeat(body, 2, axis=0)
+    owner = np.repeat(np.arange(3), 2)
+    rig = {"length": 0.25, "width": 0.15}
+    assert box_spheres(sph, owner, body, rig).tolist() == [True] * 6
+    assert box_spheres(sph, owner, body, {**rig, "height": 0.25}).tolist() == [True, True, False, False, True, True]

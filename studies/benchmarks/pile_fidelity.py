@@ -121,7 +121,7 @@ def measure_plate(folder: Path) -> dict:
     out = {"seed": rec["seed"], "cpu_s": rec.get("cpu_seconds"), "pieces": rec["clump_count"]}
     s3 = measure_box_slope(p, r, rig, pixel_size=rec["fidelity"]["pixel_size"])
     out["sil"], out["hm3"], out["hm3_strip_sd"] = (
-        s3["silhouette"].angle_deg,
+        s3["silhouette"].angle_deg if s3["silhouette"] is not None else float("nan"),
         s3["heightmap_angle_deg"],
         s3["heightmap_sd_deg"],
     )

@@ -157,6 +157,7 @@ class Evaluator:
         self.runs += len(by_key)
         self.cached += sum(bool(r.cached) for r in by_key.values())
         out = np.full((len(points), len(summary), max([self._seeds(p) for p in points] or [1])), np.nan)
+        unmeasured: dict[str, dict] = {}  # done runs whose response is not a number: failed too
         for i, per_point in enumerate(grid):
             for j, per_cond in enumerate(per_point):
                 test, resp = summary.loc[j, "test"], summary.loc[j, "response"]
@@ -169,10 +170,22 @@ class Evaluator:
                 for k, s in enumerate(per_cond):
                     rec = by_key[s.key()]
                     if rec.status == "done":
-                        out[i, j, k] = float(result_value(rec.result, field_))
-        self.failed += sum(r.status != "done" for r in by_key.values())
-        if self.strict and any(r.status != "done" for r in by_key.values()):
-            raise RunsFailedError(self._failures(grid, summary, by_key), len(by_key), self.spec._name())
+                        v = result_value(rec.result, field_)
+                        out[i, j, k] = math.nan if v is None else float(v)
+                        if not math.isfinite(out[i, j, k]) and s.key() not in unmeasured:
+                            why = rec.result.get("silhouette_error") or rec.result.get("measurement_error")
+                            unmeasured[s.key()] = {
+                                "test": str(test),
+                                "conditions": self._conditions(summary.loc[j]),
+                                "seed": s.seed,
+                                "key": s.key(),
+                                "error": f"response {resp!r} ({field_}) is {v!r}, not a number"
+                                + (f": {why}" if why else ""),
+                            }
+        self.failed += sum(r.status != "done" for r in by_key.values()) + len(unmeasured)
+        if self.strict and (unmeasured or any(r.status != "done" for r in by_key.values())):
+            failures = self._failures(grid, summary, by_key) + list(unmeasured.values())
+            raise RunsFailedError(failures, len(by_key), self.spec._name())
         return out
 
     def _failures(self, grid, summary, by_key) -> list[dict]:

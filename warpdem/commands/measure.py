@@ -292,6 +292,11 @@ def _box(args, path, record):
     except InputError as exc:
         raise InputError(f"{what}: {exc}") from exc
     result = slope["silhouette"]
+    if result is None:  # `measure angle` reports the side silhouette: without one, no angle
+        raise InputError(
+            f"{what}: {slope['silhouette_error']} (the height map reads "
+            f"{slope['heightmap_angle_deg']:.1f} deg, but the box method's angle is the side silhouette's)"
+        )
     check_angle(result, what, faces=box_faces(rig), sphere_diameter=2 * float(radii.max()))
     extra = {
         "method": "box",

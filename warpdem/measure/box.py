@@ -69,10 +69,15 @@ def box_faces(rig) -> list[VerticalFace]:
 def box_spheres(sphere_pos: np.ndarray, sphere_body: np.ndarray, body_pos: np.ndarray, rig) -> np.ndarray:
     """Mask of the spheres the plate-drawing test measures: those of the pieces whose centre of mass
     lies inside the box (``0 < x < L``, ``|y| < W/2``), less any sphere whose centre is past the
-    front (``x >= L``: the end of a piece that pokes under the drawn plate)."""
+    front (``x >= L``: the end of a piece that pokes under the drawn plate). With the box's
+    ``height`` given (``rig.height`` or ``rig["height"]``), a piece above it (carried up by the drawn
+    plate, lying on a wall's top) is not in the box either (``0 < z < height``)."""
     length, width = box_size(rig)
     body_pos = np.asarray(body_pos)
     in_box = (body_pos[:, 0] > 0) & (body_pos[:, 0] < length) & (np.abs(body_pos[:, 1]) < width / 2)
+    height = rig.get("height") if isinstance(rig, dict) else getattr(rig, "height", None)
+    if isinstance(height, (int, float)) and math.isfinite(height) and height > 0:
+        in_box &= (body_pos[:, 2] > 0) & (body_pos[:, 2] < height)
     return in_box[np.asarray(sphere_body)] & (np.asarray(sphere_pos)[:, 0] < length)
 
 
@@ -97,8 +102,10 @@ def measure_box_slope(
     paper's flank fit) and the height map in ``strips`` strips across the width (module docstring).
 
     ``rig``: the box, an object with ``length`` and ``width`` [m] or a mapping (:func:`box_size`).
-    Returns a dict: ``silhouette`` (a :class:`~warpdem.measure.repose.ReposeResult`),
-    ``heightmap_angle_deg``, ``heightmap_sd_deg``, ``heightmap`` (the strips) and ``window``."""
+    Returns a dict: ``silhouette`` (a :class:`~warpdem.measure.repose.ReposeResult`, or None when
+    the side view has no slope above the cut: then ``silhouette_error`` says why),
+    ``heightmap_angle_deg``, ``heightmap_sd_deg``, ``heightmap`` (the strips) and ``window``.
+    Raises InputError only when neither instrument finds a slope."""
     length, width = box_size(rig)
     if len(pos) == 0:
         raise InputError("no piece is left in the box: expected a slope inside it")
@@ -114,17 +121,22 @@ def measure_box_slope(
     front = filled & (col_x > L - d)
     h_cut_sil = float(np.median(col_h[front])) if front.any() else 0.0
     keep_rows = img.shape[0] - int(round(h_cut_sil / pixel_size))
-    view = measure_mask(img[:keep_rows], lo=lo, hi=hi, flanks="left", name="side view", azimuth_deg=90.0)
-    silhouette = ReposeResult(
-        angle_deg=view.angle_deg,
-        sd_deg=0.0,
-        sd_of="none",
-        views=(view,),
-        lo=lo,
-        hi=hi,
-        pixel_size=pixel_size,
-        method="silhouette",
-    )
+    silhouette, silhouette_error = None, None
+    try:
+        view = measure_mask(img[:keep_rows], lo=lo, hi=hi, flanks="left", name="side view", azimuth_deg=90.0)
+    except InputError as exc:  # no side slope above the cut: the height map may still have one
+        silhouette_error = str(exc)
+    else:
+        silhouette = ReposeResult(
+            angle_deg=view.angle_deg,
+            sd_deg=0.0,
+            sd_of="none",
+            views=(view,),
+            lo=lo,
+            hi=hi,
+            pixel_size=pixel_size,
+            method="silhouette",
+        )
 
     # height map: mean profile across the width, in strips clear of the side walls
     X, Y, h = height_map(pos, radii, cell=cell, center=(L / 2, 0.0))
@@ -179,10 +191,14 @@ def measure_box_slope(
             }
         )
     if not fits:
-        raise InputError("height map of the box: no strip has a slope to fit (expected a slope in the box)")
+        raise InputError(
+            "height map of the box: no strip has a slope to fit (expected a slope in the box)"
+            + (f"; {silhouette_error}" if silhouette_error else "")
+        )
     angles = np.array([f["angle_deg"] for f in fits])
     return {
         "silhouette": silhouette,
+        "silhouette_error": silhouette_error,
         "heightmap_angle_deg": float(angles.mean()),
         "heightmap_sd_deg": float(np.std(angles, ddof=1)) if len(fits) > 1 else 0.0,
         "heightmap": {"strips": fits, "cell": cell},

@@ -6,6 +6,8 @@ Each gives the record fields of the procedures' ``result.json`` (their keys unch
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from warpdem.errors import InputError
@@ -80,6 +82,11 @@ def _measure_box(run, m, state):
     x1 = x0 + length
     p, body_p = sim.sphere_positions(), sim.body_positions()
     in_box = (body_p[:, 0] > x0) & (body_p[:, 0] < x1) & (np.abs(body_p[:, 1] - yc) < width / 2)
+    # the region is a box in z too: a piece carried up by the drawn plate (or lying on a wall's top)
+    # is above the box, not part of the bed whose slope is measured
+    zc, hz = m.region_centre[2], m.region_half[2]
+    if hz > 0:
+        in_box &= np.abs(body_p[:, 2] - zc) < hz
     counts = {
         "clumps": int(sim.model.body_count),
         "clumps_in_box": int(in_box.sum()),
@@ -104,22 +111,33 @@ def _measure_box(run, m, state):
     except InputError as exc:
         return extra, None, str(exc)
     sil = slope["silhouette"]
+    hm = slope["heightmap_angle_deg"]
     extra.update(
         {
-            "angle_deg": sil.angle_deg,
+            "angle_deg": sil.angle_deg if sil is not None else math.nan,
             "sd_deg": slope["heightmap_sd_deg"],
             "sd_of": "heightmap strips",
-            "silhouette": sil.to_dict(),
-            "heightmap_angle_deg": slope["heightmap_angle_deg"],
+            "silhouette": sil.to_dict() if sil is not None else None,
+            "heightmap_angle_deg": hm,
             "heightmap_sd_deg": slope["heightmap_sd_deg"],
             "heightmap": slope["heightmap"],
-            "methods_difference_deg": sil.angle_deg - slope["heightmap_angle_deg"],
+            "methods_difference_deg": sil.angle_deg - hm if sil is not None else None,
             "window": slope["window"],
         }
     )
+    if sil is None:
+        # the side view has no slope above the cut (few pieces left the box): the height map's
+        # slope is recorded, the silhouette angle is NaN with its reason, and a calibration that
+        # asks for angle_deg gets a failed value, not a number
+        extra["silhouette_error"] = slope["silhouette_error"]
+        run.say(
+            f"side silhouette not measured ({slope['silhouette_error']}); height map {hm:.2f} +- "
+            f"{slope['heightmap_sd_deg']:.2f} deg ({m.strips} strips)"
+        )
+        return extra, None, None
     run.say(
         f"slope in the box {sil.angle_deg:.2f} deg (side silhouette); height map "
-        f"{slope['heightmap_angle_deg']:.2f} +- {slope['heightmap_sd_deg']:.2f} deg ({m.strips} strips)"
+        f"{hm:.2f} +- {slope['heightmap_sd_deg']:.2f} deg ({m.strips} strips)"
     )
     return extra, sil, None
 
