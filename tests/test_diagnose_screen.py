@@ -293,6 +293,37 @@ def test_a_new_cache_is_estimated_from_this_machines_ledger(tmp_path, monkeypatc
     assert estimate(ev2, scr2.batches()).per_test["cylinder_lift"]["source"] == "default"
 
 
+def test_runs_with_an_effect_are_timed_by_that_effects_own_runs(tmp_path):
+    """A cohesive pile takes longer to come to rest than a plain one: the estimate times the new
+    runs of a candidate by the cache's runs with that candidate's effect, the others by the
+    test's median."""
+    import sqlite3
+
+    from warpdem.calib.calibrate import _steps
+    from warpdem.calib.cost import effects_of, estimate, run_seconds
+    from warpdem.calib.screen import Screen
+
+    spec, summary, _ = _fitted(tmp_path, "", ["cylinder_lift"])
+    spec.executor = "serial"
+    ev = Evaluator(spec, summary, cache=tmp_path / "first")
+    cands = candidates_for(spec, summary, ["epsd_rolling"])
+    scr = Screen(ev, spec, cands, spec.values(), _steps(spec, list(spec.free), spec.values()))
+    scr.run()
+    slow = {k for k, r in ev.records.items() if effects_of(r.spec) == ("epsd_rolling",)}
+    assert 0 < len(slow) < len(ev.records)
+    with sqlite3.connect(tmp_path / "first" / "runs.sqlite") as db:
+        db.execute("UPDATE runs SET wall_s = 1.0")
+        db.executemany("UPDATE runs SET wall_s = 50.0 WHERE key = ?", [(k,) for k in slow])
+    timing = run_seconds(tmp_path / "first", spec.fidelity)
+    assert timing[("cylinder_lift", ("epsd_rolling",))] == (50.0, len(slow))
+    ev2 = Evaluator(spec, summary, cache=tmp_path / "second")
+    scr2 = Screen(ev2, spec, cands, spec.values(), _steps(spec, list(spec.free), spec.values()))
+    est = estimate(ev2, scr2.batches(), timing=timing)
+    n = est.runs
+    assert est.seconds == pytest.approx(len(slow) * 50.0 + (n - len(slow)) * 1.0)
+    assert f"{len(slow)} new runs timed by their effects' own runs" in est.per_test["cylinder_lift"]["source"]
+
+
 def test_the_ledger_kind_holds_the_settings_not_the_physics():
     from warpdem.run import RunSpec, costs
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 __all__ = [
     "DEFAULT_RUN_S",
+    "effects_of",
     "Estimate",
     "run_keys",
     "run_seconds",
@@ -126,19 +127,34 @@ RECENT = 20
 load now, not last week's."""
 
 
+def effects_of(spec) -> tuple[str, ...]:
+    """The names of the effects a calibration run enables (its cost depends on them: a cohesive
+    pile takes longer to come to rest), sorted; () for none."""
+    effects = spec.params.get("effects") if isinstance(spec.params, dict) else None
+    names = []
+    for e in effects or ():
+        name = e.get("name") if isinstance(e, dict) else e
+        if isinstance(name, str):
+            names.append(name)
+    return tuple(sorted(names))
+
+
 def run_seconds(cache_root, fidelity: str) -> dict:
     """test -> (median wall_s of its :data:`RECENT` newest finished runs at ``fidelity``, how
-    many); empty without a cache."""
+    many), and (test, effect names) -> the same over the runs with exactly those effects
+    (:func:`effects_of`); empty without a cache."""
     root = Path(cache_root)
     if not (root / "runs.sqlite").is_file():
         return {}
     from warpdem.run import RunCache
 
-    by_test: dict[str, list[tuple[float, float]]] = {}
+    by_test: dict = {}
     with RunCache(root) as cache:
         for r in cache.records("done"):
             if r.spec.fidelity == fidelity and r.wall_s is not None and math.isfinite(r.wall_s):
-                by_test.setdefault(str(r.spec.scene), []).append((r.finished or 0.0, float(r.wall_s)))
+                t, entry = str(r.spec.scene), (r.finished or 0.0, float(r.wall_s))
+                by_test.setdefault(t, []).append(entry)
+                by_test.setdefault((t, effects_of(r.spec)), []).append(entry)
     out = {}
     for t, v in by_test.items():
         recent = [w for _, w in sorted(v)[-RECENT:]]
@@ -161,6 +177,7 @@ def estimate(ev, batches, *, exclude: set | None = None, timing: dict | None = N
     per_test: dict = {}
     total = 0.0
     sample: dict = {}
+    new_by_group: dict = {}
     for k, s in specs.items():
         t = str(s.scene)
         d = per_test.setdefault(t, {"runs": 0, "new": 0})
@@ -169,9 +186,20 @@ def estimate(ev, batches, *, exclude: set | None = None, timing: dict | None = N
         if k in done:
             continue
         d["new"] += 1
+        g = (t, effects_of(s))
+        new_by_group[g] = new_by_group.get(g, 0) + 1
     machine = _machine(sample, timing)
     for t, d in per_test.items():
         sec, n, source = _seconds(t, timing, machine)
+        groups = {g: c for g, c in new_by_group.items() if g[0] == t}
+        by_effect = sum(c for g, c in groups.items() if g in timing and g[1])
+        if d["new"] and by_effect:
+            # the runs with effects whose own runs the cache has timed take those runs' median
+            spent = sum(c * (timing[g][0] if g in timing and g[1] else sec) for g, c in groups.items())
+            d["seconds_per_run"] = spent / d["new"]
+            d["source"] = source + f", {by_effect} new runs timed by their effects' own runs"
+            total += spent
+            continue
         d["seconds_per_run"] = sec
         d["source"] = source
         total += d["new"] * sec
@@ -209,7 +237,10 @@ def point_seconds(ev, point, rows=None, timing: dict | None = None) -> float:
     for s in specs.values():
         sample.setdefault(str(s.scene), s)
     machine = _machine(sample, timing)
-    total = sum(_seconds(str(s.scene), timing, machine)[0] for s in specs.values())
+    total = 0.0
+    for s in specs.values():
+        g = (str(s.scene), effects_of(s))
+        total += timing[g][0] if g[1] and g in timing else _seconds(g[0], timing, machine)[0]
     return total / workers_of(ev.spec, len(specs))
 
 

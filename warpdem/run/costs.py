@@ -5,9 +5,9 @@ Every run a :class:`~warpdem.run.cache.RunCache` records as done appends one lin
 (JSON lines: kind, wall_s, host, time). The ledger is ``$WARPDEM_COSTS`` when that is set
 (``off`` switches it off), else ``warpdem/costs.jsonl`` in the user's cache folder
 (``$XDG_CACHE_HOME`` or ``~/.cache``). A run's *kind* is what decides its cost: procedure, scene,
-fidelity preset, device and the run's settings (its parameters whose names start with ``_`` or
-that are named ``fidelity_overrides``, e.g. a piece count); the physical parameters are left
-out. Lookups keep the lines of this host only (a home folder shared by a cluster's nodes holds
+fidelity preset, device, the run's settings (its parameters whose names start with ``_`` or
+that are named ``fidelity_overrides``, e.g. a piece count) and the names of the effects it enables;
+the physical parameters and the effects' strengths are left out. Lookups keep the lines of this host only (a home folder shared by a cluster's nodes holds
 every node's times) and take the median of the newest :data:`RECENT` of a kind.
 
 The ledger only ever informs an estimate: a ledger that cannot be read or written is ignored, and
@@ -47,8 +47,15 @@ def _settings(params) -> dict:
 
 
 def kind_of(spec) -> str:
-    """What a run's cost depends on: procedure, scene, fidelity, device and its settings."""
-    settings = json.dumps(_settings(spec.params), sort_keys=True, separators=(",", ":"), default=str)
+    """What a run's cost depends on: procedure, scene, fidelity, device, its settings and the
+    names of the effects it enables (a calibration run's ``effects``)."""
+    params = spec.params
+    settings = _settings(params)
+    effects = params.get("effects") if isinstance(params.get("effects"), list) else []
+    names = sorted(e.get("name") for e in effects if isinstance(e, dict) and isinstance(e.get("name"), str))
+    if names:
+        settings["effects"] = names
+    settings = json.dumps(settings, sort_keys=True, separators=(",", ":"), default=str)
     return f"{spec.procedure}|{spec.scene}|{spec.fidelity}|{spec.device}|{settings}"
 
 
