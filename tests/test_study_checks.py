@@ -391,3 +391,12 @@ def test_the_machine_throw_gives_the_keys_the_study_reads(study, monkeypatch):
     assert (rec["pieces"], rec["n_landed"], rec["n_airborne"], rec["n_moving"]) == (12, 10, 2, 1)
     assert rec["feed_mass_kg"] == pytest.approx(0.36) and rec["simulated_seconds"] == 11.5
     assert rec["files"]["landing_map"] == "landing.png"
+
+
+def test_throwing_bunching_is_told_from_counting_noise(checks):
+    """A point less even than random drops of as many pieces is named as bunched, not noise."""
+    warp = {"points": [13.1, 70.0, -6.6], "uniformity": {"random_floor_pct": [62.7, 63.9, 64.9]}}
+    text = checks._bunching(warp)
+    assert text.startswith("points 1, 3 are less even than random drops") and "63 %, 64 %, 65 %" in text
+    warp["points"] = [70.0, 70.0, 70.0]
+    assert "at least as even as random drops" in checks._bunching(warp)

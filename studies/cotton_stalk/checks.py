@@ -705,6 +705,20 @@ def step_verification(ctx, d, sims: dict) -> None:
     ctx.step("verification", **{k: {m: v["rel_error_pct"] for m, v in s.items()} for k, s in summary.items()})
 
 
+def _bunching(warp: dict) -> str:
+    """What the points' Y says against random drops of as many pieces (counting noise alone)."""
+    floor = warp["uniformity"]["random_floor_pct"]
+    below = [i + 1 for i, (y, f) in enumerate(zip(warp["points"], floor, strict=True)) if y < f]
+    if not below:
+        return "every point is at least as even as random drops of its pieces (counting noise bounds Y)"
+    return (
+        f"points {', '.join(map(str, below))} are less even than random drops of as many pieces "
+        f"({', '.join(f'{f:.0f} %' for f in floor)}): the pieces bunch across the spread, so Y "
+        "measures where the machine throws (and the few pieces that set the spread's edges), not "
+        "counting noise"
+    )
+
+
 def step_throwing(ctx, d, checks: dict) -> None:
     from .procedures import THROW_DEFAULTS
 
@@ -800,6 +814,7 @@ def step_throwing(ctx, d, checks: dict) -> None:
                 f"5-95 % {tp['p5']:.2f}-{tp['p95']:.2f} m",
                 f"mean Y: warpdem {warp['mean_pct']:.1f} %, paper sim "
                 f"{t14['sim_uniformity_pct'].mean():.1f} %, field {t14['field_uniformity_pct'].mean():.1f} %",
+                _bunching(warp),
             ]
         )
         picture = (warp.get("files") or {}).get("landing_map", "landing_map.png")
