@@ -33,7 +33,7 @@ _SLOPES = {
 def _fake_result(spec) -> dict:
     rng = np.random.default_rng(spec.seed)
     proc = spec.procedure.rpartition(":")[2]
-    if proc == "throwing":
+    if proc in ("throwing", "throwing_machine"):
         return {"uniformity_error": "stand-in run: no throw simulated"}
     p = spec.params
     angle = 10.0 + sum(k * float(p.get(name, 0.0)) for name, k in _SLOPES.items())
@@ -110,7 +110,7 @@ def test_plan_count_equals_the_runs_the_study_requests_at_its_default_fidelity(f
     }
     assert all(p["requested"] == p["planned"] == len(p["keys"]) for p in plan["steps"])
     assert by_step["verification and throwing"]["procedures"] == {
-        "throwing": 1,
+        "throwing_machine": 1,  # quick takes Table 14 from the DEM of the machine
         "cylinder_lift": 6,
         "plate_draw": 6,
     }
