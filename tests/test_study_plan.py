@@ -201,6 +201,18 @@ def test_time_left_comes_from_the_measured_costs():
     assert est.runs == 8 and est.cached == 1 and assumed == 1
     assert est.seconds == pytest.approx(20.0 + 70.0)
     assert est.per_test["g"] == {"runs": 2, "new": 1, "seconds_per_run": 60.0, "source": "default"}
+    # with this machine's ledger knowing g (30 s), the new g run takes that, not the default
+    est2, assumed2 = plan.estimate(
+        plan.steps,
+        done=done,
+        timing={"m:f": (10.0, 5)},
+        kind=lambda p: p,
+        current_code=lambda p: "v1",
+        workers=lambda n: min(2, n),
+        ledger={"m:g": (30.0, 4)},
+    )
+    assert assumed2 == 0 and est2.seconds == pytest.approx(20.0 + 40.0)
+    assert est2.per_test["g"]["source"] == "ledger: this machine's 4 newest runs of its kind in other caches"
     plan.start("a", ["x"] * 4)
     assert plan.count() == (8, 6)
     plan.start("b", ["y"] * 3)  # b requested 3 of its 2-4
@@ -236,3 +248,26 @@ def test_plan_counts_every_fidelity_from_its_settings():
     assert got["paper"]["verification and throwing"] == (61, 61)  # 1 + 2 tests x 2 x 3 moistures x 5
     assert sum(t for _, t in got["paper"].values()) == 256
     assert math.isfinite(sum(f for f, _ in got["paper"].values()))
+
+
+def test_the_ledger_gives_a_study_the_newest_kind_of_a_procedure(tmp_path, monkeypatch):
+    """A study's plan knows a procedure, fidelity and device but not the runs' settings: the
+    ledger answers with the kind whose newest run is the latest (this host's lines only)."""
+    import socket
+
+    from warpdem.run import costs
+
+    ledger = tmp_path / "costs.jsonl"
+    monkeypatch.setenv(costs.ENV, str(ledger))
+    host = socket.gethostname()
+    lines = [
+        {"kind": 'p:f||smoke|cpu|{"_fidelity":{"clump_count":100}}', "wall_s": 4.0, "host": host, "t": 1.0},
+        {"kind": 'p:f||smoke|cpu|{"_fidelity":{"clump_count":500}}', "wall_s": 13.0, "host": host, "t": 2.0},
+        {"kind": 'p:f||smoke|cpu|{"_fidelity":{"clump_count":500}}', "wall_s": 11.0, "host": host, "t": 3.0},
+        {"kind": 'p:f||smoke|cpu|{"_fidelity":{"clump_count":100}}', "wall_s": 99.0, "host": "other", "t": 9.0},
+        {"kind": 'p:f||quick|cpu|{}', "wall_s": 99.0, "host": host, "t": 9.0},
+    ]
+    ledger.write_text("".join(json.dumps(e) + "\n" for e in lines) + "torn{\n")
+    sec, n, kind = costs.lookup_latest("p:f", "smoke", "cpu")
+    assert (sec, n) == (12.0, 2) and '"clump_count":500' in kind
+    assert costs.lookup_latest("p:f", "paper", "cpu") is None

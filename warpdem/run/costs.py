@@ -24,7 +24,7 @@ import statistics
 import time
 from pathlib import Path
 
-__all__ = ["ENV", "RECENT", "ledger_path", "kind_of", "record", "lookup"]
+__all__ = ["ENV", "RECENT", "ledger_path", "kind_of", "record", "lookup", "lookup_latest"]
 
 ENV = "WARPDEM_COSTS"
 RECENT = 20
@@ -112,3 +112,34 @@ def lookup(kinds, host: str | None = None) -> dict[str, tuple[float, int]]:
         recent = [w for _, w in sorted(v)[-RECENT:]]
         out[k] = (statistics.median(recent), len(recent))
     return out
+
+
+def lookup_latest(procedure: str, fidelity: str, device: str, host: str | None = None):
+    """(median wall_s, runs, kind) of this host's newest runs of ``procedure`` at ``fidelity`` on
+    ``device`` whatever their scene and settings: the kind whose newest run is the latest (what a
+    study's plan, which knows no run's settings before it makes them, can ask); None without."""
+    path = ledger_path()
+    if path is None or not path.is_file():
+        return None
+    host = host or socket.gethostname()
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return None
+    found: dict[str, list[tuple[float, float]]] = {}
+    for ln in text.splitlines():
+        try:
+            e = json.loads(ln)
+            k, w = e["kind"], float(e["wall_s"])
+        except (ValueError, KeyError, TypeError):
+            continue
+        parts = k.split("|", 4)
+        if len(parts) < 5 or e.get("host") != host or not math.isfinite(w):
+            continue
+        if parts[0] == procedure and parts[2] == fidelity and parts[3] == device:
+            found.setdefault(k, []).append((float(e.get("t") or 0.0), w))
+    if not found:
+        return None
+    kind = max(found, key=lambda k: max(t for t, _ in found[k]))
+    recent = [w for _, w in sorted(found[kind])[-RECENT:]]
+    return statistics.median(recent), len(recent), kind

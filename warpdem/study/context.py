@@ -357,13 +357,24 @@ class StudyContext:
         from warpdem.study.plan import run_seconds
 
         kinds = {self._kind(p) for s in steps for p in s.runs}
+        timing = run_seconds(records, kinds, kind_of)
+        ledger = {}
+        for proc in {p for s in steps for p in s.runs}:
+            k = self._kind(proc)
+            if k not in timing:  # never run in this cache: this machine's ledger, if it has it
+                from warpdem.run import costs
+
+                hit = costs.lookup_latest(proc, self.fidelity_name, self.device)
+                if hit is not None:
+                    ledger[k] = hit[:2]
         return self.plan.estimate(
             steps,
             done={r.key: r for r in records},
-            timing=run_seconds(records, kinds, kind_of),
+            timing=timing,
             kind=self._kind,
             current_code=self._code_version,
             workers=self._workers,
+            ledger=ledger,
         )
 
     def _previous_keys(self) -> dict[str, list[str]]:

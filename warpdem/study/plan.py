@@ -206,13 +206,17 @@ class StudyPlan:
             out.append([(kind(p), n - hit.get(p, 0)) for p, n in s.runs.items() if n - hit.get(p, 0)])
         return out
 
-    def estimate(self, steps: list[PlannedStep], *, done: dict, timing: dict, kind, current_code, workers):
+    def estimate(
+        self, steps: list[PlannedStep], *, done: dict, timing: dict, kind, current_code, workers, ledger=None
+    ):
         """The time of ``steps``' planned runs that are not known to be cached, as a
         :class:`warpdem.calib.cost.Estimate` (``per_test``: by procedure) and how many of the new
         runs are timed by :data:`~warpdem.calib.cost.DEFAULT_RUN_S` (no finished run of theirs).
         ``done``: key -> finished record of the cache; ``timing``: kind -> (seconds, runs) of
         :func:`run_seconds`; ``kind``: procedure -> kind; ``current_code``: procedure -> code
-        version; ``workers``: runs of a step -> workers running them at once."""
+        version; ``workers``: runs of a step -> workers running them at once; ``ledger``: kind ->
+        (seconds, runs) from this machine's ledger (:mod:`warpdem.run.costs`) for kinds the cache
+        has not timed."""
         from warpdem.calib.cost import DEFAULT_RUN_S, Estimate
         from warpdem.run.progress import makespan
 
@@ -222,14 +226,18 @@ class StudyPlan:
             hit = self.cached_of(s, done, current_code)
             queue = []
             for proc, n in s.runs.items():
-                sec, measured = timing.get(kind(proc), (DEFAULT_RUN_S, 0))
+                from_ledger = kind(proc) not in timing and kind(proc) in (ledger or {})
+                sec, measured = (ledger or {})[kind(proc)] if from_ledger else timing.get(kind(proc), (DEFAULT_RUN_S, 0))
                 new = n - hit.get(proc, 0)
                 queue += [sec] * new
                 d = per_test.setdefault(_name(proc), {"runs": 0, "new": 0})
                 d["runs"] += n
                 d["new"] += new
                 d["seconds_per_run"] = sec
-                d["source"] = f"measured ({measured} cached runs)" if measured else "default"
+                if from_ledger:
+                    d["source"] = f"ledger: this machine's {measured} newest runs of its kind in other caches"
+                else:
+                    d["source"] = f"measured ({measured} cached runs)" if measured else "default"
                 assumed += 0 if measured else new
                 runs += n
                 cached += n - new
