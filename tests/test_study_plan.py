@@ -188,29 +188,25 @@ def test_time_left_comes_from_the_measured_costs():
             self.spec = type("S", (), {"procedure": proc, "code_version": version})()
 
     done = {"k1": _Rec("m:g", "v1"), "k2": _Rec("m:g", "old")}  # k2 by other code: not reused
-    est, assumed = plan.estimate(
-        plan.steps,
-        done=done,
-        timing={"m:f": (10.0, 5)},
-        kind=lambda p: p,
-        current_code=lambda p: "v1",
-        workers=lambda n: min(2, n),
-    )
+    def estimate(**kw):
+        return plan.estimate(
+            plan.steps,
+            done=done,
+            timing={"m:f": (10.0, 5)},
+            kind=lambda p: p,
+            current_code=lambda p: "v1",
+            workers=lambda n: min(2, n),
+            **kw,
+        )
+
+    est, assumed = estimate()
     # a: 4 x 10 s on 2 workers = 20 s; b: its two f runs at 10 s side by side, then the new g
     # run (no finished one: the 60 s default) after one of them = 70 s
     assert est.runs == 8 and est.cached == 1 and assumed == 1
     assert est.seconds == pytest.approx(20.0 + 70.0)
     assert est.per_test["g"] == {"runs": 2, "new": 1, "seconds_per_run": 60.0, "source": "default"}
     # with this machine's ledger knowing g (30 s), the new g run takes that, not the default
-    est2, assumed2 = plan.estimate(
-        plan.steps,
-        done=done,
-        timing={"m:f": (10.0, 5)},
-        kind=lambda p: p,
-        current_code=lambda p: "v1",
-        workers=lambda n: min(2, n),
-        ledger={"m:g": (30.0, 4)},
-    )
+    est2, assumed2 = estimate(ledger={"m:g": (30.0, 4)})
     assert assumed2 == 0 and est2.seconds == pytest.approx(20.0 + 40.0)
     assert est2.per_test["g"]["source"] == "ledger: this machine's 4 newest runs of its kind in other caches"
     plan.start("a", ["x"] * 4)

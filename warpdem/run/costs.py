@@ -86,60 +86,53 @@ def record(spec, wall_s, host: str | None = None) -> None:
         return
 
 
-def lookup(kinds, host: str | None = None) -> dict[str, tuple[float, int]]:
-    """kind -> (median wall_s of its newest :data:`RECENT` runs on this host, how many), for the
-    ``kinds`` the ledger has; empty when there is no readable ledger."""
+def _entries(host: str | None):
+    """(kind, time, wall_s) of the ledger's readable lines of ``host`` (this one by default); none
+    without a readable ledger (torn or foreign lines are skipped)."""
     path = ledger_path()
-    kinds = set(kinds)
-    if path is None or not kinds or not path.is_file():
-        return {}
+    if path is None or not path.is_file():
+        return
     host = host or socket.gethostname()
-    found: dict[str, list[tuple[float, float]]] = {}
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError:
-        return {}
+        return
     for ln in text.splitlines():
         try:
             e = json.loads(ln)
             k, w = e["kind"], float(e["wall_s"])
         except (ValueError, KeyError, TypeError):
-            continue  # a torn or foreign line
-        if k in kinds and e.get("host") == host and math.isfinite(w):
-            found.setdefault(k, []).append((float(e.get("t") or 0.0), w))
-    out = {}
-    for k, v in found.items():
-        recent = [w for _, w in sorted(v)[-RECENT:]]
-        out[k] = (statistics.median(recent), len(recent))
-    return out
+            continue
+        if isinstance(k, str) and e.get("host") == host and math.isfinite(w):
+            yield k, float(e.get("t") or 0.0), w
+
+
+def _median_of_newest(entries: list[tuple[float, float]]) -> tuple[float, int]:
+    recent = [w for _, w in sorted(entries)[-RECENT:]]
+    return statistics.median(recent), len(recent)
+
+
+def lookup(kinds, host: str | None = None) -> dict[str, tuple[float, int]]:
+    """kind -> (median wall_s of its newest :data:`RECENT` runs on this host, how many), for the
+    ``kinds`` the ledger has; empty when there is no readable ledger."""
+    kinds = set(kinds)
+    found: dict[str, list[tuple[float, float]]] = {}
+    for k, t, w in _entries(host) if kinds else ():
+        if k in kinds:
+            found.setdefault(k, []).append((t, w))
+    return {k: _median_of_newest(v) for k, v in found.items()}
 
 
 def lookup_latest(procedure: str, fidelity: str, device: str, host: str | None = None):
     """(median wall_s, runs, kind) of this host's newest runs of ``procedure`` at ``fidelity`` on
     ``device`` whatever their scene and settings: the kind whose newest run is the latest (what a
     study's plan, which knows no run's settings before it makes them, can ask); None without."""
-    path = ledger_path()
-    if path is None or not path.is_file():
-        return None
-    host = host or socket.gethostname()
-    try:
-        text = path.read_text(encoding="utf-8", errors="replace")
-    except OSError:
-        return None
     found: dict[str, list[tuple[float, float]]] = {}
-    for ln in text.splitlines():
-        try:
-            e = json.loads(ln)
-            k, w = e["kind"], float(e["wall_s"])
-        except (ValueError, KeyError, TypeError):
-            continue
+    for k, t, w in _entries(host):
         parts = k.split("|", 4)
-        if len(parts) < 5 or e.get("host") != host or not math.isfinite(w):
-            continue
-        if parts[0] == procedure and parts[2] == fidelity and parts[3] == device:
-            found.setdefault(k, []).append((float(e.get("t") or 0.0), w))
+        if len(parts) == 5 and parts[0] == procedure and parts[2] == fidelity and parts[3] == device:
+            found.setdefault(k, []).append((t, w))
     if not found:
         return None
     kind = max(found, key=lambda k: max(t for t, _ in found[k]))
-    recent = [w for _, w in sorted(found[kind])[-RECENT:]]
-    return statistics.median(recent), len(recent), kind
+    return (*_median_of_newest(found[kind]), kind)

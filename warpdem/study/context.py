@@ -353,6 +353,7 @@ class StudyContext:
 
     def _estimate(self, steps: list, records: list):
         """:meth:`StudyPlan.estimate` of ``steps`` from the cache's finished ``records``."""
+        from warpdem.run import costs
         from warpdem.run.progress import kind_of
         from warpdem.study.plan import run_seconds
 
@@ -360,13 +361,10 @@ class StudyContext:
         timing = run_seconds(records, kinds, kind_of)
         ledger = {}
         for proc in {p for s in steps for p in s.runs}:
-            k = self._kind(proc)
-            if k not in timing:  # never run in this cache: this machine's ledger, if it has it
-                from warpdem.run import costs
-
+            if self._kind(proc) not in timing:  # never run in this cache: this machine's ledger
                 hit = costs.lookup_latest(proc, self.fidelity_name, self.device)
                 if hit is not None:
-                    ledger[k] = hit[:2]
+                    ledger[self._kind(proc)] = hit[:2]
         return self.plan.estimate(
             steps,
             done={r.key: r for r in records},
