@@ -260,7 +260,7 @@ def test_a_new_cache_is_estimated_from_this_machines_ledger(tmp_path, monkeypatc
     import socket
 
     from warpdem.calib.calibrate import _steps
-    from warpdem.calib.cost import estimate
+    from warpdem.calib.cost import estimate, run_keys
     from warpdem.calib.screen import Screen
     from warpdem.run import costs
 
@@ -286,8 +286,18 @@ def test_a_new_cache_is_estimated_from_this_machines_ledger(tmp_path, monkeypatc
     est = estimate(ev2, scr2.batches())
     d = est.per_test["cylinder_lift"]
     assert (est.runs, est.cached) == (31, 0)
-    assert d["seconds_per_run"] == pytest.approx(float(np.median(walls[-20:])))
-    assert d["source"] == "ledger: this machine's 20 newest runs of its kind in other caches"
+    # each new run at the median of the newest 20 ledger runs of its own kind (with or without
+    # the candidate's effect), from the file's lines in the order they were written
+    by_kind: dict = {}
+    for ln, w in zip(lines, walls, strict=True):
+        by_kind.setdefault(json.loads(ln)["kind"], []).append(w)
+    specs = {}
+    for pts, rows in scr2.batches():
+        specs |= run_keys(ev2, pts, rows)
+    want = sum(float(np.median(by_kind[costs.kind_of(sp)][-20:])) for sp in specs.values())
+    assert len(by_kind) == 2 and est.seconds == pytest.approx(want)
+    assert d["seconds_per_run"] == pytest.approx(want / 31)
+    assert d["source"].startswith("ledger: this machine's ") and d["source"].endswith(" newest runs of its kind in other caches")
     assert "s a run, this machine's 20 newest runs" in est.text() and "assumed" not in est.text()
     monkeypatch.setenv(costs.ENV, "off")  # switched off: the default again
     assert estimate(ev2, scr2.batches()).per_test["cylinder_lift"]["source"] == "default"

@@ -175,72 +175,71 @@ def estimate(ev, batches, *, exclude: set | None = None, timing: dict | None = N
     done = _done(ev.cache, specs)
     timing = run_seconds(ev.cache, ev.spec.fidelity) if timing is None else timing
     per_test: dict = {}
-    total = 0.0
     sample: dict = {}
-    new_by_group: dict = {}
+    for s in specs.values():
+        sample.setdefault(str(s.scene), s)
+    machine = _machine(specs.values(), timing)
+    total = 0.0
     for k, s in specs.items():
         t = str(s.scene)
-        d = per_test.setdefault(t, {"runs": 0, "new": 0})
-        sample.setdefault(t, s)
+        d = per_test.setdefault(t, {"runs": 0, "new": 0, "spent": 0.0, "by_effect": 0})
         d["runs"] += 1
         if k in done:
             continue
+        sec, by_effect = _spec_seconds(s, timing, machine)
         d["new"] += 1
-        g = (t, effects_of(s))
-        new_by_group[g] = new_by_group.get(g, 0) + 1
-    machine = _machine(sample, timing)
+        d["spent"] += sec
+        d["by_effect"] += by_effect
+        total += sec
     for t, d in per_test.items():
-        sec, n, source = _seconds(t, timing, machine)
-        groups = {g: c for g, c in new_by_group.items() if g[0] == t}
-        by_effect = sum(c for g, c in groups.items() if g in timing and g[1])
-        if d["new"] and by_effect:
-            # the runs with effects whose own runs the cache has timed take those runs' median
-            spent = sum(c * (timing[g][0] if g in timing and g[1] else sec) for g, c in groups.items())
-            d["seconds_per_run"] = spent / d["new"]
-            d["source"] = source + f", {by_effect} new runs timed by their effects' own runs"
-            total += spent
-            continue
-        d["seconds_per_run"] = sec
-        d["source"] = source
-        total += d["new"] * sec
+        sec, _, source = _seconds(t, timing, machine, sample[t])
+        spent, by_effect = d.pop("spent"), d.pop("by_effect")
+        d["seconds_per_run"] = spent / d["new"] if d["new"] else sec
+        d["source"] = source + (f", {by_effect} new runs timed by their effects' own runs" if by_effect else "")
     new = sum(d["new"] for d in per_test.values())
     w = workers_of(ev.spec, new)
     return Estimate(len(specs), len(specs) - new, total / w, w, per_test, set(specs))
 
 
-def _machine(sample: dict, timing: dict) -> dict:
-    """test -> (seconds, runs) from this machine's ledger for the tests ``timing`` lacks (one
-    sample spec per test: the runs of one evaluator share their settings)."""
+def _machine(specs, timing: dict) -> dict:
+    """ledger kind -> (seconds, runs) from this machine's ledger (:mod:`warpdem.run.costs`) for the
+    specs whose test ``timing`` lacks, by their own kind (settings and effects)."""
     from warpdem.run import costs
 
-    kinds = {t: costs.kind_of(s) for t, s in sample.items() if t not in timing}
-    found = costs.lookup(set(kinds.values()))
-    return {t: found[k] for t, k in kinds.items() if k in found}
+    return costs.lookup({costs.kind_of(s) for s in specs if str(s.scene) not in timing})
 
 
-def _seconds(test: str, timing: dict, machine: dict) -> tuple[float, int, str]:
-    """(seconds a new run of ``test`` is taken to last, the runs behind it, where it comes from)."""
+def _seconds(test: str, timing: dict, machine: dict, spec=None) -> tuple[float, int, str]:
+    """(seconds a new run of ``test`` (``spec``: that run) is taken to last, the runs behind it,
+    where it comes from): the cache's runs of the test, else the ledger's of the run's kind (for
+    a test as a whole: of its first run's kind), else the default."""
     if test in timing:
         sec, n = timing[test]
         return sec, n, f"measured ({n} cached runs)"
-    if test in machine:
-        sec, n = machine[test]
-        return sec, n, f"ledger: this machine's {n} newest runs of its kind in other caches"
+    if spec is not None:
+        from warpdem.run import costs
+
+        hit = machine.get(costs.kind_of(spec))
+        if hit is not None:
+            return hit[0], hit[1], f"ledger: this machine's {hit[1]} newest runs of its kind in other caches"
     return DEFAULT_RUN_S, 0, "default"
+
+
+def _spec_seconds(spec, timing: dict, machine: dict) -> tuple[float, bool]:
+    """(seconds one new run of ``spec`` is taken to last, whether its effects' own runs timed it):
+    the cache's runs with the same effects where it has any, else the test's time."""
+    g = (str(spec.scene), effects_of(spec))
+    if g[1] and g in timing:
+        return timing[g][0], True
+    return _seconds(g[0], timing, machine, spec)[0], False
 
 
 def point_seconds(ev, point, rows=None, timing: dict | None = None) -> float:
     """The time of one point's runs (at every condition of ``rows``) were they all new."""
     timing = run_seconds(ev.cache, ev.spec.fidelity) if timing is None else timing
     specs = run_keys(ev, [point], rows)
-    sample: dict = {}
-    for s in specs.values():
-        sample.setdefault(str(s.scene), s)
-    machine = _machine(sample, timing)
-    total = 0.0
-    for s in specs.values():
-        g = (str(s.scene), effects_of(s))
-        total += timing[g][0] if g[1] and g in timing else _seconds(g[0], timing, machine)[0]
+    machine = _machine(specs.values(), timing)
+    total = sum(_spec_seconds(s, timing, machine)[0] for s in specs.values())
     return total / workers_of(ev.spec, len(specs))
 
 
