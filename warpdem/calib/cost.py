@@ -221,7 +221,7 @@ def _seconds(test: str, timing: dict, machine: dict, spec=None) -> tuple[float, 
 
         hit = machine.get(costs.kind_of(spec))
         if hit is not None:
-            return hit[0], hit[1], f"ledger: this machine's {hit[1]} newest runs of its kind in other caches"
+            return hit[0], hit[1], costs.source_text(hit[1])
     return DEFAULT_RUN_S, 0, "default"
 
 

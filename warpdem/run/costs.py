@@ -24,7 +24,7 @@ import statistics
 import time
 from pathlib import Path
 
-__all__ = ["ENV", "RECENT", "ledger_path", "kind_of", "record", "lookup", "lookup_latest"]
+__all__ = ["ENV", "RECENT", "ledger_path", "kind_of", "record", "lookup", "lookup_latest", "source_text"]
 
 ENV = "WARPDEM_COSTS"
 RECENT = 20
@@ -40,6 +40,12 @@ def ledger_path() -> Path | None:
         return None if env.strip().lower() in ("", "off", "0", "none") else Path(env).expanduser()
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "warpdem" / "costs.jsonl"
+
+
+def source_text(runs: int) -> str:
+    """How an estimate names a time taken from the ledger (``ledger: ...``, parsed by
+    :meth:`warpdem.calib.cost.Estimate.text`)."""
+    return f"ledger: this machine's {runs} newest runs of its kind in other caches"
 
 
 def _settings(params) -> dict:

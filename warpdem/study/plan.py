@@ -218,7 +218,10 @@ class StudyPlan:
         (seconds, runs) from this machine's ledger (:mod:`warpdem.run.costs`) for kinds the cache
         has not timed."""
         from warpdem.calib.cost import DEFAULT_RUN_S, Estimate
+        from warpdem.run.costs import source_text
         from warpdem.run.progress import makespan
+
+        ledger = ledger or {}
 
         per_test: dict[str, dict] = {}
         seconds, runs, cached, assumed, most = 0.0, 0, 0, 0, 1
@@ -226,8 +229,8 @@ class StudyPlan:
             hit = self.cached_of(s, done, current_code)
             queue = []
             for proc, n in s.runs.items():
-                from_ledger = kind(proc) not in timing and kind(proc) in (ledger or {})
-                sec, measured = (ledger or {})[kind(proc)] if from_ledger else timing.get(kind(proc), (DEFAULT_RUN_S, 0))
+                from_ledger = kind(proc) not in timing and kind(proc) in ledger
+                sec, measured = (ledger if from_ledger else timing).get(kind(proc), (DEFAULT_RUN_S, 0))
                 new = n - hit.get(proc, 0)
                 queue += [sec] * new
                 d = per_test.setdefault(_name(proc), {"runs": 0, "new": 0})
@@ -235,7 +238,7 @@ class StudyPlan:
                 d["new"] += new
                 d["seconds_per_run"] = sec
                 if from_ledger:
-                    d["source"] = f"ledger: this machine's {measured} newest runs of its kind in other caches"
+                    d["source"] = source_text(measured)
                 else:
                     d["source"] = f"measured ({measured} cached runs)" if measured else "default"
                 assumed += 0 if measured else new
