@@ -5,7 +5,7 @@ effect's normal term, batched worlds, the rolling models none/standard/EPSD/cdt)
 Refactoring the engine (or a procedure that builds runs) must leave these digests unchanged. A
 float array's md5 depends on the device and on the compiler that built the kernels (Warp compiles
 CPU kernels for the host processor), so the digests are recorded for Warp's CPU backend with the
-Warp version and the LLVM host CPU below; on another device, Warp version or processor the test is
+Warp version and the LLVM host CPUs below; on another device, Warp version or processor the test is
 skipped with the reason, not silently passed. To record new digests after an
 intended change of the physics: ``python tests/test_bit_identical.py`` prints them.
 """
@@ -24,8 +24,9 @@ from warpdem.engine import Simulation, default_device
 
 WARP_VERSION = "1.20.1"
 """The Warp version the digests were recorded with (its CPU compiler decides the last bits)."""
-HOST_CPU = "znver1"
-"""LLVM's name of the processor the digests were recorded on (the CPU kernels' target)."""
+HOST_CPUS = ("znver1", "znver5")
+"""LLVM's names of the processors the digests were recorded or checked on (the CPU kernels'
+target): recorded on znver1 (commit 9f8f9b1), the same on znver5 at 9f8f9b1 and a9a431e."""
 
 DIGESTS = {
     "peer_fill_lift": "8fad0628e712206306e3956dd6924302",
@@ -188,8 +189,8 @@ def _skip_reason() -> str | None:
     if wp.config.version != WARP_VERSION:
         return f"digests are recorded with Warp {WARP_VERSION}; this is Warp {wp.config.version}"
     cpu = _host_cpu()
-    if cpu is not None and cpu != HOST_CPU:
-        return f"digests are recorded on a {HOST_CPU} processor (LLVM's name); this one is {cpu}"
+    if cpu is not None and cpu not in HOST_CPUS:
+        return f"digests are checked on {', '.join(HOST_CPUS)} processors (LLVM's names); this one is {cpu}"
     return None
 
 
