@@ -22,11 +22,11 @@ def test_bind_orders_inputs_by_the_kernels_parameters():
 def test_bind_names_a_missing_an_ambiguous_or_an_unknown_parameter():
     """A parameter no source has, one two sources have, or a given name the kernel lacks: an error
     naming the kernel and the parameter."""
-    with pytest.raises(TypeError, match=r"pair_forces.*'sphere_radius' is named by no source"):
+    with pytest.raises(TypeError, match=r"pair_forces.*'particles.sphere_radius' is named by no source"):
         bind(pair_forces, (SimpleNamespace(),))
     with pytest.raises(TypeError, match=r"advance_clock.*'step' is named by 2 sources"):
         bind(advance_clock, (SimpleNamespace(step=1), SimpleNamespace(step=2)))
-    with pytest.raises(TypeError, match=r"advance_clock.*no parameter \['stp'\]"):
+    with pytest.raises(TypeError, match=r"advance_clock.*no parameter or field \['stp'\]"):
         bind(advance_clock, (SimpleNamespace(step=1),), stp=3)
 
 
@@ -39,3 +39,27 @@ def test_a_sources_methods_are_not_values():
 
     counter = object()
     assert bind(advance_clock, (Solver(), SimpleNamespace(step=counter))) == [counter]
+
+
+def test_a_struct_parameter_is_filled_field_by_field():
+    """A wp.struct parameter (engine.kernel_inputs) gets each field from the one source that names
+    it, or the value given for the field; the struct's other parameters stay bound by name."""
+    import warp as wp
+
+    from warpdem.engine.integrate import zero_accumulators
+
+    arrays = {
+        n: wp.zeros(2, dtype=wp.vec3) for n in ("body_force", "body_torque", "wall_force", "wall_torque")
+    }
+    roll = wp.zeros(2, dtype=float)
+    given_roll = wp.zeros(2, dtype=float)
+    sums, chunk = bind(zero_accumulators, (SimpleNamespace(body_roll=roll, **arrays),), chunk=4)
+    assert chunk == 4
+    assert sums.body_force is arrays["body_force"] and sums.body_roll is roll
+    sums, _ = bind(
+        zero_accumulators, (SimpleNamespace(body_roll=roll, **arrays),), chunk=4, body_roll=given_roll
+    )
+    assert sums.body_roll is given_roll
+    with pytest.raises(TypeError, match=r"zero_accumulators.*'sums_out.wall_torque' is named by no source"):
+        arrays.pop("wall_torque")
+        bind(zero_accumulators, (SimpleNamespace(body_roll=roll, **arrays),), chunk=1)

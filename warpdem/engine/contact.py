@@ -46,6 +46,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from warpdem.engine.kernel_inputs import BodyState, ContactLaw, Flags, PairHistory, Particles, Sums
+
 # forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
 wp.set_module_options({"enable_backward": False})
 
@@ -249,45 +251,37 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
     Hertz-Mindlin only where delta > 0."""
 
     def pair_forces(
-        # Model:
-        sphere_radius: wp.array(dtype=float),
-        sphere_body: wp.array(dtype=wp.int32),
-        sphere_material: wp.array(dtype=wp.int32),
-        body_mass: wp.array(dtype=float),
-        body_release: wp.array(dtype=wp.int64),
-        material_count: int,
-        pair_e_eff: wp.array(dtype=float),
-        pair_g_eff: wp.array(dtype=float),
-        pair_beta: wp.array(dtype=float),
-        pair_mu: wp.array(dtype=float),
-        pair_mu_r: wp.array(dtype=float),
-        pair_eta_r: wp.array(dtype=float),
-        rolling_model: int,
-        clip: int,
-        max_overlap_fraction: float,
-        dt: float,
-        reach: float,
-        effect_params: wp.array(dtype=wp.vec4),
-        # State in:
-        sphere_pos: wp.array(dtype=wp.vec3),
-        body_pos: wp.array(dtype=wp.vec3),
-        body_vel: wp.array(dtype=wp.vec3),
-        body_omega: wp.array(dtype=wp.vec3),
-        step: wp.array(dtype=wp.int64),
-        # Contacts (read, history updated in place):
-        pair_count: wp.array(dtype=wp.int32),
-        pair_i: wp.array(dtype=wp.int32),
-        pair_j: wp.array(dtype=wp.int32),
-        pair_shear: wp.array(dtype=wp.vec3),
-        pair_roll: wp.array(dtype=wp.vec3),
-        # Out:
-        body_force: wp.array(dtype=wp.vec3),
-        body_torque: wp.array(dtype=wp.vec3),
-        body_roll: wp.array(dtype=float),
-        error: wp.array(dtype=wp.int32),
-        error_step: wp.array(dtype=wp.int64),
+        particles: Particles,
+        law: ContactLaw,
+        state_in: BodyState,
+        pairs: PairHistory,
+        sums_out: Sums,
+        flags_out: Flags,
         chunk: int,
     ):
+        sphere_radius = particles.sphere_radius
+        sphere_body = particles.sphere_body
+        sphere_material = particles.sphere_material
+        body_mass = particles.body_mass
+        body_release = particles.body_release
+        material_count = law.material_count
+        pair_e_eff = law.pair_e_eff
+        rolling_model = law.rolling_model
+        max_overlap_fraction = law.max_overlap_fraction
+        reach = law.reach
+        sphere_pos = state_in.sphere_pos
+        body_pos = state_in.body_pos
+        body_vel = state_in.body_vel
+        body_omega = state_in.body_omega
+        step = state_in.step
+        pair_count = pairs.pair_count
+        pair_i = pairs.pair_i
+        pair_j = pairs.pair_j
+        pair_shear = pairs.pair_shear
+        pair_roll = pairs.pair_roll
+        body_force = sums_out.body_force
+        body_torque = sums_out.body_torque
+        body_roll = sums_out.body_roll
         # thread t handles pairs [t * chunk, (t + 1) * chunk): chunk = 1 on a GPU, large on the
         # CPU, where one thread runs the launch and a loop is cheaper than a thread per pair
         t = wp.tid()
@@ -323,7 +317,7 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
             if body_release[bi] > step[0] or body_release[bj] > step[0]:  # a parked body (not yet fed)
                 continue
             if delta > max_overlap_fraction * wp.min(ri, rj):
-                report_error(error, error_step, step, ERR_OVERLAP, bi)
+                report_error(flags_out.error, flags_out.error_step, step, ERR_OVERLAP, bi)
             x_c = xi + n * (ri - 0.5 * delta)
             arm_i = x_c - body_pos[bi]
             arm_j = x_c - body_pos[bj]
@@ -334,7 +328,7 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
             mj = body_mass[bj]
             m_eff = mi * mj / (mi + mj)
             r_eff = ri * rj / (ri + rj)
-            f = -extra_normal(delta, r_eff, pair_e_eff[k], wp.dot(v_rel, n), effect_params, ri, rj) * n
+            f = -extra_normal(delta, r_eff, pair_e_eff[k], wp.dot(v_rel, n), law.effect_params, ri, rj) * n
             if delta > 0.0:
                 roll_in = wp.vec3(0.0)
                 inertia_r = float(0.0)
@@ -353,15 +347,15 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
                     r_eff,
                     m_eff,
                     pair_e_eff[k],
-                    pair_g_eff[k],
-                    pair_beta[k],
-                    pair_mu[k],
-                    pair_mu_r[k],
-                    pair_eta_r[k],
+                    law.pair_g_eff[k],
+                    law.pair_beta[k],
+                    law.pair_mu[k],
+                    law.pair_mu_r[k],
+                    law.pair_eta_r[k],
                     inertia_r,
                     rolling_model,
-                    clip,
-                    dt,
+                    law.clip,
+                    law.dt,
                 )
                 pair_shear[p] = s
                 if rolling_model == ROLL_EPSD:

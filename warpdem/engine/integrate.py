@@ -27,6 +27,7 @@ from __future__ import annotations
 import warp as wp
 
 from warpdem.engine.contact import ERR_NAN, NONNEG, report_error
+from warpdem.engine.kernel_inputs import BodyState, Flags, Motion, Particles, Sums
 
 # forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
 wp.set_module_options({"enable_backward": False})
@@ -85,38 +86,33 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
     forces of the enabled effects (air drag, ...), evaluated at the start-of-step velocity."""
 
     def integrate_bodies(
-        # Model:
-        body_mass: wp.array(dtype=float),
-        body_inertia: wp.array(dtype=wp.vec3),
-        body_inv_inertia: wp.array(dtype=wp.vec3),
-        body_release: wp.array(dtype=wp.int64),
-        body_sphere_start: wp.array(dtype=wp.int32),
-        sphere_local: wp.array(dtype=wp.vec3),
-        body_radius: wp.array(dtype=float),
-        effect_params: wp.array(dtype=wp.vec4),
-        gravity: wp.vec3,
-        half_skin_sq: float,
-        dt: float,
-        sphere_orientation: int,
-        # In:
-        body_force: wp.array(dtype=wp.vec3),
-        body_torque: wp.array(dtype=wp.vec3),
-        body_roll: wp.array(dtype=float),
-        step: wp.array(dtype=wp.int64),
+        particles: Particles,
+        motion: Motion,
+        sums_in: Sums,
         sphere_ref: wp.array(dtype=wp.vec3),
-        # State (in and out, each thread owns its body and its spheres):
-        body_pos: wp.array(dtype=wp.vec3),
-        body_quat: wp.array(dtype=wp.quat),
-        body_vel: wp.array(dtype=wp.vec3),
-        body_omega: wp.array(dtype=wp.vec3),
-        body_angmom: wp.array(dtype=wp.vec3),
-        sphere_pos: wp.array(dtype=wp.vec3),
-        # Out:
-        rebuild: wp.array(dtype=wp.int32),
-        error: wp.array(dtype=wp.int32),
-        error_step: wp.array(dtype=wp.int64),
+        state: BodyState,
+        flags_out: Flags,
         chunk: int,
     ):
+        # (state: each thread reads and writes its own body and that body's spheres)
+        body_mass = particles.body_mass
+        body_inv_inertia = particles.body_inv_inertia
+        body_release = particles.body_release
+        body_sphere_start = particles.body_sphere_start
+        sphere_local = particles.sphere_local
+        body_radius = particles.body_radius
+        gravity = motion.gravity
+        dt = motion.dt
+        body_force = sums_in.body_force
+        body_torque = sums_in.body_torque
+        body_roll = sums_in.body_roll
+        step = state.step
+        body_pos = state.body_pos
+        body_quat = state.body_quat
+        body_vel = state.body_vel
+        body_omega = state.body_omega
+        body_angmom = state.body_angmom
+        sphere_pos = state.sphere_pos
         # thread t handles bodies [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)
         t = wp.tid()
         for b0 in range(t * chunk, wp.min(t * chunk + chunk, body_pos.shape[0])):
@@ -125,7 +121,11 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
                 continue
             m = body_mass[b]
             v0 = body_vel[b]
-            v = v0 + ((body_force[b] + extra_body(v0, m, body_radius[b], effect_params)) / m + gravity) * dt
+            v = (
+                v0
+                + ((body_force[b] + extra_body(v0, m, body_radius[b], motion.effect_params)) / m + gravity)
+                * dt
+            )
             x = body_pos[b] + v * dt
             w0 = body_omega[b]
             inv_i = body_inv_inertia[b]
@@ -153,7 +153,7 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
                 w_new = inv0 * L
                 # a body that is one sphere at its centre: no physics reads its orientation, which
                 # is integrated only when asked for (sphere_orientation; else it keeps its value)
-                if sphere_orientation == 0 and s1 - s0 == 1:
+                if motion.sphere_orientation == 0 and s1 - s0 == 1:
                     loc = sphere_local[s0]
                     rotate = loc[0] != 0.0 or loc[1] != 0.0 or loc[2] != 0.0
                 if rotate:
@@ -174,7 +174,7 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
                 q_new = rotate_exp(q, omega_from_l(q_half, inv_i, L), dt)
                 w_new = omega_from_l(q_new, inv_i, L)
             if not (is_finite3(x) and is_finite3(v) and is_finite3(w_new)):
-                report_error(error, error_step, step, ERR_NAN, b)
+                report_error(flags_out.error, flags_out.error_step, step, ERR_NAN, b)
                 continue
             body_pos[b] = x
             body_vel[b] = v
@@ -189,8 +189,8 @@ def make_integrate_kernel(extra_body=no_extra_body, unique: bool = False):
                     p = x + wp.quat_rotate(q_new, loc)
                 sphere_pos[s] = p
                 d = p - sphere_ref[s]
-                if wp.dot(d, d) > half_skin_sq:
-                    rebuild[0] = 1
+                if wp.dot(d, d) > motion.half_skin_sq:
+                    flags_out.rebuild[0] = 1
 
     if unique:
         return wp.kernel(module="unique", enable_backward=False)(integrate_bodies)
@@ -214,25 +214,20 @@ def place_spheres(
 
 
 @wp.kernel
-def zero_accumulators(
-    body_force: wp.array(dtype=wp.vec3),
-    body_torque: wp.array(dtype=wp.vec3),
-    body_roll: wp.array(dtype=float),
-    wall_force: wp.array(dtype=wp.vec3),
-    wall_torque: wp.array(dtype=wp.vec3),
-    chunk: int,
-):
+def zero_accumulators(sums_out: Sums, chunk: int):
     """Zero the per-step sums (body force, torque, rolling-torque magnitude; wall force, torque)
     before the contact kernels add to them: one launch instead of five memsets; thread t clears
     entries [t * chunk, (t + 1) * chunk)."""
     t = wp.tid()
+    body_force = sums_out.body_force
+    wall_force = sums_out.wall_force
     for k in range(t * chunk, wp.min(t * chunk + chunk, body_force.shape[0])):
         body_force[k] = wp.vec3(0.0)
-        body_torque[k] = wp.vec3(0.0)
-        body_roll[k] = 0.0
+        sums_out.body_torque[k] = wp.vec3(0.0)
+        sums_out.body_roll[k] = 0.0
     for k in range(t * chunk, wp.min(t * chunk + chunk, wall_force.shape[0])):
         wall_force[k] = wp.vec3(0.0)
-        wall_torque[k] = wp.vec3(0.0)
+        sums_out.wall_torque[k] = wp.vec3(0.0)
 
 
 @wp.kernel

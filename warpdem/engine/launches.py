@@ -37,7 +37,7 @@ def record_step(solver, which: int) -> dict:
             zero_accumulators, max(solver._threads(max(m.body_count, m.wall_count)), 1), d, src
         )
     # the model's settings under the kernels' names
-    settings = dict(clip=m.clip_attractive, reach=m.contact_reach)
+    settings = dict(clip=m.clip_attractive, reach=m.contact_reach, rebuild=solver.rebuild_flag)
     rec["pairs"] = _record(
         pair_kernel,
         max(solver._threads(bp.capacity), 1),

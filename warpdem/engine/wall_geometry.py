@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from warpdem.engine.kernel_inputs import WallPaths, WallState
+
 # forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
 wp.set_module_options({"enable_backward": False})
 
@@ -47,45 +49,28 @@ def segment_eval(
 
 
 @wp.kernel
-def wall_kinematics(
-    # Model:
-    dt: wp.float64,
-    wall_base_pos: wp.array(dtype=wp.vec3d),
-    wall_base_quat: wp.array(dtype=wp.quatd),
-    wall_axis: wp.array(dtype=wp.vec3d),
-    wall_tr_start: wp.array(dtype=wp.int32),
-    wall_tr_count: wp.array(dtype=wp.int32),
-    wall_an_start: wp.array(dtype=wp.int32),
-    wall_an_count: wp.array(dtype=wp.int32),
-    seg_t: wp.array(dtype=wp.float64),
-    seg_v: wp.array(dtype=wp.vec3d),
-    seg_r: wp.array(dtype=wp.vec3d),
-    # State in:
-    step: wp.array(dtype=wp.int64),
-    # State out:
-    wall_pos: wp.array(dtype=wp.vec3),
-    wall_quat: wp.array(dtype=wp.quat),
-    wall_vel: wp.array(dtype=wp.vec3),
-    wall_omega: wp.array(dtype=wp.vec3),
-    wall_rt: wp.array(dtype=wp.mat33),
-):
+def wall_kinematics(paths: WallPaths, dt: wp.float64, step: wp.array(dtype=wp.int64), walls_out: WallState):
     """Pose and velocity of each wall at the current step; wall_rt = R^T, the transposed rotation
     matrix of wall_quat (the contact kernel's world -> local map: 9 products instead of a
     quaternion rotation per sphere; exact for an unrotated wall, as the rotation is)."""
     w = wp.tid()
     t = wp.float64(step[0]) * dt
-    p, v = segment_eval(t, wall_tr_start[w], wall_tr_count[w], seg_t, seg_v, seg_r)
-    a, ar = segment_eval(t, wall_an_start[w], wall_an_count[w], seg_t, seg_v, seg_r)
-    axis = wall_axis[w]
-    q = wp.mul(wp.quat_from_axis_angle(axis, a[0]), wall_base_quat[w])
-    pos = wall_base_pos[w] + p
-    wall_pos[w] = wp.vec3(float(pos[0]), float(pos[1]), float(pos[2]))
+    p, v = segment_eval(
+        t, paths.wall_tr_start[w], paths.wall_tr_count[w], paths.seg_t, paths.seg_v, paths.seg_r
+    )
+    a, ar = segment_eval(
+        t, paths.wall_an_start[w], paths.wall_an_count[w], paths.seg_t, paths.seg_v, paths.seg_r
+    )
+    axis = paths.wall_axis[w]
+    q = wp.mul(wp.quat_from_axis_angle(axis, a[0]), paths.wall_base_quat[w])
+    pos = paths.wall_base_pos[w] + p
+    walls_out.wall_pos[w] = wp.vec3(float(pos[0]), float(pos[1]), float(pos[2]))
     qf = wp.quat(float(q[0]), float(q[1]), float(q[2]), float(q[3]))
-    wall_quat[w] = qf
-    wall_rt[w] = wp.transpose(wp.quat_to_matrix(qf))
-    wall_vel[w] = wp.vec3(float(v[0]), float(v[1]), float(v[2]))
+    walls_out.wall_quat[w] = qf
+    walls_out.wall_rt[w] = wp.transpose(wp.quat_to_matrix(qf))
+    walls_out.wall_vel[w] = wp.vec3(float(v[0]), float(v[1]), float(v[2]))
     om = axis * ar[0]
-    wall_omega[w] = wp.vec3(float(om[0]), float(om[1]), float(om[2]))
+    walls_out.wall_omega[w] = wp.vec3(float(om[0]), float(om[1]), float(om[2]))
 
 
 @wp.func

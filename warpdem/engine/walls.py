@@ -20,6 +20,16 @@ from warpdem.engine.contact import (
     no_extra_normal,
     report_error,
 )
+from warpdem.engine.kernel_inputs import (
+    BodyState,
+    ContactLaw,
+    Flags,
+    Particles,
+    Sums,
+    WallHistory,
+    Walls,
+    WallState,
+)
 from warpdem.engine.wall_geometry import (
     MESH_SLOTS,
     WALL_CYLINDER,
@@ -58,50 +68,36 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
         r: float,
         n: wp.vec3,
         dist: float,
-        reach: float,
-        body_mass: wp.array(dtype=float),
-        pair_e_eff: wp.array(dtype=float),
-        pair_g_eff: wp.array(dtype=float),
-        pair_beta: wp.array(dtype=float),
-        pair_mu: wp.array(dtype=float),
-        pair_mu_r: wp.array(dtype=float),
-        pair_eta_r: wp.array(dtype=float),
-        rolling_model: int,
-        clip: int,
-        max_overlap_fraction: float,
-        dt: float,
-        effect_params: wp.array(dtype=wp.vec4),
-        body_pos: wp.array(dtype=wp.vec3),
-        body_vel: wp.array(dtype=wp.vec3),
-        body_omega: wp.array(dtype=wp.vec3),
         wx: wp.vec3,
-        wall_vel: wp.array(dtype=wp.vec3),
-        wall_omega: wp.array(dtype=wp.vec3),
-        step: wp.array(dtype=wp.int64),
-        wall_shear: wp.array(dtype=wp.vec3),
-        wall_roll: wp.array(dtype=wp.vec3),
-        body_force: wp.array(dtype=wp.vec3),
-        body_torque: wp.array(dtype=wp.vec3),
-        body_roll: wp.array(dtype=float),
-        wall_force: wp.array(dtype=wp.vec3),
-        wall_torque: wp.array(dtype=wp.vec3),
-        error: wp.array(dtype=wp.int32),
-        error_step: wp.array(dtype=wp.int64),
+        particles: Particles,
+        law: ContactLaw,
+        state_in: BodyState,
+        walls_in: WallState,
+        history: WallHistory,
+        sums_out: Sums,
+        flags_out: Flags,
     ):
-        """Force of one sphere-wall contact (n: unit normal from the sphere into the wall, world)."""
+        """Force of one sphere-wall contact (n: unit normal from the sphere into the wall, world; wx
+        the wall's origin)."""
+        rolling_model = law.rolling_model
+        pair_e_eff = law.pair_e_eff
+        wall_shear = history.wall_shear
+        wall_roll = history.wall_roll
+        body_mass = particles.body_mass
         delta = r - dist
         if delta <= 0.0:
             forget_springs(wall_shear, wall_roll, h, rolling_model)
-            if delta <= -reach:
+            if delta <= -law.reach:
                 return
-        if delta > max_overlap_fraction * r:
-            report_error(error, error_step, step, ERR_OVERLAP, b)
+        if delta > law.max_overlap_fraction * r:
+            report_error(flags_out.error, flags_out.error_step, state_in.step, ERR_OVERLAP, b)
         x_c = x + n * (r - 0.5 * delta)
-        arm = x_c - body_pos[b]
-        om = body_omega[b]
-        v_wall = wall_vel[w] + wp.cross(wall_omega[w], x_c - wx)
-        v_rel = body_vel[b] + wp.cross(om, arm) - v_wall
-        f = -extra_normal(delta, r, pair_e_eff[k], wp.dot(v_rel, n), effect_params, r, 0.0) * n
+        arm = x_c - state_in.body_pos[b]
+        om = state_in.body_omega[b]
+        w_wall = walls_in.wall_omega[w]
+        v_wall = walls_in.wall_vel[w] + wp.cross(w_wall, x_c - wx)
+        v_rel = state_in.body_vel[b] + wp.cross(om, arm) - v_wall
+        f = -extra_normal(delta, r, pair_e_eff[k], wp.dot(v_rel, n), law.effect_params, r, 0.0) * n
         t = wp.cross(arm, f)
         if delta > 0.0:
             roll_in = wp.vec3(0.0)
@@ -114,21 +110,21 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                 n,
                 delta,
                 v_rel,
-                om - wall_omega[w],
+                om - w_wall,
                 wall_shear[h],
                 roll_in,
                 r,
                 body_mass[b],
                 pair_e_eff[k],
-                pair_g_eff[k],
-                pair_beta[k],
-                pair_mu[k],
-                pair_mu_r[k],
-                pair_eta_r[k],
+                law.pair_g_eff[k],
+                law.pair_beta[k],
+                law.pair_mu[k],
+                law.pair_mu_r[k],
+                law.pair_eta_r[k],
                 inertia_r,
                 rolling_model,
-                clip,
-                dt,
+                law.clip,
+                law.dt,
             )
             wall_shear[h] = s
             if rolling_model == ROLL_EPSD:
@@ -136,64 +132,46 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
             f = f + f_hm
             t = wp.cross(arm, f) + m
             if fr > 0.0:
-                wp.atomic_add(body_roll, b, fr * wp.length(arm))
-        wp.atomic_add(body_force, b, f)
-        wp.atomic_add(body_torque, b, t)
-        wp.atomic_add(wall_force, w, -f)
-        wp.atomic_add(wall_torque, w, wp.cross(x_c - wx, -f))
+                wp.atomic_add(sums_out.body_roll, b, fr * wp.length(arm))
+        wp.atomic_add(sums_out.body_force, b, f)
+        wp.atomic_add(sums_out.body_torque, b, t)
+        wp.atomic_add(sums_out.wall_force, w, -f)
+        wp.atomic_add(sums_out.wall_torque, w, wp.cross(x_c - wx, -f))
 
     def wall_forces(
-        # Model:
-        sphere_radius: wp.array(dtype=float),
-        sphere_body: wp.array(dtype=wp.int32),
-        sphere_material: wp.array(dtype=wp.int32),
-        body_mass: wp.array(dtype=float),
-        body_release: wp.array(dtype=wp.int64),
-        wall_count: int,
-        wall_kind: wp.array(dtype=wp.int32),
-        wall_params: wp.array(dtype=wp.vec4),
-        wall_material: wp.array(dtype=wp.int32),
-        wall_mesh: wp.array(dtype=wp.uint64),
-        wall_slot_start: wp.array(dtype=wp.int32),
-        slots_total: int,
-        material_count: int,
-        pair_e_eff: wp.array(dtype=float),
-        pair_g_eff: wp.array(dtype=float),
-        pair_beta: wp.array(dtype=float),
-        pair_mu: wp.array(dtype=float),
-        pair_mu_r: wp.array(dtype=float),
-        pair_eta_r: wp.array(dtype=float),
-        rolling_model: int,
-        clip: int,
-        max_overlap_fraction: float,
-        dt: float,
-        reach: float,
-        effect_params: wp.array(dtype=wp.vec4),
-        # State in:
-        sphere_pos: wp.array(dtype=wp.vec3),
-        body_pos: wp.array(dtype=wp.vec3),
-        body_vel: wp.array(dtype=wp.vec3),
-        body_omega: wp.array(dtype=wp.vec3),
-        wall_pos: wp.array(dtype=wp.vec3),
-        wall_quat: wp.array(dtype=wp.quat),
-        wall_vel: wp.array(dtype=wp.vec3),
-        wall_omega: wp.array(dtype=wp.vec3),
-        wall_rt: wp.array(dtype=wp.mat33),
-        step: wp.array(dtype=wp.int64),
-        # Contacts (history per sphere and wall slot, updated in place):
-        wall_shear: wp.array(dtype=wp.vec3),
-        wall_roll: wp.array(dtype=wp.vec3),
-        wall_slot_normal: wp.array(dtype=wp.vec3),
-        # Out:
-        body_force: wp.array(dtype=wp.vec3),
-        body_torque: wp.array(dtype=wp.vec3),
-        body_roll: wp.array(dtype=float),
-        wall_force: wp.array(dtype=wp.vec3),
-        wall_torque: wp.array(dtype=wp.vec3),
-        error: wp.array(dtype=wp.int32),
-        error_step: wp.array(dtype=wp.int64),
+        particles: Particles,
+        law: ContactLaw,
+        walls: Walls,
+        state_in: BodyState,
+        walls_in: WallState,
+        history: WallHistory,
+        sums_out: Sums,
+        flags_out: Flags,
         chunk: int,
     ):
+        sphere_radius = particles.sphere_radius
+        sphere_body = particles.sphere_body
+        sphere_material = particles.sphere_material
+        body_release = particles.body_release
+        wall_count = walls.wall_count
+        wall_kind = walls.wall_kind
+        wall_params = walls.wall_params
+        wall_material = walls.wall_material
+        wall_mesh = walls.wall_mesh
+        wall_slot_start = walls.wall_slot_start
+        slots_total = walls.slots_total
+        material_count = law.material_count
+        pair_e_eff = law.pair_e_eff
+        rolling_model = law.rolling_model
+        reach = law.reach
+        sphere_pos = state_in.sphere_pos
+        step = state_in.step
+        wall_pos = walls_in.wall_pos
+        wall_quat = walls_in.wall_quat
+        wall_rt = walls_in.wall_rt
+        wall_shear = history.wall_shear
+        wall_roll = history.wall_roll
+        wall_slot_normal = history.wall_slot_normal
         # thread t handles spheres [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)
         t = wp.tid()
         for i0 in range(t * chunk, wp.min(t * chunk + chunk, sphere_pos.shape[0])):
@@ -242,35 +220,14 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                         r,
                         -wp.quat_rotate(wall_quat[w], n_out),
                         d_wall,
-                        reach,
-                        body_mass,
-                        pair_e_eff,
-                        pair_g_eff,
-                        pair_beta,
-                        pair_mu,
-                        pair_mu_r,
-                        pair_eta_r,
-                        rolling_model,
-                        clip,
-                        max_overlap_fraction,
-                        dt,
-                        effect_params,
-                        body_pos,
-                        body_vel,
-                        body_omega,
                         wx,
-                        wall_vel,
-                        wall_omega,
-                        step,
-                        wall_shear,
-                        wall_roll,
-                        body_force,
-                        body_torque,
-                        body_roll,
-                        wall_force,
-                        wall_torque,
-                        error,
-                        error_step,
+                        particles,
+                        law,
+                        state_in,
+                        walls_in,
+                        history,
+                        sums_out,
+                        flags_out,
                     )
                     continue
                 k = sphere_material[i] * material_count + wall_material[w]
@@ -368,35 +325,14 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                         r,
                         n_world,
                         dist,
-                        reach,
-                        body_mass,
-                        pair_e_eff,
-                        pair_g_eff,
-                        pair_beta,
-                        pair_mu,
-                        pair_mu_r,
-                        pair_eta_r,
-                        rolling_model,
-                        clip,
-                        max_overlap_fraction,
-                        dt,
-                        effect_params,
-                        body_pos,
-                        body_vel,
-                        body_omega,
                         wx,
-                        wall_vel,
-                        wall_omega,
-                        step,
-                        wall_shear,
-                        wall_roll,
-                        body_force,
-                        body_torque,
-                        body_roll,
-                        wall_force,
-                        wall_torque,
-                        error,
-                        error_step,
+                        particles,
+                        law,
+                        state_in,
+                        walls_in,
+                        history,
+                        sums_out,
+                        flags_out,
                     )
                 for q in range(MESH_SLOTS):
                     if (used & (1 << q)) == 0 and wp.length_sq(wall_slot_normal[h0 + q]) > 0.0:
