@@ -10,7 +10,7 @@ import numpy as np
 
 from warpdem.errors import SceneError
 
-__all__ = ["finite", "positive", "vec3", "unit_vector", "quaternion"]
+__all__ = ["finite", "positive", "vec3", "unit_vector", "quaternion", "require_positive"]
 
 
 def finite(name: str, value, allowed: str = "a finite number") -> float:
@@ -54,3 +54,12 @@ def quaternion(name: str, value) -> np.ndarray:
     if a.shape != (4,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-12:
         raise SceneError(name, value, "must be a non-zero quaternion (x, y, z, w)")
     return a / np.linalg.norm(a)
+
+
+def require_positive(owner, names, allowed: str = "must be a finite number > 0 (SI units)") -> None:
+    """Raise :class:`SceneError` naming ``Owner.field`` for the first of ``names`` that is not a
+    finite number > 0 (booleans are refused)."""
+    for k in names:
+        v = getattr(owner, k)
+        if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise SceneError(f"{type(owner).__name__}.{k}", v, allowed)

@@ -213,12 +213,11 @@ def _particle_material(scene, conditions: dict) -> str:
 
 
 def _apply_density(scene, params, conditions):
-    from warpdem.scene import Material
-
     k = scene.material_index(_particle_material(scene, conditions))
     m = scene.materials[k]
     rho = m.density * (1.0 + params["swelling"] * _moisture(conditions))
-    scene.materials[k] = Material(m.name, rho, m.poisson, shear_modulus=m.shear_modulus)
+    # the scene's own Material class (an effect acts on a scene, it does not import the scene module)
+    scene.materials[k] = type(m)(m.name, rho, m.poisson, shear_modulus=m.shear_modulus)
 
 
 MOISTURE_DENSITY = Effect(

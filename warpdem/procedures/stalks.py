@@ -22,6 +22,7 @@ from types import MappingProxyType
 from warpdem.clumps import ClumpTemplate
 from warpdem.errors import SceneError
 from warpdem.scene import Material, Scene, SolverSettings
+from warpdem.stalk_constants import STALK_DIAMETER, STALK_LENGTHS, STALK_POISSON, STALK_SHEAR_MODULUS, STEEL
 
 __all__ = [
     "PaperFactor",
@@ -39,17 +40,6 @@ __all__ = [
     "add_stalk_materials",
     "stalk_scene",
 ]
-
-STALK_DIAMETER = 0.010
-"""Stalk piece diameter [m] (paper section 2.1; one sphere of the clump)."""
-STALK_LENGTHS = (0.030, 0.035, 0.040, 0.045, 0.050)
-"""Cut lengths [m], 20 % of the pieces each."""
-STALK_POISSON = 0.35
-"""Poisson's ratio of the stalk [-] (Table 1)."""
-STALK_SHEAR_MODULUS = 0.69e9
-"""Shear modulus of the stalk [Pa] (Table 1)."""
-STEEL = MappingProxyType({"density": 7850.0, "poisson": 0.30, "shear_modulus": 79.4e9})
-"""Q235 steel (Table 1): density [kg/m^3], Poisson [-], shear modulus [Pa]."""
 
 
 @dataclass(frozen=True)

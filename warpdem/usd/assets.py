@@ -27,6 +27,7 @@ from pathlib import Path
 from pxr import Gf, Sdf, UsdGeom, UsdPhysics, Vt
 
 from warpdem.clumps import ClumpTemplate
+from warpdem.stalk_constants import STALK_LENGTHS
 from warpdem.usd.export import new_stage, save_stage_atomically
 from warpdem.usd.stage import apply_api, author
 
@@ -40,9 +41,6 @@ __all__ = [
     "hood_mesh",
     "STALK_LENGTHS",
 ]
-
-STALK_LENGTHS = (0.030, 0.035, 0.040, 0.045, 0.050)
-"""The paper's cut lengths [m], 20 % each."""
 
 _STALK_DOC = """Cotton-stalk clump templates: the five cut lengths of the paper (30, 35, 40, 45, 50 mm, 20 %
 each; diameter 10 mm, the measured mean 10.29 mm rounded as in the paper). Each template is a row of

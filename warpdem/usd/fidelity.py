@@ -1,6 +1,6 @@
 """Fidelity presets applied to a USD scene (``warpdem simulate --fidelity smoke|quick|paper``).
 
-The presets are those of the test procedures (:mod:`warpdem.procedures.fidelity`); on a stage they
+The presets are those of the test procedures (:mod:`warpdem.fidelity`); on a stage they
 change three things, as ``--set`` overrides in the session layer (the file is not touched):
 
 * **shear modulus of the particles' materials** (the materials of the factories and of the
@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from warpdem.procedures.fidelity import PAPER_CLUMPS, Fidelity, get_fidelity
+from warpdem.fidelity import PAPER_CLUMPS, Fidelity, get_fidelity
 
 __all__ = ["FidelityPlan", "plan_fidelity"]
 
@@ -74,9 +74,9 @@ def plan_fidelity(desc, fidelity, *, counts: bool = True) -> FidelityPlan:
     """The overrides that apply ``fidelity`` (a preset name or a :class:`Fidelity`) to the stage
     ``desc`` (a :class:`~warpdem.usd.load.StageDescription` read with the user's overrides).
     ``counts=False`` leaves the factories' counts alone: a test rig's fill takes its count from
-    :func:`warpdem.procedures.fidelity.piece_count` when it runs (:mod:`warpdem.procedures.rig`),
+    :func:`warpdem.fidelity.piece_count` when it runs (:mod:`warpdem.procedures.rig`),
     as the procedures' fills do; the caps of its stages from
-    :func:`~warpdem.procedures.fidelity.stage_cap`."""
+    :func:`~warpdem.fidelity.stage_cap`."""
     from warpdem.usd.factory import factory_count
 
     fid = get_fidelity(fidelity)
@@ -89,7 +89,7 @@ def plan_fidelity(desc, fidelity, *, counts: bool = True) -> FidelityPlan:
     else:
         pieces = f"pieces per factory at most {fid.clump_count} (plate-drawing rig: {fid.plate_clump_count})"
     plan.lines.append(
-        f"fidelity {fid.name!r} (warpdem.procedures.fidelity): particle shear modulus at most "
+        f"fidelity {fid.name!r} (warpdem.fidelity): particle shear modulus at most "
         f"{fid.shear_modulus:.3g} Pa; {pieces}"
     )
     user = {(o["prim"], o["attribute"]) for o in desc.overrides}
@@ -127,7 +127,7 @@ def plan_fidelity(desc, fidelity, *, counts: bool = True) -> FidelityPlan:
     if not counts:
         plan.lines.append(
             "  pieces and stage caps: the rig's, or the preset's where it sets them "
-            "(warpdem.procedures.fidelity.piece_count, stage_cap)"
+            "(warpdem.fidelity.piece_count, stage_cap)"
         )
         return plan
     cap = fid.plate_clump_count if _is_plate_rig(desc) else fid.clump_count

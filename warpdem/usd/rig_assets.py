@@ -20,7 +20,7 @@ from pathlib import Path
 
 from pxr import Gf, Sdf, UsdGeom, UsdPhysics, UsdShade, Vt
 
-from warpdem.procedures.fidelity import RIG_DEFAULTS
+from warpdem.fidelity import RIG_DEFAULTS
 from warpdem.usd.assets import STALK_LENGTHS
 from warpdem.usd.export import new_stage, save_stage_atomically
 from warpdem.usd.stage import apply_api, author
@@ -148,7 +148,7 @@ What a user edits (attribute -> meaning):
 From the command line: warpdem simulate assets/cylinder_lift.usda --fidelity smoke
 --set cylinder.radius=0.05 --set Factory.radius=0.05 --set lift.velocity=0,0,0.1.
 A fidelity preset replaces the piece count where it is not the paper's 500 and the caps where it
-sets them (warpdem.procedures.fidelity); the procedure takes its materials from its parameters."""
+sets them (warpdem.fidelity); the procedure takes its materials from its parameters."""
 
 
 def write_cylinder_lift(
