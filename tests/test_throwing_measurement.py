@@ -110,25 +110,26 @@ def test_edited_measurement_changes_the_result(fast_throw):
 
     out, _ = fast_throw
     sets = ["MeasuringStrips.cells=4", "MeasuringStrips.pointLength=1.2"]
-    res, land, length, rule = measure_throwing(out, wu.load_stage(MACHINE, sets).measurement)
-    assert (length, rule) == (1.2, "given") and res.cell_count.shape == (3, 4)
+    res, rule = measure_throwing(out, wu.load_stage(MACHINE, sets).measurement)
+    assert (res.point_length, rule) == (1.2, "given") and res.cell_count.shape == (3, 4)
     assert res.point_centres == PIN_CENTRES and res.outlet == PIN_OUTLET
+    land = landings_from_run(out)
     ok = land.landed
+    assert res.n_landed == ok.sum()
     ref = throwing_uniformity(
         land.position[ok], land.mass[ok], centres=PIN_CENTRES, point_length=1.2, n_cells=4, outlet=PIN_OUTLET
     )
     assert res.points == ref.points and res.points != PIN_UNIFORMITY
-    x = landings_from_run(out).position[ok, 0]
+    x = land.position[ok, 0]
     lo, hi = np.quantile(x, [0.025, 0.975])
-    four, *_ = measure_throwing(out, wu.load_stage(MACHINE, ["MeasuringStrips.points=4"]).measurement)
+    four, _ = measure_throwing(out, wu.load_stage(MACHINE, ["MeasuringStrips.points=4"]).measurement)
     np.testing.assert_allclose(four.point_centres, lo + (hi - lo) * np.arange(1, 5) / 5, rtol=1e-15)
     assert len(four.points) == 4 and four.point_length == auto_point_length(x, 40, points=4)
-    more, _, short, _ = measure_throwing(
-        out, wu.load_stage(MACHINE, ["MeasuringStrips.piecesPerPoint=10"]).measurement
-    )
-    assert short == auto_point_length(x, 10) < PIN_LENGTH and more.point_length == short
-    given, _, one, rule = measure_throwing(out, wu.load_stage(MACHINE).measurement, point_length=1.0)
-    assert (one, rule, given.point_length) == (1.0, "given", 1.0) and given.point_centres == PIN_CENTRES
+    ten = wu.load_stage(MACHINE, ["MeasuringStrips.piecesPerPoint=10"]).measurement
+    more, rule = measure_throwing(out, ten)
+    assert more.point_length == auto_point_length(x, 10) < PIN_LENGTH and rule == "auto"
+    given, rule = measure_throwing(out, wu.load_stage(MACHINE).measurement, point_length=1.0)
+    assert (given.point_length, rule) == (1.0, "given") and given.point_centres == PIN_CENTRES
 
 
 def test_measure_command_uses_the_recorded_settings(fast_throw, capsys):
@@ -221,7 +222,8 @@ def test_bad_outlet_and_instrument_placement_are_refused(tmp_path):
 def test_a_given_point_length_is_recorded_as_applied():
     """run_throwing(point_length=1.0) on the automatic asset records the length it measured with,
     so that `warpdem measure uniformity RUN` (which reads the recorded settings) measures again with
-    1.0 m, not the automatic length; without it the record keeps "auto"."""
+    1.0 m, not the automatic length; without it the record keeps "auto", and point_length="auto"
+    on an asset of fixed length records "auto", not the asset's length."""
     import argparse
 
     import warpdem.usd as wu
@@ -236,6 +238,9 @@ def test_a_given_point_length_is_recorded_as_applied():
     )
     assert _options(args, given)["point_length"] == 1.0
     assert _options(args, auto)["point_length"] == "auto"
+    fixed = wu.load_stage(MACHINE, ["MeasuringStrips.pointLength=1.2"]).measurement
+    assert applied_measurement(fixed, 1.2, "given")["point_length_m"] == 1.2
+    assert applied_measurement(fixed, PIN_LENGTH, "auto")["point_length_m"] == "auto"
 
 
 def test_a_simulated_machine_is_measured_by_its_scenes_measurement(fast_throw, tmp_path, capsys):

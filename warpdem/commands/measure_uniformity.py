@@ -155,30 +155,25 @@ def _scene_measurement(rec) -> dict | None:
 
 
 def _options(args: argparse.Namespace, m: dict | None) -> dict:
-    """uniformity_from_run's options: each given option, else the recorded setting, else the default."""
+    """uniformity_from_run's options: each given option, else the recorded setting (through
+    :func:`~warpdem.measure.uniformity.measurement_options`, as the throwing procedure measures),
+    else the default."""
+    from warpdem.measure.uniformity import measurement_options
 
-    def pick(given, key, default):
-        return given if given is not None else (m[key] if m is not None else default)
-
-    options = {
-        "travel_axis": args.travel_axis or (m.get("travel_axis", "x") if m is not None else "x"),
-        "outlet": float(pick(args.outlet, "outlet_m", 0.0)),
-        "point_length": pick(args.point_length, "point_length_m", "auto"),
-        "n_cells": pick(args.cells, "cells", 5),
-    }
     if m is not None:
-        options.update(
-            n_points=m["points"],
-            placement=m["placement"],
-            landed_fraction=m["landed_fraction"],
-            pieces_per_point=m["pieces_per_point"],
-        )
-    if args.centres:
-        options["centres"] = args.centres
-    if args.spread:
-        options["spread"] = args.spread
-    if args.speed is not None:
-        options["speed"] = args.speed
+        options = measurement_options(m)
+    else:
+        options = {"travel_axis": "x", "outlet": 0.0, "point_length": "auto", "n_cells": 5}
+    given = {
+        "travel_axis": args.travel_axis,
+        "outlet": args.outlet,
+        "point_length": args.point_length,
+        "n_cells": args.cells,
+        "centres": args.centres or None,
+        "spread": args.spread or None,
+        "speed": args.speed,
+    }
+    options.update({k: v for k, v in given.items() if v is not None})
     return options
 
 

@@ -49,6 +49,7 @@ __all__ = [
     "landings_from_run",
     "throwing_uniformity",
     "uniformity_from_run",
+    "measurement_options",
     "landing_map",
     "auto_point_length",
     "landed_extent_centres",
@@ -395,6 +396,10 @@ def uniformity_from_run(
 
     A run whose record (``result.json``) names another test than a throwing one (a pile, a plate
     drawing, a drop) is refused, saying so: its pieces were never thrown.
+
+    This is the one measurement of a run: the throwing procedure
+    (:func:`warpdem.procedures.throwing.measure_throwing`) and ``warpdem measure uniformity`` both
+    call it, with a measurement's settings turned into options by :func:`measurement_options`.
     """
     record = read_run_record(run)
     if record is not None and record.kind is not None and record.kind not in THROWING_TESTS:
@@ -431,6 +436,27 @@ def uniformity_from_run(
         )
     except InputError as exc:
         raise InputError(f"{frames_path(run)}: {exc}") from None
+
+
+def measurement_options(measurement: dict) -> dict:
+    """:func:`uniformity_from_run`'s options for a uniformity measurement's settings as
+    ``UniformityMeasurement.to_dict()`` writes them (:mod:`warpdem.usd.uniformity_rig`; what a
+    throwing run's result.json records under ``measurement``): ``points``, ``placement``,
+    ``landed_fraction``, ``cells``, ``point_length_m`` ([m] or ``"auto"``), ``pieces_per_point``,
+    ``outlet_m`` and ``travel_axis`` (``"x"`` where a record lacks it). The one translation from a
+    measurement to the arithmetic, so that the procedure's run and the command's measurement of it
+    again agree to the bit."""
+    m = measurement
+    return {
+        "travel_axis": m.get("travel_axis", "x"),
+        "n_points": m["points"],
+        "placement": m["placement"],
+        "landed_fraction": m["landed_fraction"],
+        "n_cells": m["cells"],
+        "point_length": m["point_length_m"],
+        "pieces_per_point": m["pieces_per_point"],
+        "outlet": float(m["outlet_m"]),
+    }
 
 
 # --------------------------------------------------------------------------------------------------

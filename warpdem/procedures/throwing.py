@@ -30,7 +30,7 @@ from pathlib import Path
 
 from warpdem.assets import asset_path
 from warpdem.errors import InputError
-from warpdem.measure.uniformity import PIECES_PER_POINT, auto_point_length, landed_extent_centres
+from warpdem.measure.uniformity import PIECES_PER_POINT
 
 __all__ = [
     "run_throwing",
@@ -71,47 +71,28 @@ def material_overrides(params: dict | None) -> list[str]:
 def measure_throwing(out, meas, point_length: float | str | None = None):
     """The asset's uniformity measurement ``meas`` (a
     :class:`~warpdem.usd.uniformity_rig.UniformityMeasurement`) of the run folder ``out``: returns
-    ``(result, landing, length, rule)``, ``rule`` "auto" or "given". ``point_length``: None (the
-    measurement's), ``"auto"`` or [m]. Raises InputError when no piece has landed or a measuring
+    ``(result, rule)``, ``rule`` "auto" or "given" (the point length, ``result.point_length``, set
+    automatically or given). ``point_length``: None (the measurement's), ``"auto"`` or [m]. It is
+    :func:`~warpdem.measure.uniformity.uniformity_from_run` with the measurement's settings
+    (:func:`~warpdem.measure.uniformity.measurement_options`), what ``warpdem measure uniformity``
+    does with the settings a run records. Raises InputError when no piece has landed or a measuring
     point holds none."""
-    from warpdem.measure.uniformity import landings_from_run, throwing_uniformity
+    from warpdem.measure.uniformity import measurement_options, uniformity_from_run
 
-    land = landings_from_run(out)
-    ok = land.landed
-    if not ok.any():
-        raise InputError(f"{out}: none of the {ok.size} pieces landed by the end of the run")
-    xy, m = land.position[ok], land.mass[ok]
-    along = xy[:, 0]  # the travel (x)
-    centres = landed_extent_centres(along, meas.points, meas.landed_fraction)
-    if point_length is None:
-        point_length = "auto" if meas.automatic else meas.point_length
-    if point_length == "auto":
-        length = auto_point_length(
-            along, meas.pieces_per_point, points=meas.points, fraction=meas.landed_fraction
-        )
-    else:
-        length = float(point_length)
-    res = throwing_uniformity(
-        xy,
-        m,
-        centres=centres,
-        point_length=length,
-        n_cells=meas.cells,
-        outlet=meas.outlet,
-        n_airborne=land.n_airborne,
-        n_moving=land.n_moving,
-        mass_source=land.mass_source,
-    )
-    return res, land, length, "auto" if point_length == "auto" else "given"
+    options = measurement_options(meas.to_dict())
+    if point_length is not None:
+        options["point_length"] = "auto" if point_length == "auto" else float(point_length)
+    rule = "auto" if options["point_length"] == "auto" else "given"
+    return uniformity_from_run(out, **options), rule
 
 
 def applied_measurement(meas, length: float, rule: str) -> dict:
     """The measurement's settings as the run applied them (what result.json records, and what
     ``warpdem measure uniformity`` reads back to measure the run again the same way): the asset's,
-    with a point length given to :func:`run_throwing` (``rule`` "given") in place of its own."""
+    with a point length given to :func:`run_throwing` (``rule`` "given", [m]) or ``"auto"`` (``rule``
+    "auto") in place of its own."""
     out = meas.to_dict()
-    if rule == "given":
-        out["point_length_m"] = float(length)
+    out["point_length_m"] = float(length) if rule == "given" else "auto"
     return out
 
 
@@ -170,7 +151,8 @@ def run_throwing(
     plan = plan_fidelity(load_stage(path, sets), fidelity)
     loaded = load_scene(path, plan.overrides + sets, seed=seed)
     meas = _measurement(path, loaded.description)
-    res, land, length, rule = measure_throwing(out, meas, point_length)
+    res, rule = measure_throwing(out, meas, point_length)
+    length = res.point_length
     picture = landing_map(res, out / "landing.png")
     record = {
         "test": "throwing",
@@ -186,7 +168,7 @@ def run_throwing(
         "uniformity": res.to_dict(),
         "release": [r.to_dict() for r in loaded.releases],
         "bodies": summary["bodies"],
-        "landed": int(land.landed.sum()),
+        "landed": res.n_landed,
         "simulated_time_s": summary["simulated_time"],
         "steps": summary["steps"],
         "dt": summary["dt"],
