@@ -24,7 +24,5 @@ def _effects_registry_per_module():
     registers (a study's user effect) must not become a candidate of another module's diagnosis."""
     from warpdem import effects
 
-    saved = dict(effects._REGISTRY)
-    yield
-    effects._REGISTRY.clear()
-    effects._REGISTRY.update(saved)
+    with effects.scope():
+        yield

@@ -5,8 +5,8 @@ import textwrap
 
 import numpy as np
 import pytest
-
 from helpers import soft_scene, sphere
+
 from warpdem import effects
 from warpdem.effects.catalogue import jkr_force, willett_force, willett_rupture
 from warpdem.engine import Simulation
@@ -123,3 +123,23 @@ def test_a_users_effect_file_is_registered_and_composed(tmp_path):
     n = 1000
     sim.step(n)
     assert sim.body_velocities()[0, 0] == pytest.approx(2.0 * n * sim.dt, rel=1e-5)
+
+
+def test_effects_registered_in_a_scope_are_gone_after_it():
+    """effects.scope(): an effect registered inside the block (new, or replacing one) is undone when
+    it ends, also on an error; blocks nest; registering inside works as outside."""
+    import dataclasses
+
+    drag = effects.get("air_drag")
+    before = effects.names()
+    with effects.scope():
+        effects.register(dataclasses.replace(drag, name="test_scoped_drag"))
+        with pytest.raises(SceneError, match="already registered"):
+            effects.register(dataclasses.replace(drag, description="replaced"))
+        effects.register(dataclasses.replace(drag, description="replaced"), replace=True)
+        with pytest.raises(RuntimeError), effects.scope():
+            effects.register(dataclasses.replace(drag, name="test_inner_drag"))
+            raise RuntimeError("left the inner block")
+        assert "test_inner_drag" not in effects.names() and "test_scoped_drag" in effects.names()
+        assert effects.get("air_drag").description == "replaced"
+    assert effects.names() == before and effects.get("air_drag") is drag

@@ -8,12 +8,20 @@
 A name may be an alias of another (:data:`ALIASES`: ``hertz_area_cohesion`` is ``linear_cohesion``):
 :func:`get` and :func:`names` know it, the diagnosis does not test it twice
 (:func:`candidate_names`).
+
+The registry is one per process. To register effects for a while only (a study's user effect, a
+test module), do it inside :func:`scope`: what was registered there is gone when it ends.
+
+>>> with effects.scope():
+...     effects.load_file("my_effect.py")    # registered until the block ends
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 from warpdem.effects.base import KINDS, Effect, Parameter
@@ -32,6 +40,7 @@ __all__ = [
     "catalogue",
     "candidate_names",
     "load_file",
+    "scope",
 ]
 
 _REGISTRY: dict[str, Effect] = {e.name: e for e in CATALOGUE + CONVENTIONS}
@@ -91,3 +100,18 @@ def load_file(path: str | Path) -> list[Effect]:
     if not found:
         raise InputError(f"{path}: defines no warpdem.effects.Effect at its top level")
     return [register(e, replace=True) for e in found]
+
+
+@contextlib.contextmanager
+def scope() -> Iterator[None]:
+    """The registry as it is on entry, again when the ``with`` block ends (also on an error):
+    every effect registered inside (:func:`register`, :func:`load_file`,
+    :func:`~warpdem.effects.materials.on_material`) is removed and every one replaced is put back;
+    registering inside works as anywhere else. Blocks nest. The registry is one per process: not for
+    a block that other threads register in at the same time."""
+    saved = dict(_REGISTRY)
+    try:
+        yield
+    finally:
+        _REGISTRY.clear()
+        _REGISTRY.update(saved)
