@@ -1,8 +1,10 @@
-"""Small scene builders shared by the engine tests, and the calibration specification of a stand-in rig
-shared by the command tests."""
+"""Small scene builders shared by the engine tests, the calibration specification of a stand-in rig
+shared by the command tests, and the USD file of a user's own rig of glass beads shared by the rig
+tests (:func:`beads_rig`)."""
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 from warpdem.clumps import ClumpTemplate
@@ -127,3 +129,95 @@ def rig_spec(
         RIG_SPEC.format(fidelity=fidelity, procedure=procedure, parameter=parameter, bounds=bounds)
     )
     return path
+
+
+# -- a user's own rig, USD only ----------------------------------------------------------------------
+BEAD_MATERIALS = {
+    "Beads": (2500, 0.25, 2e7),
+    "Glass": (2500, 0.25, 2.6e10),
+    "Steel": (7850, 0.3, 7.9e10),
+}
+"""The materials of :func:`beads_rig`: density [kg/m^3], Poisson's ratio, shear modulus [Pa]."""
+
+
+def beads_rig(doc: str, prims: str, *, pairs: dict, scene_apis=("WarpDemSceneAPI",)) -> str:
+    """The whole USD file of a user's own rig, written from scratch (no asset of warpdem's
+    referenced): 8 mm glass beads (the one-sphere template ``/World/Beads/Prototypes/bead``, material
+    ``/World/Materials/Beads``) and ``prims``, the rig's own prims under ``/World`` (its walls,
+    factory, ``Procedure`` and ``Measurement``; USD text, indented as it is put under ``World``).
+
+    ``doc``: the layer's doc string; ``pairs``: material name -> (static friction, rolling friction,
+    restitution) of the beads against it (``"Beads"``: bead on bead); Beads and each material named
+    there are defined from :data:`BEAD_MATERIALS`, with their pair prims ``beads_<name>``;
+    ``scene_apis``: the PhysicsScene's API schemas (``WarpDemProcedureAPI`` for a rig with a rest
+    criterion). tests/test_usd_rig.py (a lifting rig) and tests/test_flight_rigs.py (a drop rig)
+    run theirs."""
+    names = ["Beads"] + [n for n in pairs if n != "Beads"]
+    materials = "".join(
+        f"""
+        def Material "{n}" (prepend apiSchemas = ["PhysicsMaterialAPI", "WarpDemMaterialAPI"])
+        {{
+            float physics:density = {BEAD_MATERIALS[n][0]:g}
+            double warpdem:poissonsRatio = {BEAD_MATERIALS[n][1]:g}
+            double warpdem:shearModulus = {BEAD_MATERIALS[n][2]:g}
+        }}"""
+        for n in names
+    )
+    pair_prims = "".join(
+        f"""
+        def Scope "beads_{n.lower()}" (prepend apiSchemas = ["WarpDemMaterialPairAPI"])
+        {{
+            rel warpdem:pair:materials = {_pair_targets(n)}
+            float warpdem:pair:staticFriction = {mu_s:g}
+            float warpdem:pair:rollingFriction = {mu_r:g}
+            float warpdem:pair:restitution = {e:g}
+        }}"""
+        for n, (mu_s, mu_r, e) in pairs.items()
+    )
+    apis = ", ".join(f'"{a}"' for a in scene_apis)
+    return f"""#usda 1.0
+(
+    defaultPrim = "World"
+    doc = "{doc}"
+    kilogramsPerUnit = 1
+    metersPerUnit = 1
+    upAxis = "Z"
+)
+
+def Xform "World"
+{{
+    def PhysicsScene "PhysicsScene" (prepend apiSchemas = [{apis}])
+    {{
+        vector3f physics:gravityDirection = (0, 0, -1)
+        float physics:gravityMagnitude = 9.81
+        uniform token warpdem:pairCombineMode = "none"
+    }}
+
+    def Scope "Materials"
+    {{{materials}{pair_prims}
+    }}
+
+    def PointInstancer "Beads"
+    {{
+        rel prototypes = </World/Beads/Prototypes/bead>
+        def Scope "Prototypes"
+        {{
+            def Xform "bead" (prepend apiSchemas = ["PhysicsRigidBodyAPI"])
+            {{
+                def Sphere "s" (prepend apiSchemas = ["PhysicsCollisionAPI"])
+                {{
+                    double radius = 0.004
+                }}
+            }}
+        }}
+    }}
+
+{textwrap.indent(textwrap.dedent(prims).strip(), "    ")}
+}}
+"""
+
+
+def _pair_targets(name: str) -> str:
+    if name == "Beads":
+        return "</World/Materials/Beads>"
+    return f"[</World/Materials/Beads>, </World/Materials/{name}>]"

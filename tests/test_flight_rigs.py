@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import beads_rig
 
 from warpdem.errors import InputError
 from warpdem.procedures.drop_test import DropRig, run_drop_test
@@ -273,82 +274,10 @@ def test_a_missing_plate_or_label_is_refused(tmp_path):
 
 
 # -- a user's own drop rig, USD only ----------------------------------------------------------------
-MY_DROP = """#usda 1.0
-(
-    defaultPrim = "World"
-    doc = "A user's drop rig: 8 mm glass beads onto a glass and a steel plate from 200 mm (USD only)."
-    kilogramsPerUnit = 1
-    metersPerUnit = 1
-    upAxis = "Z"
-)
-
-def Xform "World"
-{
-    def PhysicsScene "PhysicsScene" (prepend apiSchemas = ["WarpDemSceneAPI"])
-    {
-        vector3f physics:gravityDirection = (0, 0, -1)
-        float physics:gravityMagnitude = 9.81
-        uniform token warpdem:pairCombineMode = "none"
-    }
-
-    def Scope "Materials"
-    {
-        def Material "Beads" (prepend apiSchemas = ["PhysicsMaterialAPI", "WarpDemMaterialAPI"])
-        {
-            float physics:density = 2500
-            double warpdem:poissonsRatio = 0.25
-            double warpdem:shearModulus = 2e7
-        }
-        def Material "Glass" (prepend apiSchemas = ["PhysicsMaterialAPI", "WarpDemMaterialAPI"])
-        {
-            float physics:density = 2500
-            double warpdem:poissonsRatio = 0.25
-            double warpdem:shearModulus = 2.6e10
-        }
-        def Material "Steel" (prepend apiSchemas = ["PhysicsMaterialAPI", "WarpDemMaterialAPI"])
-        {
-            float physics:density = 7850
-            double warpdem:poissonsRatio = 0.3
-            double warpdem:shearModulus = 7.9e10
-        }
-        def Scope "beads_beads" (prepend apiSchemas = ["WarpDemMaterialPairAPI"])
-        {
-            rel warpdem:pair:materials = </World/Materials/Beads>
-            float warpdem:pair:staticFriction = 0.5
-            float warpdem:pair:rollingFriction = 0.01
-            float warpdem:pair:restitution = 0.9
-        }
-        def Scope "beads_glass" (prepend apiSchemas = ["WarpDemMaterialPairAPI"])
-        {
-            rel warpdem:pair:materials = [</World/Materials/Beads>, </World/Materials/Glass>]
-            float warpdem:pair:staticFriction = 0.4
-            float warpdem:pair:rollingFriction = 0.01
-            float warpdem:pair:restitution = 0.8
-        }
-        def Scope "beads_steel" (prepend apiSchemas = ["WarpDemMaterialPairAPI"])
-        {
-            rel warpdem:pair:materials = [</World/Materials/Beads>, </World/Materials/Steel>]
-            float warpdem:pair:staticFriction = 0.4
-            float warpdem:pair:rollingFriction = 0.01
-            float warpdem:pair:restitution = 0.4
-        }
-    }
-
-    def PointInstancer "Beads"
-    {
-        rel prototypes = </World/Beads/Prototypes/bead>
-        def Scope "Prototypes"
-        {
-            def Xform "bead" (prepend apiSchemas = ["PhysicsRigidBodyAPI"])
-            {
-                def Sphere "s" (prepend apiSchemas = ["PhysicsCollisionAPI"])
-                {
-                    double radius = 0.004
-                }
-            }
-        }
-    }
-
+MY_DROP = beads_rig(
+    "A user's drop rig: 8 mm glass beads onto a glass and a steel plate from 200 mm (USD only).",
+    pairs={"Beads": (0.5, 0.01, 0.9), "Glass": (0.4, 0.01, 0.8), "Steel": (0.4, 0.01, 0.4)},
+    prims="""
     def Cube "glass" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
     {
         double size = 1
@@ -400,10 +329,10 @@ def Xform "World"
         uniform token warpdem:measure:instrument = "rebound"
         rel warpdem:measure:walls = [</World/glass>, </World/steel>]
     }
-}
-"""
-"""docs/rigs.md section 8.1's example: beads (one 8 mm sphere), two plates of its own materials, the
-labels left to the plates' prim names."""
+""",
+)
+"""docs/rigs.md section 8.1's example: beads (one 8 mm sphere, :func:`helpers.beads_rig`), two plates
+of its own materials, the labels left to the plates' prim names."""
 
 
 def test_a_users_drop_rig_measures_its_own_pairs(tmp_path, capsys):

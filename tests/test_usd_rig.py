@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import beads_rig
 
 pytest.importorskip("pxr")
 
@@ -174,71 +175,13 @@ def test_edited_radius_changes_the_cache_key_and_the_result(tmp_path):
 
 
 # -- a user's own rig, USD only, as a test of a model specification ---------------------------------
-MY_RIG = """#usda 1.0
-(
-    defaultPrim = "World"
-    doc = "A user's own lifting rig: 8 mm glass beads in a 60 mm tube lifted at 80 mm/s (USD only)."
-    kilogramsPerUnit = 1
-    metersPerUnit = 1
-    upAxis = "Z"
-)
-
-def Xform "World"
-{
-    def PhysicsScene "PhysicsScene" (
-        prepend apiSchemas = ["WarpDemSceneAPI", "WarpDemProcedureAPI"]
-    )
-    {
-        vector3f physics:gravityDirection = (0, 0, -1)
-        float physics:gravityMagnitude = 9.81
-        uniform token warpdem:pairCombineMode = "none"
-    }
-
-    def Scope "Materials"
-    {
-        def Material "Beads" (prepend apiSchemas = ["PhysicsMaterialAPI", "WarpDemMaterialAPI"])
-        {
-            float physics:density = 2500
-            double warpdem:poissonsRatio = 0.25
-            double warpdem:shearModulus = 2e7
-        }
-        def Material "Steel" (prepend apiSchemas = ["PhysicsMaterialAPI", "WarpDemMaterialAPI"])
-        {
-            float physics:density = 7850
-            double warpdem:poissonsRatio = 0.3
-            double warpdem:shearModulus = 7.9e10
-        }
-        def Scope "beads_beads" (prepend apiSchemas = ["WarpDemMaterialPairAPI"])
-        {
-            rel warpdem:pair:materials = </World/Materials/Beads>
-            float warpdem:pair:staticFriction = 0.5
-            float warpdem:pair:rollingFriction = 0.2
-            float warpdem:pair:restitution = 0.4
-        }
-        def Scope "beads_steel" (prepend apiSchemas = ["WarpDemMaterialPairAPI"])
-        {
-            rel warpdem:pair:materials = [</World/Materials/Beads>, </World/Materials/Steel>]
-            float warpdem:pair:staticFriction = 0.4
-            float warpdem:pair:rollingFriction = 0.1
-            float warpdem:pair:restitution = 0.4
-        }
-    }
-
-    def PointInstancer "Beads"
-    {
-        rel prototypes = </World/Beads/Prototypes/bead>
-        def Scope "Prototypes"
-        {
-            def Xform "bead" (prepend apiSchemas = ["PhysicsRigidBodyAPI"])
-            {
-                def Sphere "s" (prepend apiSchemas = ["PhysicsCollisionAPI"])
-                {
-                    double radius = 0.004
-                }
-            }
-        }
-    }
-
+def my_rig_usda(final_min_time: float | None = None) -> str:
+    """A user's rig as USD only (:func:`helpers.beads_rig`): glass beads (one 8 mm sphere, not the
+    stalks), a 60 mm tube (not 120), lifted at 80 mm/s (not 50), its own materials and pairs, stages
+    and measurement; ``final_min_time`` [s]: the final stage's ``warpdem:stage:minTime`` (None:
+    none)."""
+    min_time = "" if final_min_time is None else f"double warpdem:stage:minTime = {final_min_time!r}"
+    prims = """
     def Plane "platform" (prepend apiSchemas = ["PhysicsCollisionAPI", "MaterialBindingAPI"])
     {
         uniform token axis = "Z"
@@ -298,6 +241,7 @@ def Xform "World"
         {
             uniform token warpdem:stage:kind = "final"
             double warpdem:stage:cap = 1
+            MIN_TIME
         }
     }
 
@@ -307,10 +251,17 @@ def Xform "World"
         rel warpdem:measure:walls = </World/tube>
         double warpdem:measure:platformRadius = 0.2
     }
-}
 """
-"""A user's rig as USD only: glass beads (one 8 mm sphere, not the stalks), a 60 mm tube (not 120),
-lifted at 80 mm/s (not 50), its own materials and pairs, stages and measurement."""
+    return beads_rig(
+        "A user's own lifting rig: 8 mm glass beads in a 60 mm tube lifted at 80 mm/s (USD only).",
+        prims.replace("MIN_TIME", min_time),
+        pairs={"Beads": (0.5, 0.2, 0.4), "Steel": (0.4, 0.1, 0.4)},
+        scene_apis=("WarpDemSceneAPI", "WarpDemProcedureAPI"),
+    )
+
+
+MY_RIG = my_rig_usda()
+"""The user's rig (:func:`my_rig_usda`)."""
 FID = {"clump_count": 250, "fill_cap": 0.6, "swap_cap": 0.2, "final_cap": 0.3}
 """The specification's fidelity_overrides on smoke: the rig's 250 beads, short caps."""
 SPEC = """
@@ -404,12 +355,8 @@ def test_the_final_stage_keeps_its_min_time(my_rig):
     from warpdem.procedures.fidelity import with_overrides
     from warpdem.procedures.rig import run_scene
 
-    text = MY_RIG.replace(
-        'uniform token warpdem:stage:kind = "final"\n            double warpdem:stage:cap = 1\n',
-        'uniform token warpdem:stage:kind = "final"\n            double warpdem:stage:cap = 1\n'
-        "            double warpdem:stage:minTime = 0.8\n",
-    )
-    assert text != MY_RIG
+    text = my_rig_usda(final_min_time=0.8)
+    assert "double warpdem:stage:minTime = 0.8" in text and "minTime" not in MY_RIG
     (my_rig / "my_rig_min.usda").write_text(text)
     durations = {}
     with warnings.catch_warnings():
