@@ -80,6 +80,9 @@ class _Analytic:
     def sim_uncertainty(self, sd, n, rows=None):
         return np.zeros(len(sd))
 
+    def with_spec(self, spec):
+        return self  # the model does not depend on the spec
+
 
 _X = np.linspace(0, 1, 8)
 

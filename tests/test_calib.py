@@ -406,9 +406,7 @@ def test_the_sim_sd_prior_is_pooled_with_the_runs_scatter():
     # two points: their scatter pools (1 + 1 dof)
     u2 = pooled_sim_uncertainty(summary, [(sd, n), (3 * sd, n)], n)
     assert u2 == pytest.approx(np.full(3, math.sqrt((1 + 9) / 2) / math.sqrt(2)))
-    ev = Evaluator.__new__(Evaluator)
-    ev.summary = summary
-    ev.spec = ModelSpec(None, {}, {}, {}, [], sim_sd={"angle_deg": 6.0}, sim_sd_dof=15)
+    ev = Evaluator(ModelSpec(None, {}, {}, {}, [], sim_sd={"angle_deg": 6.0}, sim_sd_dof=15), summary)
     got = ev.sim_uncertainty(np.array([1.0, 2.0, 3.0]), n)
     assert got == pytest.approx(np.full(3, math.sqrt((15 * 36 + 1 + 4 + 9) / 18) / math.sqrt(2)))
 
@@ -563,6 +561,34 @@ def test_conditions_enter_a_run_only_where_the_simulation_reads_them(tmp_path):
     s3 = spec.with_effect(EffectSpec("moisture_restitution", {}))
     k3 = ev.run_specs(s3, s3.values())
     assert k3[0][0].params["conditions"] == {"moisture": 30.0} and k3[0][0].key() != k3[1][0].key()
+
+
+def test_an_evaluator_for_another_spec_shares_the_session_and_leaves_the_first_as_it_was(tmp_path):
+    """Evaluator.spec is read-only; with_spec gives an evaluator of another spec with the same
+    summary, cache and executor whose runs count in the first's tally (runs, cached, records); a
+    calibration handed an evaluator of another spec leaves that evaluator's spec alone."""
+    from warpdem.calib.spec import Evaluator, Point
+
+    truth, base = _specs(tmp_path, "", ["cylinder_lift"])
+    synth(load_spec(truth), tmp_path / "meas.csv")
+    summary = load_measurements(tmp_path / "meas.csv").summary()
+    spec = load_spec(base)
+    ev = Evaluator(spec, summary, cache=tmp_path / "runs")
+    with pytest.raises(AttributeError):
+        ev.spec = spec.with_values({"mus": 0.5})
+    assert ev.with_spec(spec) is ev
+    s2 = spec.with_values({"mus": 0.5})
+    ev2 = ev.with_spec(s2)
+    assert ev2.spec is s2 and ev.spec is spec
+    assert ev2.summary is ev.summary and ev2.cache == ev.cache and ev2.executor == ev.executor
+    ev2.evaluate([Point(s2.values())])
+    n = ev.runs
+    assert n == ev2.runs > 0 and ev.records is ev2.records and len(ev.records) == n
+    ev.evaluate([Point(spec.values())])
+    assert ev2.runs == 2 * n and len(ev.records) == 2 * n
+    fit = calibrate(s2, summary, evaluator=ev, max_iter=1)
+    assert ev.spec is spec and fit.spec.values()["mus"] != spec.values()["mus"]
+    assert fit.runs > 0 and ev.runs == 2 * n + fit.runs
 
 
 def test_a_simulated_refit_is_compared_with_the_baseline_refitted_the_same_way(tmp_path):

@@ -276,6 +276,9 @@ class _Linear:
     def sim_uncertainty(self, sd, n, rows=None):
         return np.full(len(self.summary), 0.3)
 
+    def with_spec(self, spec):
+        return self  # eta does not depend on the spec
+
 
 def test_calibrate_and_compare_of_its_spec_give_the_same_dof(tmp_path):
     """The issue's case: 8 conditions, a spec with 5 free coefficients, 3 of them fitted

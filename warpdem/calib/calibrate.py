@@ -309,8 +309,7 @@ def calibrate(
         )
     if budget_s is not None and not (budget_s >= 0):
         raise InputError(f"calibrate: budget_s = {budget_s!r} is not allowed; expected seconds >= 0")
-    ev = evaluator or Evaluator(spec, summary, cache=cache, progress=progress)
-    ev.spec = spec
+    ev = (evaluator or Evaluator(spec, summary, cache=cache, progress=progress)).with_spec(spec)
     names = _free_names(spec, free)
     p = len(names)
     y = ev.summary["mean"].to_numpy(float)

@@ -266,8 +266,7 @@ def compare(
     """Simulate ``spec`` at every condition of the measurement ``summary`` (cached) and compare.
     chi^2/dof subtracts the coefficients the spec's values were fitted over
     (:func:`fitted_coefficients`)."""
-    ev = evaluator or Evaluator(spec, summary, cache=cache, progress=progress)
-    ev.spec = spec
+    ev = (evaluator or Evaluator(spec, summary, cache=cache, progress=progress)).with_spec(spec)
     r0, c0 = ev.runs, ev.cached
     mean, sd, n = ev.evaluate([Point(spec.values())])
     u_sim = ev.sim_uncertainty(sd[0], n[0])

@@ -354,8 +354,7 @@ def diagnose(
     is called with the estimate before the first run. ``forms``: when the verdict is effect_found,
     compare the winner's moisture-law forms (:func:`warpdem.calib.refits.compare_winning_forms`,
     three refits over simulations)."""
-    ev = evaluator or Evaluator(spec, summary, cache=cache, progress=progress)
-    ev.spec = spec
+    ev = (evaluator or Evaluator(spec, summary, cache=cache, progress=progress)).with_spec(spec)
     runs0, cached0 = ev.runs, ev.cached
     cands = candidates if candidates is not None else candidates_for(spec, ev.summary, names)
     names_free = list(spec.free)

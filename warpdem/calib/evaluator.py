@@ -6,6 +6,7 @@ and extra effects) simulated at every measured condition x the spec's seeds thro
 
 from __future__ import annotations
 
+import copy
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -35,11 +36,25 @@ class Point:
     points that have more); None: the spec's ``seeds``."""
 
 
+@dataclass
+class _Tally:
+    """What the evaluators of one session (an :class:`Evaluator` and every :meth:`Evaluator.with_spec`
+    of it) asked for, counted together."""
+
+    runs: int = 0
+    cached: int = 0
+    failed: int = 0
+    records: dict = field(default_factory=dict)
+
+
 class Evaluator:
     """Simulates a :class:`ModelSpec` at the conditions of a :class:`~warpdem.calib.measurements.Measurements`
     summary: every point x condition x seed is one cached run of :func:`run_condition`; all points
     of one call are run in one batch (parallel). Seeds are shared between points (common random
     numbers), so differences between points are sharper than their scatter.
+
+    The spec is fixed (:attr:`spec` is read-only): to simulate another spec with the same session
+    (summary, run cache, executor, counts of runs), take :meth:`with_spec`.
 
     A specification that reads a condition the summary lacks (a moisture law on measurements
     without a ``moisture`` column) is refused here, before any run, and again for each point's
@@ -55,7 +70,7 @@ class Evaluator:
         executor=None,
         strict: bool = False,
     ):
-        self.spec = spec
+        self._spec = spec
         self.strict = strict
         """Raise :class:`~warpdem.errors.RunsFailedError` when a run of a batch fails (the commands:
         no verdict on missing runs); False: a failed run's value is NaN (design studies)."""
@@ -63,18 +78,56 @@ class Evaluator:
         self.cache = Path(cache) if cache else spec.cache_root()
         self.progress = progress
         self.executor = executor or spec.executor
-        self.runs = 0
-        """Runs requested so far (cached or not)."""
-        self.cached = 0
-        self.failed = 0
-        """Runs that failed (their value is left out)."""
-        self.records: dict = {}
-        """Every run this evaluator asked for, by key, as first returned (``cached`` False: computed
-        by this evaluator)."""
+        self._tally = _Tally()
         self.condition_columns = [
             c for c in self.summary.columns if c not in ("test", "response", "n", "mean", "sd", "u")
         ]
         check_measured_conditions(spec, self.summary)
+
+    @property
+    def spec(self) -> ModelSpec:
+        """The specification this evaluator simulates (read-only: see :meth:`with_spec`)."""
+        return self._spec
+
+    def with_spec(self, spec: ModelSpec) -> Evaluator:
+        """This evaluator for ``spec`` (``self`` when ``spec`` is already its spec), leaving this one
+        as it is. Shared with this one: what belongs to the session, the measurement summary and
+        its condition columns, the run cache, executor, progress and ``strict`` it was made with
+        (for a cache or executor not given: those of the spec it was made for), and the tally:
+        :attr:`runs`, :attr:`cached`, :attr:`failed` and :attr:`records` count the runs of every
+        evaluator of the session together, so a caller's counts before and after a call include
+        what the call asked for. From ``spec``: everything read per evaluation, the runs' requests
+        (effects, values, fidelity, device, base seed, seeds), the workers and scheduler of the
+        batch, the responses' fields and the ``sim_sd`` prior. ``spec``'s measured conditions are
+        checked at each evaluation, before any run (:meth:`run_specs`). A shallow copy: a
+        subclass's own attributes are shared too."""
+        if spec is self._spec:
+            return self
+        out = copy.copy(self)
+        out._spec = spec
+        return out
+
+    @property
+    def runs(self) -> int:
+        """Runs requested so far by this session's evaluators (cached or not)."""
+        return self._tally.runs
+
+    @property
+    def cached(self) -> int:
+        """Runs of :attr:`runs` served from the cache."""
+        return self._tally.cached
+
+    @property
+    def failed(self) -> int:
+        """Runs that failed (their value is left out), a done run whose response is not a number
+        included."""
+        return self._tally.failed
+
+    @property
+    def records(self) -> dict:
+        """Every run this session's evaluators asked for, by key, as first returned (``cached``
+        False: computed by this session)."""
+        return self._tally.records
 
     def _conditions(self, row) -> dict:
         return {c: float(row[c]) for c in self.condition_columns if not _isnan(float(row[c]))}
@@ -154,8 +207,8 @@ class Evaluator:
         for k, r in by_key.items():
             self.records.setdefault(k, r)
         # a run shared by several conditions (same simulation) counts once
-        self.runs += len(by_key)
-        self.cached += sum(bool(r.cached) for r in by_key.values())
+        self._tally.runs += len(by_key)
+        self._tally.cached += sum(bool(r.cached) for r in by_key.values())
         out = np.full((len(points), len(summary), max([self._seeds(p) for p in points] or [1])), np.nan)
         unmeasured: dict[str, dict] = {}  # done runs whose response is not a number: failed too
         for i, per_point in enumerate(grid):
@@ -182,7 +235,7 @@ class Evaluator:
                                 "error": f"response {resp!r} ({field_}) is {v!r}, not a number"
                                 + (f": {why}" if why else ""),
                             }
-        self.failed += sum(r.status != "done" for r in by_key.values()) + len(unmeasured)
+        self._tally.failed += sum(r.status != "done" for r in by_key.values()) + len(unmeasured)
         if self.strict and (unmeasured or any(r.status != "done" for r in by_key.values())):
             failures = self._failures(grid, summary, by_key) + list(unmeasured.values())
             raise RunsFailedError(failures, len(by_key), self.spec._name())

@@ -282,8 +282,7 @@ def compare_forms(
             "depend on a condition (forms are offered for phi * x with x in the condition columns, "
             "e.g. 'phi * moisture / 100')"
         )
-    ev = evaluator or Evaluator(spec, summary)
-    ev.spec = spec
+    ev = (evaluator or Evaluator(spec, summary)).with_spec(spec)
     y = ev.summary["mean"].to_numpy(float)
     n = len(y)
     names_free = list(spec.free)
@@ -303,7 +302,6 @@ def compare_forms(
     rows = []
     fits = {}
     for form in forms:
-        ev.spec = spec
         runs0, cached0 = ev.runs, ev.cached
         pts0 = 0
         eff = (_effect(candidate, form),)
@@ -363,7 +361,6 @@ def compare_forms(
         fit = calibrate(
             s2, ev.summary, evaluator=ev, free=free, max_iter=refit_iterations, jacobian=jacobian, log=log
         )
-        ev.spec = spec
         fits[form.name] = fit
         k = len(free)
         extra = None if form.extra is None else {form.extra.name: fit.values[form.extra.name]}

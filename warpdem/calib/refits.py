@@ -63,7 +63,6 @@ def refit_null(ev, spec, refit_iterations, chi2_linear, left_out, seconds_left, 
             )
             return {"chi2": chi2_linear, "reference": "the baseline refitted, linearised (budget)"}
     fit = calibrate(spec, ev.summary, evaluator=ev, free=names_free, max_iter=refit_iterations)
-    ev.spec = spec
     return {
         "chi2": fit.chi2,
         "reference": f"the baseline refitted over simulations ({len(fit.iterations) - 1} iteration(s))",
@@ -137,7 +136,6 @@ def refit_top(
         s2 = spec.with_effect(c.effect_spec(), [c.free(phi)]).with_values(vals)
         free = names_free if c.switch else names_free + [c.phi]
         fit = calibrate(s2, ev.summary, evaluator=ev, free=free, max_iter=refit_iterations)
-        ev.spec = spec
         d = fit.chi2 - null["chi2"]
         k = 0 if c.switch else 1
         # the nested models' likelihood ratio, one coefficient more (a switch has none: BIC only)
@@ -214,5 +212,4 @@ def compare_winning_forms(
     out = compare_forms(
         spec, ev.summary, evaluator=ev, candidate=c, refit_iterations=refit_iterations, start=start, log=log
     )
-    ev.spec = spec
     return out

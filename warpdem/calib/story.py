@@ -192,8 +192,7 @@ def design_calibrate(
     Returns (fit at the real simulated point with the lowest chi^2, the last surrogate, the real
     simulation of that point: {mean, sd, n, u_sim}). The half-widths of the design are the
     coefficients' finite-difference steps."""
-    ev = evaluator or Evaluator(spec, summary)
-    ev.spec = spec
+    ev = (evaluator or Evaluator(spec, summary)).with_spec(spec)
     names = list(spec.free) if free is None else list(free)
     if not names:
         raise InputError(f"{spec._name()}: design calibration needs at least one free coefficient")
@@ -302,11 +301,10 @@ def secant_refit(
     """Recalibrate the spec's free coefficients and the candidate's phi together (module
     docstring, 3): Gauss-Newton on [J0 | J_k] with Broyden updates, each iterate simulated for real
     (every condition, the spec's seeds). Returns the fit at the best real point."""
-    ev = evaluator
-    runs0, cached0 = ev.runs, ev.cached
     names = list(sur.names) + [cand.phi]
     spec2 = spec.with_effect(cand.effect_spec(), [cand.free(0.0)])
-    ev.spec = spec2
+    ev = evaluator.with_spec(spec2)
+    runs0, cached0 = ev.runs, ev.cached
     y = ev.summary["mean"].to_numpy(float)
     u_meas = ev.summary["u"].to_numpy(float)
     lo = np.array([spec2.free[k].bounds[0] for k in names])
@@ -521,7 +519,6 @@ def run_story(
         story.fit = fit2
         story.after = _comparison(ev, fit2, n_sim, u_sim, len(fit2.values))
         story.waterfall.append(waterfall_step(fit2, f"+ {cand.effect}"))
-    ev.spec = spec
     t3 = time.perf_counter()
     story.runs = {
         "calibrate": r1 - r0,

@@ -69,8 +69,7 @@ def design_diagnose(
     units [C, K], the screen's columns, emulated where the screen emulates)."""
     from warpdem.calib.screen import Screen, residual_patterns, settle
 
-    ev = evaluator
-    ev.spec = spec
+    ev = evaluator.with_spec(spec)
     runs0, cached0 = ev.runs, ev.cached
     cands = candidates if candidates is not None else candidates_for(spec, ev.summary, names)
     if not cands:
