@@ -139,7 +139,9 @@ def test_the_emulator_error_enters_the_verdict():
     verdicts = {}
     for err in (0.0, 1.0):
         scr, y, u_meas = _fake_screen(err)
-        rows, cos, sigma0, sigmas = rank_screen(scr, y, u_meas, ["mu"])
+        ranked = rank_screen(scr, y, u_meas, ["mu"])
+        rows, cos, sigma0, sigmas = ranked.rows, ranked.cos, ranked.sigma0, ranked.sigmas
+        assert ranked.added == []
         row = rows[0]
         chi2_ref = float(np.sum((y / sigma0) ** 2))
         verdicts[err] = decide(rows, chi2_ref, len(y) - 1, alpha=0.01, cos=cos)[0]
@@ -297,7 +299,9 @@ def test_a_new_cache_is_estimated_from_this_machines_ledger(tmp_path, monkeypatc
     want = sum(float(np.median(by_kind[costs.kind_of(sp)][-20:])) for sp in specs.values())
     assert len(by_kind) == 2 and est.seconds == pytest.approx(want)
     assert d["seconds_per_run"] == pytest.approx(want / 31)
-    assert d["source"].startswith("ledger: this machine's ") and d["source"].endswith(" newest runs of its kind in other caches")
+    assert d["source"].startswith("ledger: this machine's ") and d["source"].endswith(
+        " newest runs of its kind in other caches"
+    )
     assert "s a run, this machine's 20 newest runs" in est.text() and "assumed" not in est.text()
     monkeypatch.setenv(costs.ENV, "off")  # switched off: the default again
     assert estimate(ev2, scr2.batches()).per_test["cylinder_lift"]["source"] == "default"
@@ -338,9 +342,15 @@ def test_the_ledger_kind_holds_the_settings_not_the_physics():
     from warpdem.run import RunSpec, costs
 
     proc = "warpdem.procedures.cylinder_lift:run_for_runner"
-    a = RunSpec(proc, params={"static_friction_stalk_stalk": 0.3, "_fidelity": {"clump_count": 500}}, fidelity="smoke")
-    b = RunSpec(proc, params={"static_friction_stalk_stalk": 0.6, "_fidelity": {"clump_count": 500}}, fidelity="smoke")
-    c = RunSpec(proc, params={"static_friction_stalk_stalk": 0.3, "_fidelity": {"clump_count": 100}}, fidelity="smoke")
+    a = RunSpec(
+        proc, params={"static_friction_stalk_stalk": 0.3, "_fidelity": {"clump_count": 500}}, fidelity="smoke"
+    )
+    b = RunSpec(
+        proc, params={"static_friction_stalk_stalk": 0.6, "_fidelity": {"clump_count": 500}}, fidelity="smoke"
+    )
+    c = RunSpec(
+        proc, params={"static_friction_stalk_stalk": 0.3, "_fidelity": {"clump_count": 100}}, fidelity="smoke"
+    )
     assert costs.kind_of(a) == costs.kind_of(b) != costs.kind_of(c)
     assert costs.kind_of(a) != costs.kind_of(RunSpec(proc, params=dict(a.params), fidelity="quick"))
 

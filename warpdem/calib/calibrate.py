@@ -51,6 +51,7 @@ __all__ = [
     "Fit",
     "residuals",
     "jacobian",
+    "Differences",
     "calibrate",
     "planned_points",
     "expected_points",
@@ -151,17 +152,33 @@ def residuals(evaluator: Evaluator, points: list[Point]):
     return mean, evaluator.sim_uncertainty(sd[0], n[0])
 
 
-def jacobian(evaluator: Evaluator, base: dict, names: list[str], steps: dict[str, float], extra=()):
+@dataclass(frozen=True)
+class Differences:
+    """What :func:`jacobian` returns: one batch of forward differences of the simulated means."""
+
+    eta0: np.ndarray
+    """[C] the simulated mean at the base point, per condition (response units)."""
+    d_eta: np.ndarray | None
+    """[C, p] d eta / d theta_k, the forward differences in the free coefficients (response units
+    per unit of the coefficient, columns in the order of ``names``); None without names."""
+    u_sim: np.ndarray
+    """[C] u_sim of the base point's mean (response units, :meth:`Evaluator.sim_uncertainty`)."""
+    extra: np.ndarray
+    """[E, C] the simulated means of the extra points (response units); E may be 0."""
+
+
+def jacobian(
+    evaluator: Evaluator, base: dict, names: list[str], steps: dict[str, float], extra=()
+) -> Differences:
     """Forward differences of the simulated means in the free coefficients ``names`` at ``base``
-    (one batch: base + one point per name, plus the ``extra`` points). Returns (eta0 [C],
-    dEta [C, p], u_sim [C], etas of the extra points [E, C])."""
+    (one batch: base + one point per name, plus the ``extra`` points), :class:`Differences`."""
     pts = [Point(dict(base))]
     for k in names:
         pts.append(Point(dict(base) | {k: base[k] + steps[k]}))
     pts += list(extra)
     mean, sd, n = evaluator.evaluate(pts)
     d = np.stack([(mean[1 + i] - mean[0]) / steps[k] for i, k in enumerate(names)], axis=1) if names else None
-    return mean[0], d, evaluator.sim_uncertainty(sd[0], n[0]), mean[1 + len(names) :]
+    return Differences(mean[0], d, evaluator.sim_uncertainty(sd[0], n[0]), mean[1 + len(names) :])
 
 
 _fd_batch = jacobian  # calibrate's argument ``jacobian`` names the method
@@ -337,10 +354,10 @@ def calibrate(
                 seen.add(_point_key(dict(th) | {k: th[k] + st[k]}))
 
     def full_batch(th):
-        eta0, d, u0, _ = _fd_batch(ev, th, names, _steps(spec, names, th))
+        fd = _fd_batch(ev, th, names, _steps(spec, names, th))
         note(th, extra=1)
         counts["full"] += 1
-        return eta0, (d if d is not None else np.zeros((len(y), 0))), sigma_of(u0)
+        return fd.eta0, (fd.d_eta if fd.d_eta is not None else np.zeros((len(y), 0))), sigma_of(fd.u_sim)
 
     eta, D, sigma = full_batch(theta)
     kind = "full"

@@ -388,7 +388,7 @@ def diagnose(
     p = len(names_free)
     nC = len(y)
     dof = nC - p
-    rows, cos, sigma, sigmas, added = settle(
+    ranked = settle(
         scr,
         y,
         u_meas,
@@ -398,6 +398,7 @@ def diagnose(
         afford=afford,
         log=log,
     )
+    rows, cos, sigma, added = ranked.rows, ranked.cos, ranked.sigma0, ranked.added
     eta0, K = scr.eta0, len(cands)
     J0 = scr.dEta0 / sigma[:, None] if p else None
     Jk = scr.dEtak / sigma[:, None]

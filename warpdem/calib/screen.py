@@ -44,7 +44,9 @@ decision is close.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import stats
@@ -59,6 +61,7 @@ __all__ = [
     "condition_free",
     "moisture_law",
     "state_columns",
+    "Ranking",
     "rank_screen",
     "close_call",
     "settle",
@@ -437,10 +440,31 @@ class Screen:
 # --- the verdict's statistics with the emulator's error ------------------------------------------
 
 
-def rank_screen(scr: Screen, y, u_meas, names_free, iterations: int = 8):
-    """Candidate rows (best first) of :func:`~warpdem.calib.diagnose.rank_candidates`, candidate k
-    scored and refitted with sigma_k^2 = u_meas^2 + u_sim^2 + (phi_k e_k)^2; the |cos| matrix (at
-    the common sigma); sigma0 [C]; sigma_k [C, K]."""
+@dataclass(frozen=True)
+class Ranking:
+    """The screen's candidates ranked: what :func:`rank_screen` and :func:`settle` return."""
+
+    rows: list
+    """The candidates' rows, best first (admissible first, then by score): those of
+    :func:`~warpdem.calib.diagnose.rank_candidates` with the screen's q, _index (the candidate's
+    column in the screen), emulator_error, u_emul, sensitivity_error and screen fields."""
+    cos: np.ndarray
+    """[K, K] |cos| between the candidates' projected columns at the common sigma, in the order of
+    the screen's candidates (``_index``), not of ``rows``."""
+    sigma0: np.ndarray
+    """[C] the common residual sigma, sqrt(u_meas^2 + u_sim^2) (response units)."""
+    sigmas: np.ndarray
+    """[C, K] each candidate's sigma_k, with its emulator error (response units)."""
+    added: list = field(default_factory=list)
+    """What :func:`settle` added where a decision was close, a record per round and action
+    (effects, action, seeds, new_runs, the flip probabilities; or skipped: "budget"); empty
+    from :func:`rank_screen`."""
+
+
+def rank_screen(scr: Screen, y, u_meas, names_free, iterations: int = 8) -> Ranking:
+    """The candidates' rows (best first) of :func:`~warpdem.calib.diagnose.rank_candidates`,
+    candidate k scored and refitted with sigma_k^2 = u_meas^2 + u_sim^2 + (phi_k e_k)^2; the |cos|
+    matrix (at the common sigma); sigma0; sigma_k (:class:`Ranking`)."""
     sigma0 = residual_sigma(u_meas, scr.u_sim)
     K = len(scr.cands)
     sigmas = np.repeat(sigma0[:, None], K, axis=1)
@@ -475,7 +499,7 @@ def rank_screen(scr: Screen, y, u_meas, names_free, iterations: int = 8):
     J0 = scr.dEta0 / sigma0[:, None] if scr.dEta0 is not None else None
     cos = collinearity(score_statistics((y - scr.eta0) / sigma0, J0, scr.dEtak / sigma0[:, None])["J_tilde"])
     rows.sort(key=lambda row: (not row["admissible"], -row["score"]))
-    return rows, cos, sigma0, sigmas
+    return Ranking(rows, cos, sigma0, sigmas)
 
 
 def close_call(scr: Screen, rows, sigmas, y, alpha: float, draws: int = 400, threshold: float = 0.05) -> dict:
@@ -524,11 +548,11 @@ def settle(
     candidate whose sensitivity error is mostly finite-difference noise, its finite differences at
     every condition where the emulator's scale model dominates; re-rank; stop when the decision
     cannot change, after ``max_extra_seeds`` rounds, or when ``afford(batches)`` says no. Returns
-    (rows, cos, sigma0, sigmas, added: the record of what was added)."""
-    rows, cos, sigma0, sigmas = rank_screen(scr, y, u_meas, names_free)
+    the last :class:`Ranking`, with ``added`` the record of what was added."""
+    ranking = rank_screen(scr, y, u_meas, names_free)
     added = []
     for rnd in range(1, max_extra_seeds + 1):
-        cc = close_call(scr, rows, sigmas, y, alpha)
+        cc = close_call(scr, ranking.rows, ranking.sigmas, y, alpha)
         if not cc["close"]:
             break
         by_action: dict[str, list[int]] = {}
@@ -567,10 +591,10 @@ def settle(
                 names = ", ".join(scr.cands[k].effect for k in ks)
                 flips = f"{cc['p_order']:.2f} / {cc['p_verdict']:.2f}"
                 log(f"diagnose: close call (P flip {flips}): {action} for {names}")
-        rows, cos, sigma0, sigmas = rank_screen(scr, y, u_meas, names_free)
+        ranking = rank_screen(scr, y, u_meas, names_free)
         if stop:
             break
-    return rows, cos, sigma0, sigmas, added
+    return dataclasses.replace(ranking, added=added)
 
 
 def residual_patterns(scr: Screen, rows, names_free) -> dict:

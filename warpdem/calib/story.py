@@ -86,6 +86,28 @@ def _rank_chi2(y, eta, sigma) -> float:
     return _chi2(y, eta, sigma) if np.all(np.isfinite(eta)) else math.inf
 
 
+@dataclass(frozen=True)
+class _RealPoint:
+    """A point of the free coefficients simulated for real (every condition, its seeds): the best
+    one :func:`design_calibrate` and :func:`secant_refit` keep."""
+
+    rank_chi2: float
+    """chi^2 for choosing between points (:func:`_rank_chi2`): inf where a condition has no
+    finished run."""
+    x: np.ndarray
+    """[p] the coefficients' values, in the order of the fit's names (each in its own units)."""
+    mean: np.ndarray
+    """[C] the simulated mean per condition (response units)."""
+    sigma: np.ndarray
+    """[C] the residual's sigma, sqrt(u_meas^2 + u_sim^2) (response units)."""
+    u_sim: np.ndarray | None = None
+    """[C] u_sim of the mean (response units); None where not kept (the secant refit pools it)."""
+    sd: np.ndarray | None = None
+    """[C] the sd over the point's seeds (response units; NaN with one seed); None where not kept."""
+    n: np.ndarray | None = None
+    """[C] the point's finished seeds; None where not kept."""
+
+
 @dataclass
 class Surrogate:
     """Per-condition linear model eta = a + B (x - x0) from a design; ``resid_sd`` the pooled
@@ -262,17 +284,19 @@ def design_calibrate(
                 f"design calibration round {rnd}: {dict(zip(names, np.round(x_new, 4)))}: chi2 surrogate "
                 f"{chi2_sur:.3g}, real {chi2_real:.3g}"
             )
-        for cand in ((x0, mean0, u_sim, sigma, sd, n), (x_new, m[0], u_new, sig_new, s_[0], n_[0])):
-            c2 = _rank_chi2(y, cand[1], cand[3])
-            if best is None or c2 < best[0]:
-                best = (c2, *cand)
+        for cand in (
+            _RealPoint(_rank_chi2(y, mean0, sigma), x0, mean0, sigma, u_sim, sd, n),
+            _RealPoint(_rank_chi2(y, m[0], sig_new), x_new, m[0], sig_new, u_new, s_[0], n_[0]),
+        ):
+            if best is None or cand.rank_chi2 < best.rank_chi2:
+                best = cand
         on_edge = np.any((np.abs(x_new - box_lo) < 1e-9 * (1 + np.abs(x_new))) & (box_lo > lo)) or np.any(
             (np.abs(x_new - box_hi) < 1e-9 * (1 + np.abs(x_new))) & (box_hi < hi)
         )
         if not on_edge:
             break
         x0 = x_new
-    _, x, eta, u_sim, sigma, sd, n = best
+    x, eta, u_sim, sd, n = best.x, best.mean, best.u_sim, best.sd, best.n
     # the seed scatter of the chosen point, pooled per test and response over every point of the
     # design that ran with several seeds (each round's centre and proposal): one point's own
     # scatter has one degree of freedom per run set, and a test the baseline runs identically at
@@ -365,8 +389,8 @@ def secant_refit(
                 f"refit with {cand.effect}, iteration {it}: {dict(zip(names, [f'{v:.4g}' for v in x]))}: "
                 f"chi2 {chi2:.3g} (chi2/dof {chi2 / max(len(y) - len(names), 1):.3g})"
             )
-        if best is None or _rank_chi2(y, eta, sigma) < best[0]:
-            best = (_rank_chi2(y, eta, sigma), x.copy(), eta, sigma)
+        if best is None or _rank_chi2(y, eta, sigma) < best.rank_chi2:
+            best = _RealPoint(_rank_chi2(y, eta, sigma), x.copy(), eta, sigma)
         if it == iterations or chi2 / max(len(y) - len(names), 1) < 1.0:
             break
         # Broyden's update of the Jacobian along the step just simulated, then the next step from
@@ -379,7 +403,7 @@ def secant_refit(
             # rows of conditions without a finished run keep their slopes
             J = J + np.outer(np.where(known, de - J @ dx, 0.0), dxs / scale) / float(dxs @ dxs)
         x_prev, eta_prev = x, eta
-        cb, xb, eb, sb = best
+        cb, xb, eb, sb = best.rank_chi2, best.x, best.mean, best.sigma
         ok = np.isfinite(eb)
         from scipy.optimize import lsq_linear
 

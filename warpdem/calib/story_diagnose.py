@@ -84,7 +84,7 @@ def design_diagnose(
     scr = Screen(ev, spec, cands, theta, h, screen, cand_seeds=nS)
     n_at = np.asarray(at.get("n", np.full(len(y), spec.seeds)), float)
     scr.run_candidates(eta0, sur.B, np.asarray(at["u_sim"], float), n_at)
-    rows, cos, sigma, _, added = settle(
+    ranked = settle(
         scr,
         y,
         u_meas,
@@ -93,6 +93,7 @@ def design_diagnose(
         max_extra_seeds=max_extra_seeds if screen == "shared" else 0,
         log=log,
     )
+    rows, cos, sigma, added = ranked.rows, ranked.cos, ranked.sigma0, ranked.added
     Jk = scr.dEtak
     for row in rows:
         row["refit"] = "linearised (design surrogate + finite difference with common random numbers)"
