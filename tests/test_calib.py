@@ -591,6 +591,29 @@ def test_an_evaluator_for_another_spec_shares_the_session_and_leaves_the_first_a
     assert fit.runs > 0 and ev.runs == 2 * n + fit.runs
 
 
+def test_the_calibrate_estimate_is_of_the_spec_with_the_added_effects(tmp_path):
+    """warpdem calibrate --add: the evaluator is made for the spec as read, the estimate is of the
+    spec with the effect added (a moisture law runs at every moisture: more runs than the baseline's)."""
+    from warpdem.calib.diagnose import candidates_for
+    from warpdem.calib.spec import Evaluator
+    from warpdem.commands.calib import calibrate_estimate
+
+    truth, base = _specs(tmp_path, "", ["cylinder_lift", "plate_draw"])
+    synth(load_spec(truth), tmp_path / "meas.csv")
+    summary = load_measurements(tmp_path / "meas.csv").summary()
+    spec = load_spec(base)
+    c = candidates_for(spec, summary, ["liquid_bridge"])[0]
+    added = spec.with_effect(c.effect_spec(), [c.free(0.0)])
+    ev = Evaluator(spec, summary, cache=tmp_path / "runs")
+    est = calibrate_estimate(added, ev, None, 5)
+    own = calibrate_estimate(added, Evaluator(added, summary, cache=tmp_path / "runs"), None, 5)
+    assert (
+        est["text"] == own["text"]
+        and est["runs"] == own["runs"] > calibrate_estimate(spec, ev, None, 5)["runs"]
+    )
+    assert ev.spec is spec
+
+
 def test_a_simulated_refit_is_compared_with_the_baseline_refitted_the_same_way(tmp_path):
     """A baseline handed in off its optimum (mus 0.60 where the data say about 0.45) and nothing
     missing: refitting any candidate lowers chi2 a lot from the start, all of it the baseline's own

@@ -450,7 +450,9 @@ def _calibrate(args) -> int:
 
 def calibrate_estimate(spec, ev, free, max_iter: int) -> dict:
     """What ``warpdem calibrate`` will cost: the first finite-difference batch exactly (its runs
-    looked up in the cache), the iterations after it as new runs of points like the first."""
+    looked up in the cache), the iterations after it as new runs of points like the first. ``ev``:
+    an evaluator of the session, of ``spec`` or not (``--add`` adds effects to the spec it was made
+    for): the estimate is of ``spec``'s runs."""
     import importlib
 
     from warpdem.calib.cost import estimate, point_seconds, run_keys
@@ -458,6 +460,7 @@ def calibrate_estimate(spec, ev, free, max_iter: int) -> dict:
     cal = importlib.import_module("warpdem.calib.calibrate")  # the module (the package exports the function)
     from warpdem.calib.spec import Point
 
+    ev = ev.with_spec(spec)
     names = cal._free_names(spec, free)  # an unknown name is an InputError before any estimate
     theta = spec.values()
     h = cal._steps(spec, names, theta)
