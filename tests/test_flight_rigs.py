@@ -4,7 +4,7 @@
   USD assets (``assets/drop_test.usda``, ``assets/throw_test.usda``), pinned by a digest of every
   per-piece value and the responses' exact floats, through the packaged asset and through
   ``rig=`` (a dataclass written as USD first);
-- the assets are what ``python -m warpdem.usd.assets rigs`` writes from DropRig and ThrowRig, and
+- the assets are what ``python -m warpdem.procedures.assets`` writes from DropRig and ThrowRig, and
   read back into them;
 - ``warpdem simulate`` of an asset and a calibration scene test's run of it give the procedure's
   frames and responses exactly; a run the measurement cannot use is recorded, not raised, there;
@@ -99,18 +99,18 @@ def _copy(tmp: Path, name: str) -> Path:
 
 def test_assets_are_the_rig_dataclasses(tmp_path):
     """assets/drop_test.usda and throw_test.usda are byte for byte what ``python -m
-    warpdem.usd.assets rigs`` writes from DropRig and ThrowRig, and read back into them exactly;
+    warpdem.procedures.assets`` writes from DropRig and ThrowRig, and read back into them exactly;
     so does an edited rig."""
     import warpdem.usd as wu
-    from warpdem.usd.assets import main
+    from warpdem.procedures.assets import main
     from warpdem.usd.flight_assets import write_drop_test, write_throw_test
 
     for f in ("materials.usda", "stalks.usda"):
         shutil.copy(ASSETS / f, tmp_path / f)
-    assert main(["rigs", str(tmp_path)]) == 0
+    assert main([str(tmp_path)]) == 0
     for name, cls in (("drop_test.usda", DropRig), ("throw_test.usda", ThrowRig)):
         assert (tmp_path / name).read_text() == (ASSETS / name).read_text(), (
-            f"assets/{name} differs from its dataclass: run `python -m warpdem.usd.assets rigs assets`"
+            f"assets/{name} differs from its dataclass: run `python -m warpdem.procedures.assets assets`"
         )
         assert cls.from_description(wu.load_stage(ASSETS / name)) == cls()
     for rig, write in ((SMALL_DROP, write_drop_test), (SMALL_THROW, write_throw_test)):

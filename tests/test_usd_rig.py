@@ -1,7 +1,7 @@
 """USD is the rig: the angle tests' assets are what the procedures run.
 
 - ``assets/cylinder_lift.usda`` and ``assets/plate_draw.usda`` are exactly what
-  ``python -m warpdem.usd.assets rigs`` writes from :class:`CylinderRig` and :class:`PlateRig`, and
+  ``python -m warpdem.procedures.assets`` writes from :class:`CylinderRig` and :class:`PlateRig`, and
   read back into the same dataclasses;
 - the same seed through the USD rig (``warpdem simulate``'s route: the file's own materials) and
   through the procedure (:func:`run_cylinder_lift`, :func:`run_plate_draw`: the paper's parameters)
@@ -42,13 +42,19 @@ TINY = PRESETS["smoke"].with_(
 PROCEDURES = {"cylinder_lift": (run_cylinder_lift, 3), "plate_draw": (run_plate_draw, 4)}
 
 RECORDED = {
-    "cylinder_lift": ("fb2454167614edd133097b51aa68c9fd", 35.622300175699884),
-    "plate_draw": ("11d727d8206977f407cd906f041341ad", 14.410711267221869),
+    "cylinder_lift": "fb2454167614edd133097b51aa68c9fd",
+    "plate_draw": "11d727d8206977f407cd906f041341ad",
 }
-"""md5 of frames.npz's arrays and the angle of :data:`TINY` runs (seeds 3 and 4) made by the
-procedures when their rigs were Python code (before this file's assets were their rigs): the
-refactoring left the physics as it was. Recorded on the digests' machine of
-``tests/test_bit_identical.py`` (skipped elsewhere, as there)."""
+"""md5 of frames.npz's arrays of :data:`TINY` runs (seeds 3 and 4) made by the procedures when their
+rigs were Python code (before this file's assets were their rigs): the refactoring left the physics
+as it was. Recorded on znver1, the same on znver5 (the processors of ``tests/test_bit_identical.py``,
+skipped elsewhere, as there)."""
+RECORDED_ANGLES = {
+    "znver1": {"cylinder_lift": 35.622300175699884, "plate_draw": 14.410711267221869},
+    "znver5": {"cylinder_lift": 35.6223001834659, "plate_draw": 14.410711003823613},
+}
+"""The angles [deg] measured on those frames, per processor (LLVM's name): the same frames measure
+the same to 8 digits on both, not to the last bit (the image fit's floating point is the host's)."""
 
 
 def _frames_md5(path: Path, skip=()) -> str:
@@ -73,14 +79,14 @@ def test_assets_are_the_rig_dataclasses(tmp_path):
     """The packaged rigs are byte for byte what the generator writes from the dataclasses' defaults,
     and read back into those dataclasses exactly."""
     import warpdem.usd as wu
-    from warpdem.usd.assets import main
+    from warpdem.procedures.assets import main
 
     for f in ("materials.usda", "stalks.usda"):
         shutil.copy(ASSETS / f, tmp_path / f)
-    assert main(["rigs", str(tmp_path)]) == 0
+    assert main([str(tmp_path)]) == 0
     for name, cls in (("cylinder_lift.usda", CylinderRig), ("plate_draw.usda", PlateRig)):
         assert (tmp_path / name).read_text() == (ASSETS / name).read_text(), (
-            f"assets/{name} differs from its dataclass: run `python -m warpdem.usd.assets rigs assets`"
+            f"assets/{name} differs from its dataclass: run `python -m warpdem.procedures.assets assets`"
         )
         assert cls.from_description(wu.load_stage(ASSETS / name)) == cls()
     edited = CylinderRig(radius=0.05, lift_speed=0.1, pieces=80, window=(0.25, 0.75))
@@ -132,9 +138,14 @@ def test_procedures_give_what_they_gave_before_the_rig_was_usd(both_routes):
     reason = _skip_reason()
     if reason:
         pytest.skip(reason)
+    from test_bit_identical import _host_cpu
+
     name, root, proc, _ = both_routes
-    digest, angle = RECORDED[name]
-    assert _frames_md5(root / "procedure" / "frames.npz") == digest and proc.angle_deg == angle
+    assert _frames_md5(root / "procedure" / "frames.npz") == RECORDED[name]
+    angles = RECORDED_ANGLES.get(_host_cpu())
+    if angles is None:
+        pytest.skip(f"angles recorded on {sorted(RECORDED_ANGLES)}; this processor is {_host_cpu()}")
+    assert proc.angle_deg == angles[name]
 
 
 # -- an edited asset is another run -----------------------------------------------------------------

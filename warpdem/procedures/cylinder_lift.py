@@ -4,7 +4,7 @@
 procedure reads its geometry, factory, stage list and measurement from that file (or from
 ``scene=``, a user's copy), and runs them through the stage runner of
 :mod:`warpdem.procedures.rig`, the one ``warpdem simulate assets/cylinder_lift.usda`` uses. The
-file is written from :class:`CylinderRig` (``python -m warpdem.usd.assets rigs assets``;
+file is written from :class:`CylinderRig` (``python -m warpdem.procedures.assets assets``;
 ``rig=CylinderRig(...)`` runs a changed rig the same way, written
 into a temporary folder first); the materials are the procedure's parameters (the paper's
 factors, :mod:`warpdem.procedures.stalks`).

@@ -29,7 +29,7 @@ plates, the materials (by reference), the lanes factory (``fill = "lanes"``: the
 is written as USD into a temporary folder first) and runs it through the stage runner of
 :mod:`warpdem.procedures.rig` (:mod:`warpdem.procedures.rig_flight`), the one ``warpdem simulate
 assets/drop_test.usda`` uses; the materials are the procedure's parameters (the paper's factors).
-The file is written from :class:`DropRig` (``python -m warpdem.usd.assets rigs assets``).
+The file is written from :class:`DropRig` (``python -m warpdem.procedures.assets assets``).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 is drawn up; the angle is that of the slope left inside the box.
 
 **The rig is the USD asset** ``assets/plate_draw.usda`` (installed as ``warpdem.assets``), written
-from :class:`PlateRig` (``python -m warpdem.usd.assets rigs assets``) and run
+from :class:`PlateRig` (``python -m warpdem.procedures.assets assets``) and run
 through the stage runner of :mod:`warpdem.procedures.rig`, as ``warpdem simulate
 assets/plate_draw.usda`` runs it; ``scene=`` runs a user's copy, ``rig=PlateRig(...)`` a changed
 dataclass. The materials are the procedure's parameters (the paper's factors).

@@ -29,7 +29,7 @@ down, at most ``time_cap``, sampled every 0.2 ms) and the ``touchdown`` measurem
 reads it (or ``scene=``; ``rig=ThrowRig(...)`` is written as USD first) and runs it through the
 stage runner of :mod:`warpdem.procedures.rig` (:mod:`warpdem.procedures.rig_flight`), the one
 ``warpdem simulate assets/throw_test.usda`` uses. The file is written from :class:`ThrowRig`
-(``python -m warpdem.usd.assets rigs assets``).
+(``python -m warpdem.procedures.assets assets``).
 """
 
 from __future__ import annotations

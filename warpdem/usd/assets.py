@@ -2,10 +2,10 @@
 stalk clump templates and the simplified throwing machine (its auger flight and trough are
 triangle meshes computed here).
 
-Regenerate after changing a dimension (the test rigs written from dataclasses: the angle tests'
-:mod:`warpdem.usd.rig_assets`, the drop and throw tests' :mod:`warpdem.usd.flight_assets`)::
+Regenerate after changing a dimension (the test rigs, written from the procedures' dataclasses by
+:mod:`warpdem.usd.rig_assets` and :mod:`warpdem.usd.flight_assets`, have their own entry point,
+``python -m warpdem.procedures.assets assets``)::
 
-    python -m warpdem.usd.assets rigs assets
     python -m warpdem.usd.assets stalks assets/stalks.usda [--spacing 0.005]
     python -m warpdem.usd.assets throwing-machine assets/throwing_machine.usda [--auger-diameter 0.25 ...]
 
@@ -19,7 +19,6 @@ Dimensions: ``docs/rigs.md`` §3.
 from __future__ import annotations
 
 import argparse
-import importlib
 import inspect
 import os
 from pathlib import Path
@@ -102,7 +101,6 @@ def main(argv=None) -> int:
     s.add_argument("path")
     s.add_argument("--diameter", type=float, default=0.010)
     s.add_argument("--spacing", type=float, default=None)
-    sub.add_parser("rigs").add_argument("folder", nargs="?", default="assets")  # warpdem.usd.rig_assets
     m = sub.add_parser("throwing-machine")
     m.add_argument("path")
     for name, par in inspect.signature(write_throwing_machine).parameters.items():
@@ -111,8 +109,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.what == "stalks":
         print(write_stalks(args.path, diameter=args.diameter, spacing=args.spacing))
-    elif args.what == "rigs":
-        print(*importlib.import_module("warpdem.usd.rig_assets").write_rigs(args.folder), sep="\n")
     else:
         kw = {k: v for k, v in vars(args).items() if k not in ("what", "path")}
         print(write_throwing_machine(args.path, **kw))

@@ -4,7 +4,7 @@ from :class:`~warpdem.procedures.drop_test.DropRig` and ``assets/throw_test.usda
 factory, the one ``flight`` stage, the measurement). The asset is the rig: the procedures and
 ``warpdem simulate`` read these files. Regenerate after changing a dataclass default::
 
-    python -m warpdem.usd.assets rigs assets
+    python -m warpdem.procedures.assets assets
 
 Every number the loader reads back is written from the arithmetic the Python rigs used (a plate's
 scale is twice its half extents, the drop's time cap is :meth:`DropRig.time_cap`), so a run of
@@ -66,7 +66,7 @@ def _procedure(stage, name: str, until: str, cap: float, doc: str) -> None:
 _DROP_DOC = """Drop test: the restitution of stalk on stalk and on steel from the rebound of dropped pieces.
 THE RIG OF warpdem.procedures.run_drop_test: the procedure, the calibration and `warpdem simulate`
 read this file (written from warpdem.procedures.drop_test.DropRig by
-`python -m warpdem.usd.assets rigs assets`).
+`python -m warpdem.procedures.assets assets`).
 
 Two plates 20 mm thick with their top faces at z = 0: a stalk plate (CottonStalk, x = -0.25 m: the
 stalk-stalk pair, factor x3) and a Q235 steel plate (x = +0.25 m: stalk-steel, x6), each 0.4 m
@@ -90,14 +90,11 @@ What a user edits: /World/Factory.warpdem:factory:count, :dropHeight (with
 
 
 def write_drop_test(
-    path: str | os.PathLike, rig=None, *, materials: str = "./materials.usda", stalks: str = "./stalks.usda"
+    path: str | os.PathLike, rig, *, materials: str = "./materials.usda", stalks: str = "./stalks.usda"
 ) -> Path:
-    """Write the drop-test rig ``rig`` (a :class:`~warpdem.procedures.drop_test.DropRig`, the
-    default one by default) at ``path``; ``materials`` and ``stalks``: the referenced layers
-    (beside the file by default, as in ``assets/``)."""
-    from warpdem.procedures.drop_test import DropRig
-
-    rig = rig or DropRig()
+    """Write the drop-test rig ``rig`` (a :class:`~warpdem.procedures.drop_test.DropRig`; the
+    packaged one is its default, :mod:`warpdem.procedures.assets`) at ``path``; ``materials`` and
+    ``stalks``: the referenced layers (beside the file by default, as in ``assets/``)."""
     rig.validate()
     lo, hi = rig.tilt_deg
     cap = rig.time_cap()
@@ -146,7 +143,7 @@ def write_drop_test(
 _THROW_DOC = """Throw test: stalk pieces launched like a thrower's, measured where they first touch down.
 THE RIG OF warpdem.procedures.run_throw_test: the procedure, the calibration and `warpdem simulate`
 read this file (written from warpdem.procedures.throw_test.ThrowRig by
-`python -m warpdem.usd.assets rigs assets`).
+`python -m warpdem.procedures.assets assets`).
 
 A steel ground plane at z = 0 (/World/ground). The factory (/World/Factory, fill = "lanes") launches
 {n} pieces (the five stalk lengths, 20 % each, uniformly random orientations, no spin) from a launch
@@ -167,13 +164,10 @@ What a user edits: /World/Factory.translate (the launch line's height),
 
 
 def write_throw_test(
-    path: str | os.PathLike, rig=None, *, materials: str = "./materials.usda", stalks: str = "./stalks.usda"
+    path: str | os.PathLike, rig, *, materials: str = "./materials.usda", stalks: str = "./stalks.usda"
 ) -> Path:
-    """Write the throw-test rig ``rig`` (a :class:`~warpdem.procedures.throw_test.ThrowRig`, the
-    default one by default) at ``path`` (``materials``, ``stalks`` as :func:`write_drop_test`)."""
-    from warpdem.procedures.throw_test import ThrowRig
-
-    rig = rig or ThrowRig()
+    """Write the throw-test rig ``rig`` (a :class:`~warpdem.procedures.throw_test.ThrowRig`; the
+    packaged one is its default) at ``path`` (``materials``, ``stalks`` as :func:`write_drop_test`)."""
     rig.validate()
     (v0, v1), (e0, e1) = rig.speed, rig.elevation_deg
     doc = _THROW_DOC.format(

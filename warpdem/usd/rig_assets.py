@@ -6,7 +6,7 @@ The asset is the rig: the procedures and ``warpdem simulate`` read these files.
 
 Regenerate after changing a dataclass default::
 
-    python -m warpdem.usd.assets rigs assets
+    python -m warpdem.procedures.assets assets
 
 Every number the loader reads back (walls, factory region, stages, measurement) is written from the
 same arithmetic the dataclass's geometry uses (a box's scale is twice its half extents), so a run
@@ -25,7 +25,7 @@ from warpdem.usd.assets import STALK_LENGTHS
 from warpdem.usd.export import new_stage, save_stage_atomically
 from warpdem.usd.stage import apply_api, author
 
-__all__ = ["write_cylinder_lift", "write_plate_draw", "write_rigs"]
+__all__ = ["write_cylinder_lift", "write_plate_draw"]
 
 _STEEL, _STALK = "/World/Materials/Q235", "/World/Materials/CottonStalk"
 
@@ -114,7 +114,7 @@ def _stage(stage, name: str, kind: str, doc: str, walls=(), **values) -> None:
 _CYLINDER_DOC = """Cylinder-lifting angle-of-repose test (the paper's section 2.2).
 THE RIG OF warpdem.procedures.run_cylinder_lift: the procedure, the calibration and
 `warpdem simulate` read this file (written from warpdem.procedures.CylinderRig by
-`python -m warpdem.usd.assets rigs assets`).
+`python -m warpdem.procedures.assets assets`).
 
 A Q235 steel tube of inner diameter {d_mm:g} mm, {h_mm:g} mm high (wall {t_mm:g} mm: an assumption, the
 paper gives none), stands on a steel platform (the plane z = 0). The factory fills it with {n} cotton-
@@ -152,14 +152,12 @@ sets them (warpdem.fidelity); the procedure takes its materials from its paramet
 
 
 def write_cylinder_lift(
-    path: str | os.PathLike, rig=None, *, materials: str = "./materials.usda", stalks: str = "./stalks.usda"
+    path: str | os.PathLike, rig, *, materials: str = "./materials.usda", stalks: str = "./stalks.usda"
 ) -> Path:
-    """Write the cylinder-lifting rig ``rig`` (a :class:`~warpdem.procedures.CylinderRig`, the
-    paper's by default) as a USD stage at ``path``; ``materials`` and ``stalks``: the referenced
-    layers (beside the file by default, as in ``assets/``)."""
-    from warpdem.procedures.cylinder_lift import CylinderRig
-
-    rig = rig or CylinderRig()
+    """Write the cylinder-lifting rig ``rig`` (a :class:`~warpdem.procedures.CylinderRig`; the
+    paper's is its default, :mod:`warpdem.procedures.assets`) as a USD stage at ``path``;
+    ``materials`` and ``stalks``: the referenced layers (beside the file by default, as in
+    ``assets/``)."""
     lo, hi = rig.window
     doc = _CYLINDER_DOC.format(
         d_mm=2e3 * rig.radius, h_mm=1e3 * rig.height, t_mm=1e3 * rig.thickness, n=rig.pieces,
@@ -233,7 +231,7 @@ def write_cylinder_lift(
 _PLATE_DOC = """Plate-drawing (plate-pulling, 抽板法) angle-of-repose test (the paper's Fig. 7, Tables 12-13).
 THE RIG OF warpdem.procedures.run_plate_draw: the procedure, the calibration and `warpdem simulate`
 read this file (written from warpdem.procedures.PlateRig by
-`python -m warpdem.usd.assets rigs assets`).
+`python -m warpdem.procedures.assets assets`).
 
 The paper gives no dimensions; these follow docs/rigs.md section 2 (variant (a)): a box of inner
 length {L_mm:g} mm (x, the outflow), width {W_mm:g} mm (y) and height {H_mm:g} mm on the steel platform
@@ -261,14 +259,11 @@ materials.usda. A fidelity preset's plate count replaces the count where it is n
 
 
 def write_plate_draw(
-    path: str | os.PathLike, rig=None, *, materials: str = "./materials.usda", stalks: str = "./stalks.usda"
+    path: str | os.PathLike, rig, *, materials: str = "./materials.usda", stalks: str = "./stalks.usda"
 ) -> Path:
-    """Write the plate-drawing rig ``rig`` (a :class:`~warpdem.procedures.PlateRig`,
-    ``docs/rigs.md``'s by default) as a USD stage at ``path`` (``materials``, ``stalks`` as
+    """Write the plate-drawing rig ``rig`` (a :class:`~warpdem.procedures.PlateRig`;
+    ``docs/rigs.md``'s is its default) as a USD stage at ``path`` (``materials``, ``stalks`` as
     :func:`write_cylinder_lift`)."""
-    from warpdem.procedures.plate_draw import PlateRig
-
-    rig = rig or PlateRig()
     lo, hi = rig.window
     doc = _PLATE_DOC.format(
         L_mm=1e3 * rig.length, W_mm=1e3 * rig.width, H_mm=1e3 * rig.height, hw_mm=0.5e3 * rig.width,
@@ -337,17 +332,3 @@ def write_plate_draw(
     author(mp, "warpdem:measure:hi", float(hi))
     author(mp, "warpdem:measure:strips", int(rig.strips))
     return save_stage_atomically(stage, tmp, path)
-
-
-def write_rigs(folder: str | os.PathLike = "assets") -> list[Path]:
-    """Write the test rigs written from dataclasses (their defaults) into ``folder``: the two
-    angle tests and the two free-flight tests (:mod:`warpdem.usd.flight_assets`)."""
-    from warpdem.usd.flight_assets import write_drop_test, write_throw_test
-
-    folder = Path(folder)
-    return [
-        write_cylinder_lift(folder / "cylinder_lift.usda"),
-        write_plate_draw(folder / "plate_draw.usda"),
-        write_drop_test(folder / "drop_test.usda"),
-        write_throw_test(folder / "throw_test.usda"),
-    ]
