@@ -230,6 +230,44 @@ def contact_response(
 
 
 @wp.func
+def law_response(
+    law: ContactLaw,
+    k: int,
+    n: wp.vec3,
+    delta: float,
+    v_rel: wp.vec3,
+    w_rel: wp.vec3,
+    shear_in: wp.vec3,
+    roll_in: wp.vec3,
+    r_eff: float,
+    m_eff: float,
+    inertia_r: float,
+):
+    """:func:`contact_response` with the parameters of material pair ``k`` of ``law`` (the pair
+    and the wall kernels' one call of it)."""
+    return contact_response(
+        n,
+        delta,
+        v_rel,
+        w_rel,
+        shear_in,
+        roll_in,
+        r_eff,
+        m_eff,
+        law.pair_e_eff[k],
+        law.pair_g_eff[k],
+        law.pair_beta[k],
+        law.pair_mu[k],
+        law.pair_mu_r[k],
+        law.pair_eta_r[k],
+        inertia_r,
+        law.rolling_model,
+        law.clip,
+        law.dt,
+    )
+
+
+@wp.func
 def no_extra_normal(
     delta: float,
     r_eff: float,
@@ -337,25 +375,8 @@ def make_pair_kernel(extra_normal=no_extra_normal, unique: bool = False):
                     la = wp.length(arm_i)
                     lb = wp.length(arm_j)
                     inertia_r = 1.0 / (1.0 / (1.4 * mi * la * la) + 1.0 / (1.4 * mj * lb * lb))
-                f_hm, m, s, th, fr = contact_response(
-                    n,
-                    delta,
-                    v_rel,
-                    wi - wj,
-                    pair_shear[p],
-                    roll_in,
-                    r_eff,
-                    m_eff,
-                    pair_e_eff[k],
-                    law.pair_g_eff[k],
-                    law.pair_beta[k],
-                    law.pair_mu[k],
-                    law.pair_mu_r[k],
-                    law.pair_eta_r[k],
-                    inertia_r,
-                    rolling_model,
-                    law.clip,
-                    law.dt,
+                f_hm, m, s, th, fr = law_response(
+                    law, k, n, delta, v_rel, wi - wj, pair_shear[p], roll_in, r_eff, m_eff, inertia_r
                 )
                 pair_shear[p] = s
                 if rolling_model == ROLL_EPSD:

@@ -15,8 +15,8 @@ from warpdem.engine.contact import (
     ERR_OVERLAP,
     NONNEG,
     ROLL_EPSD,
-    contact_response,
     forget_springs,
+    law_response,
     no_extra_normal,
     report_error,
 )
@@ -106,25 +106,8 @@ def make_wall_kernel(extra_normal=no_extra_normal, unique: bool = False):
                 roll_in = wall_roll[h]
                 la = wp.length(arm)
                 inertia_r = 1.4 * body_mass[b] * la * la
-            f_hm, m, s, th, fr = contact_response(
-                n,
-                delta,
-                v_rel,
-                om - w_wall,
-                wall_shear[h],
-                roll_in,
-                r,
-                body_mass[b],
-                pair_e_eff[k],
-                law.pair_g_eff[k],
-                law.pair_beta[k],
-                law.pair_mu[k],
-                law.pair_mu_r[k],
-                law.pair_eta_r[k],
-                inertia_r,
-                rolling_model,
-                law.clip,
-                law.dt,
+            f_hm, m, s, th, fr = law_response(
+                law, k, n, delta, v_rel, om - w_wall, wall_shear[h], roll_in, r, body_mass[b], inertia_r
             )
             wall_shear[h] = s
             if rolling_model == ROLL_EPSD:
