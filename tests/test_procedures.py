@@ -12,7 +12,7 @@ import pytest
 
 from warpdem.assets import asset_path
 from warpdem.doe import PB12_PAPER_TABLE5
-from warpdem.errors import SceneError
+from warpdem.errors import InputError, SceneError
 from warpdem.measure import load_frame, measure_angle_from_spheres
 from warpdem.procedures import (
     PAPER_FACTORS,
@@ -215,6 +215,111 @@ def test_runner_params_carry_effects_and_conditions_into_the_run_key():
     assert split_runner_params(lb) == (p, lb["effects"], lb["conditions"])
     proc = "warpdem.procedures.cylinder_lift:run_for_runner"
     assert RunSpec(proc, params=p).key() != RunSpec(proc, params=lb).key()
+
+
+# -- the tests registry (warpdem.procedures.registry) ------------------------------------------ #
+
+
+def user_procedure(params, fidelity, seed, out_dir, device):
+    """A procedure of one's own (for the registry's rule): it reads nothing."""
+    return {}
+
+
+def test_the_registry_tests_resolve_and_their_results_hold_their_responses(tmp_path):
+    """Every test of TESTS names a procedure that resolves to a callable, and a tiny run of it (a
+    few pieces, short caps: under a second each) gives a result with every response's field, a
+    number; all four read the conditions only through their effects."""
+    import dataclasses
+    import shutil
+
+    from warpdem.procedures.drop_test import DropRig
+    from warpdem.procedures.registry import TESTS, Test, resolve_procedure
+    from warpdem.procedures.rig import scene_param
+    from warpdem.procedures.throw_test import ThrowRig
+    from warpdem.usd.flight_assets import write_drop_test, write_throw_test
+
+    assert set(TESTS) == {"cylinder_lift", "plate_draw", "throw_test", "drop_test"}
+    for f in ("materials.usda", "stalks.usda"):
+        shutil.copy(asset_path(f), tmp_path / f)
+    tiny = dataclasses.replace(
+        get_fidelity("smoke"), clump_count=30, plate_clump_count=30, fill_cap=0.3, swap_cap=0.3, final_cap=0.3
+    )
+    drop = write_drop_test(tmp_path / "drop.usda", DropRig(pieces=2))
+    throw = write_throw_test(tmp_path / "throw.usda", ThrowRig(pieces=2, speed=(5.0, 6.0)))
+    runs = {
+        "cylinder_lift": ({}, tiny),
+        "plate_draw": ({}, tiny),
+        "drop_test": ({"scene": scene_param(drop)}, "smoke"),
+        "throw_test": ({"scene": scene_param(throw)}, "smoke"),
+    }
+    for name, test in TESTS.items():
+        assert isinstance(test, Test) and test.name == name and test.description
+        assert test.conditions_via_effects
+        fn = test.resolve()
+        assert callable(fn) and fn is resolve_procedure(test.procedure)
+        params, fidelity = runs[name]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result = fn(params, fidelity, 0, None, "cpu")
+        for response, field in test.responses.items():
+            assert isinstance(result.get(field), float) and math.isfinite(result[field]), (name, response)
+
+
+@pytest.mark.parametrize(
+    "name, error, fragment",
+    [
+        ("no_colon", "InputError", "procedure = 'no_colon' is not allowed: expected \"package.module:"),
+        ("a b:c", "InputError", 'expected "package.module:function"'),
+        (3, "InputError", "procedure = 3 is not allowed"),
+        (
+            "warpdem.procedures.cylinder_lift:nope",
+            "InputError",
+            "procedure = 'warpdem.procedures.cylinder_lift:nope' is not allowed: "
+            "module 'warpdem.procedures.cylinder_lift' has no function 'nope'",
+        ),
+        ("warpdem.procedures.registry:TESTS", "InputError", "has no function 'TESTS'"),
+        ("warpdem.no_such_module:run", "ModuleNotFoundError", "warpdem.no_such_module"),
+    ],
+)
+def test_a_bad_procedure_string_is_refused_naming_it(name, error, fragment):
+    """The one resolver (every run's, the calibration's) names the string and what is allowed; a
+    missing module is the import's own error, as it was."""
+    from warpdem.procedures.registry import resolve_procedure
+
+    with pytest.raises(Exception) as exc:
+        resolve_procedure(name)
+    assert type(exc.value).__name__ == error and fragment in str(exc.value)
+
+
+def test_a_run_of_a_bad_procedure_records_the_resolver_error(tmp_path):
+    """The run layer resolves through the registry: a run of a missing function fails with its
+    InputError in the record."""
+    from warpdem.run.worker import execute
+
+    out = execute("warpdem.procedures.cylinder_lift:nope", {}, "smoke", 0, tmp_path, "cpu")
+    assert not out["ok"] and out["error"].startswith("InputError: procedure = ")
+    assert "has no function 'nope'" in out["error"]
+
+
+def test_conditions_via_effects_follows_the_registry(monkeypatch):
+    """The registry's rule: a test's own flag; a procedure of one's own reads the conditions
+    (False, the safe default) until its module declares otherwise; the USD scene tests declare it.
+    The calibration's request follows it."""
+    from warpdem.calib.scene_test import PROCEDURE  # (its declaration made on import, before the patch)
+    from warpdem.calib.spec import _reads_conditions
+    from warpdem.procedures import registry
+
+    monkeypatch.setattr(registry, "_DECLARED", set(registry._DECLARED))  # this test's declarations undone
+    for test in registry.TESTS.values():
+        assert registry.conditions_via_effects(test.procedure) and not _reads_conditions([], test.procedure)
+    mine = "test_procedures:user_procedure"
+    assert not registry.conditions_via_effects(mine) and _reads_conditions([], mine)
+    assert not registry.conditions_via_effects("no_such_module_here:run")
+    registry.declare_conditions_via_effects(mine)
+    assert registry.conditions_via_effects(mine) and not _reads_conditions([], mine)
+    assert registry.conditions_via_effects(PROCEDURE)
+    with pytest.raises(InputError, match="procedure = 'nope' is not allowed"):
+        registry.declare_conditions_via_effects("nope")
 
 
 # -- settling ------------------------------------------------------------------------------------ #

@@ -14,8 +14,8 @@ import pytest
 from helpers import rig_spec
 
 from warpdem.cli import build_parser, main
+from warpdem.procedures import registry as procedure_registry
 from warpdem.run import RunCache, RunSpec, run_all, run_one
-from warpdem.run import worker as run_worker
 from warpdem.run.executors import retrying_failed
 
 PROC = '''
@@ -57,8 +57,8 @@ def _new_process(*modules: str) -> None:
     serial run imports its procedure once per process)."""
     for m in modules:
         sys.modules.pop(m, None)
-    for key in [k for k in run_worker._PROCEDURES if k.partition(":")[0] in modules]:
-        del run_worker._PROCEDURES[key]
+    for key in [k for k in procedure_registry._RESOLVED if k.partition(":")[0] in modules]:
+        del procedure_registry._RESOLVED[key]
 
 
 def _calls(folder: Path) -> list[int]:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warpdem.calib.spec import ADAPTER_VERSION, ModelSpec, _file_digest, _isnan, _worker_died, sim_sd_lookup
+from warpdem.calib.spec import ModelSpec, _file_digest, _isnan, _worker_died, sim_sd_lookup
 from warpdem.calib.spec_check import check_measured_conditions
 from warpdem.errors import InputError, RunsFailedError
 
@@ -141,7 +141,6 @@ class Evaluator:
         for _, row in (self.summary if rows is None else rows).iterrows():
             req = spec.request(row["test"], self._conditions(row), values)
             req["effect_files"] = files
-            req["adapter"] = ADAPTER_VERSION
             out.append(
                 [
                     RunSpec(

@@ -1,7 +1,11 @@
 """The procedure of every calibration run (:func:`run_condition`): the adapter between a model
 specification's request for one measured condition (:meth:`warpdem.calib.spec.ModelSpec.request`)
 and the test's procedure, which it calls with the parameters, the enabled effects and the
-conditions."""
+conditions.
+
+A run's code version hashes this module and the calibration modules it imports
+(:func:`warpdem.run.code_version.closure_files`), so an edit of the adapter gives new runs by
+itself: no version number to bump."""
 
 from __future__ import annotations
 
@@ -15,13 +19,14 @@ __all__ = ["run_condition"]
 def run_condition(params: dict, fidelity: str, seed: int, out_dir, device: str) -> dict:
     """The :class:`warpdem.run.RunSpec` procedure of one measured condition.
 
-    ``params``: :meth:`ModelSpec.request`'s dict plus ``effect_files`` ([path, digest] pairs) and
-    ``adapter``. Calls the test's procedure (a ``run_for_runner`` of :mod:`warpdem.procedures`)
-    with the parameters and the keys ``effects`` and ``conditions``, which the procedure enables on
-    its scene and records. A procedure with ``calib_request = True`` gets the whole request instead
-    (a study's own procedure that handles effects itself)."""
+    ``params``: :meth:`ModelSpec.request`'s dict plus ``effect_files`` ([path, digest] pairs).
+    Calls the test's procedure (a ``run_for_runner`` of :mod:`warpdem.procedures`, found by
+    :func:`warpdem.procedures.registry.resolve_procedure`, or a module of the specification's
+    folder from its file) with the parameters and the keys ``effects`` and ``conditions``, which
+    the procedure enables on its scene and records. A procedure with ``calib_request = True`` gets
+    the whole request instead (a study's own procedure that handles effects itself)."""
     from warpdem import effects as registry
-    from warpdem.run.executors import resolve_procedure
+    from warpdem.procedures.registry import resolve_procedure
 
     for path, _digest in params.get("effect_files", []):
         registry.load_file(path)

@@ -40,6 +40,7 @@ from pathlib import Path
 from warpdem.calib.spec import TestSpec
 from warpdem.calib.spec_check import trust_procedures
 from warpdem.errors import InputError
+from warpdem.procedures.registry import declare_conditions_via_effects
 
 __all__ = ["PROCEDURE", "SceneTestSpec", "scene_test_spec", "run_scene_test"]
 
@@ -176,6 +177,6 @@ def run_scene_test(params: dict, fidelity, seed: int, out_dir, device: str) -> d
 
 run_scene_test.calib_request = True
 """``run_condition`` gives this procedure the whole request (the scene is in it)."""
-run_scene_test.conditions_via_effects = True
-"""The conditions reach the run only through the property laws of its effects (a baseline's
-conditions share their runs)."""
+declare_conditions_via_effects(PROCEDURE)
+# the conditions reach a run only through the property laws of its effects (a baseline's conditions
+# share their runs: warpdem.procedures.registry.conditions_via_effects)

@@ -33,6 +33,10 @@ conditions and in free coefficients), and the enabled effects with their paramet
     swelling = 0.3
     material = "stalk"
 
+A ``[tests.NAME]`` table of a test warpdem knows (:data:`warpdem.procedures.registry.TESTS`:
+``cylinder_lift``, ``plate_draw``, ``throw_test``, ``drop_test``) may leave out ``procedure`` and
+``responses``: they default to the test's; a specification without ``[tests]`` simulates them all.
+
 Expressions may use the condition columns (``moisture``, ...), the free coefficients, numbers,
 ``+ - * / **``, ``min max abs sqrt exp log tanh`` and ``interp(x, [xs], [ys])``; nothing else.
 Every condition the specification reads (those names, and ``moisture`` for a moisture law) must be
@@ -54,7 +58,6 @@ moisture-dependent effects, at two moistures) share one cached run.
 from __future__ import annotations
 
 import copy
-import functools
 import hashlib
 import importlib
 import math
@@ -68,8 +71,6 @@ from warpdem.calib.spec_toml import dump_toml
 from warpdem.errors import InputError
 
 __all__ = [
-    "ADAPTER_VERSION",
-    "DEFAULT_TESTS",
     "Expression",
     "Free",
     "EffectSpec",
@@ -81,21 +82,6 @@ __all__ = [
     "Point",  # noqa: F822
     "pooled_sim_uncertainty",  # noqa: F822
 ]
-
-ADAPTER_VERSION = 2
-"""Version of :func:`run_condition`, part of every run's parameters: warpdem.calib is downstream of
-the run cache's code hash, so a change of the adapter's meaning must bump this."""
-
-DEFAULT_TESTS = {
-    "cylinder_lift": ("warpdem.procedures.cylinder_lift:run_for_runner", {"angle_deg": "angle_deg"}),
-    "plate_draw": ("warpdem.procedures.plate_draw:run_for_runner", {"angle_deg": "angle_deg"}),
-    "throw_test": ("warpdem.procedures.throw_test:run_for_runner", {"throw_distance_m": "throw_distance_m"}),
-    "drop_test": (
-        "warpdem.procedures.drop_test:run_for_runner",
-        {"restitution_stalk": "restitution_stalk", "restitution_steel": "restitution_steel"},
-    ),
-}
-"""Tests warpdem can simulate out of the box: procedure and response -> result field."""
 
 
 @dataclass(frozen=True)
@@ -317,29 +303,21 @@ class ModelSpec:
         return write_atomically(path, self.to_toml())
 
 
-@functools.lru_cache(maxsize=64)
-def _conditions_via_effects_only(procedure: str) -> bool:
-    """Whether the procedure declares (``conditions_via_effects = True``, as the
-    ``run_for_runner`` of :mod:`warpdem.procedures` do) that it reads the conditions only through
-    the property laws of its effects."""
-    try:
-        return bool(getattr(import_procedure(procedure), "conditions_via_effects", False))
-    except Exception:  # noqa: BLE001 - not importable here: keep the conditions (safe)
-        return False
-
-
 def _worker_died(record) -> bool:
     return str(record.error or "").startswith("WorkerDied")
 
 
 def _reads_conditions(effects, procedure: str) -> bool:
     """Whether a simulation of ``procedure`` with ``effects`` reads the test conditions: always,
-    unless the procedure declares that it reads them only through its effects; then only when a
-    property law is enabled (it applies itself for the condition, e.g. the moisture; contact and
-    body terms get numbers already resolved for it). An effect not registered counts as reading."""
+    unless the procedure reads them only through its effects
+    (:func:`warpdem.procedures.registry.conditions_via_effects`: the tests of ``TESTS`` and the
+    procedures declared so); then only when a property law is enabled (it applies itself for the
+    condition, e.g. the moisture; contact and body terms get numbers already resolved for it). An
+    effect not registered counts as reading."""
     from warpdem import effects as registry
+    from warpdem.procedures.registry import conditions_via_effects
 
-    if not _conditions_via_effects_only(procedure):
+    if not conditions_via_effects(procedure):
         return True
     for e in effects:
         try:
@@ -362,11 +340,6 @@ def sim_sd_lookup(sim_sd: dict, test: str, response: str) -> float | None:
 
 def _file_digest(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
-
-
-def import_procedure(name: str):
-    module, _, func = name.partition(":")
-    return getattr(importlib.import_module(module), func)
 
 
 _ELSEWHERE = {

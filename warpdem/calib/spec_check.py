@@ -148,12 +148,12 @@ def check_procedure(name, where: str, folder: Path | None):
             f"the specification's folder ({folder}), or an installed entry point of the group "
             f"{ENTRY_POINT_GROUP!r}"
         )
+    from warpdem.procedures.registry import resolve_procedure
+
     try:
-        fn = (
-            import_procedure_file(name, file)
-            if file is not None
-            else getattr(importlib.import_module(module), func, None)
-        )
+        fn = import_procedure_file(name, file) if file is not None else resolve_procedure(name, where)
+    except InputError:
+        raise  # the resolver's: no such function (it names where, the value and the module)
     except Exception as exc:  # noqa: BLE001 - the user's module fails on import: say so, at load
         raise InputError(
             f"{where} = {name!r}: the module cannot be imported ({type(exc).__name__}: {exc})"

@@ -11,7 +11,7 @@ from pathlib import Path
 import tomllib
 
 from warpdem.calib.expressions import Expression
-from warpdem.calib.spec import DEFAULT_TESTS, EffectSpec, Free, ModelSpec, TestSpec
+from warpdem.calib.spec import EffectSpec, Free, ModelSpec, TestSpec
 from warpdem.calib.spec_check import check_spec
 from warpdem.errors import InputError, did_you_mean
 
@@ -85,7 +85,9 @@ def spec_from_dict(doc: dict, path: Path | None = None, *, register_effects: boo
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise bad(f"[model].fidelity_overrides.{k}", v, "expected a positive number")
 
-    tests_doc = doc.get("tests", {name: {} for name in DEFAULT_TESTS})
+    from warpdem.procedures.registry import TESTS
+
+    tests_doc = doc.get("tests", {name: {} for name in TESTS})
     if not isinstance(tests_doc, dict) or not tests_doc:
         raise bad("[tests]", tests_doc, "expected at least one [tests.NAME] table")
     tests = {}
@@ -97,15 +99,15 @@ def spec_from_dict(doc: dict, path: Path | None = None, *, register_effects: boo
 
             tests[tname] = scene_test_spec(tname, t, path, doc)
             continue
-        default_proc, default_resp = DEFAULT_TESTS.get(tname, (None, None))
-        proc = t.get("procedure", default_proc)
+        builtin = TESTS.get(tname)
+        proc = t.get("procedure", builtin.procedure if builtin else None)
         if not isinstance(proc, str) or ":" not in proc:
             raise bad(
                 f"[tests.{tname}].procedure",
                 proc,
                 'expected "package.module:function" (needed for a test warpdem does not know)',
             )
-        resp = t.get("responses", default_resp or {})
+        resp = t.get("responses", dict(builtin.responses) if builtin else {})
         if not isinstance(resp, dict) or not resp or not all(isinstance(v, str) for v in resp.values()):
             raise bad(f"[tests.{tname}].responses", resp, 'expected a table like { angle_deg = "angle_deg" }')
         tparams = t.get("parameters", {})

@@ -551,7 +551,4 @@ def procedure_runner(run, what: str):
         ":func:`warpdem.procedures.run.procedure_runner`."
     )
     run_for_runner.__module__ = run.__module__
-    run_for_runner.conditions_via_effects = True
-    """The conditions reach the run only through the property laws of its effects (warpdem.calib
-    leaves them out of a run's key when no property law is enabled)."""
     return run_for_runner

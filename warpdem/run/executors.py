@@ -49,7 +49,7 @@ from warpdem.run.backends import BATCH_WORLDS, ExecutorUnavailable, _WorkerDied,
 from warpdem.run.cache import Owner, RunCache, RunRecord
 from warpdem.run.progress import Progress
 from warpdem.run.spec import RunSpec
-from warpdem.run.worker import _failure, execute, resolve_procedure
+from warpdem.run.worker import _failure, execute
 
 __all__ = [
     "EXECUTORS",
@@ -60,7 +60,6 @@ __all__ = [
     "run_one",
     "retrying_failed",
     "execute",
-    "resolve_procedure",
 ]
 
 EXECUTORS = ("local", "serial", "dask", "batched")

@@ -1,5 +1,6 @@
 """The worker side of :mod:`warpdem.run.executors`: what a worker process (local pool, Dask
-worker, or this process) does with one run: import the procedure, call it in a run folder, catch
+worker, or this process) does with one run: import the procedure (by its string:
+:func:`warpdem.procedures.registry.resolve_procedure`), call it in a run folder, catch
 its errors and warnings, and report the outcome as plain data (``ok``, ``result`` as JSON text or
 ``error`` and ``traceback``, times, host). Nothing here touches the run cache.
 """
@@ -7,7 +8,6 @@ its errors and warnings, and report the outcome as plain data (``ok``, ``result`
 from __future__ import annotations
 
 import copy
-import importlib
 import json
 import os
 import socket
@@ -15,17 +15,14 @@ import tempfile
 import time
 import traceback
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path, PurePath
 from typing import Any
-
-from warpdem.errors import InputError
 
 __all__ = [
     "execute",
     "execute_shipped",
     "execute_batched",
-    "resolve_procedure",
     "pool_worker_init",
     "init_warp",
     "cuda_driver_loadable",
@@ -35,21 +32,6 @@ __all__ = [
 CUDA_DRIVER_WARNING = "Could not find or load the NVIDIA CUDA driver"
 """What Warp's native library prints on stderr when it initialises on a machine without the
 NVIDIA driver (``Warp CUDA warning: ... GPU execution will not be available.``)."""
-
-_PROCEDURES: dict[str, Callable] = {}
-
-
-def resolve_procedure(name: str) -> Callable:
-    """The function a ``"package.module:function"`` name refers to (imported once per process)."""
-    fn = _PROCEDURES.get(name)
-    if fn is None:
-        module_name, _, func_name = name.partition(":")
-        module = importlib.import_module(module_name)
-        fn = getattr(module, func_name, None)
-        if not callable(fn):
-            raise InputError(f"procedure {name!r}: module {module_name!r} has no function {func_name!r}")
-        _PROCEDURES[name] = fn
-    return fn
 
 
 def cuda_driver_loadable() -> bool:
@@ -141,6 +123,8 @@ def execute(
     t0 = time.perf_counter()
     caught: list = []
     try:
+        from warpdem.procedures.registry import resolve_procedure  # here: `import warpdem.run` stays light
+
         fn = resolve_procedure(procedure)
         # a run's warnings go with its record (``warnings``; the procedures also keep them in their
         # result), not onto the console once per run of a design

@@ -1,0 +1,156 @@
+"""The tests warpdem simulates out of the box, and how a procedure is found by its name.
+
+- :data:`TESTS`: test name -> :class:`Test` (its procedure, its responses, how it reads the test
+  conditions, one line on what it is): the defaults of a model specification's ``[tests.NAME]``
+  table (:mod:`warpdem.calib.spec_read`; a specification without ``[tests]`` simulates them all);
+- :func:`resolve_procedure`: the function a ``"package.module:function"`` string names, imported
+  once per process: what every run calls (:mod:`warpdem.run.worker`) and what a calibration
+  resolves (the specification's checks, :func:`warpdem.calib.runner.run_condition`);
+- :func:`conditions_via_effects`: whether a procedure reads the test conditions only through the
+  property laws of its effects. Then :mod:`warpdem.calib` leaves the conditions out of a run's
+  request when no property law is enabled, so two conditions that simulate the same thing share a
+  run. The rule: a :class:`Test`'s own flag; a procedure of one's own (a module's function, or a
+  module of the specification's folder) declares it with :func:`declare_conditions_via_effects`
+  when its module is imported; any other procedure does not (the safe default: the conditions
+  stay in every run's key).
+
+This module is part of the procedures, below the run store and the calibration (it imports
+neither): :mod:`warpdem.run` imports it when a run resolves its procedure, and :mod:`warpdem.calib`
+reads it.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from warpdem.errors import InputError
+
+__all__ = [
+    "Test",
+    "TESTS",
+    "resolve_procedure",
+    "conditions_via_effects",
+    "declare_conditions_via_effects",
+]
+
+_NAME = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*$")
+_EXAMPLE = "warpdem.procedures.cylinder_lift:run_for_runner"
+
+
+@dataclass(frozen=True)
+class Test:
+    """A test warpdem can simulate: what a specification's ``[tests.NAME]`` table defaults to."""
+
+    name: str
+    """The test's name (a specification's ``[tests.NAME]``, a measurement's ``test`` column)."""
+    procedure: str
+    """Its procedure, ``"package.module:function"`` (a :class:`warpdem.run.RunSpec` procedure)."""
+    responses: dict[str, str] = field(default_factory=dict)
+    """Measured response -> the field of the procedure's result that simulates it."""
+    conditions_via_effects: bool = False
+    """Whether the procedure reads the test conditions only through the property laws of its
+    effects (see :func:`conditions_via_effects`)."""
+    description: str = ""
+    """What the test is, in one line."""
+
+    def resolve(self) -> Callable:
+        """The procedure's function (:func:`resolve_procedure`)."""
+        return resolve_procedure(self.procedure, f"TESTS[{self.name!r}].procedure")
+
+
+TESTS: dict[str, Test] = {
+    t.name: t
+    for t in (
+        Test(
+            "cylinder_lift",
+            "warpdem.procedures.cylinder_lift:run_for_runner",
+            {"angle_deg": "angle_deg"},
+            conditions_via_effects=True,
+            description="the paper's cylinder-lifting test: angle of repose of the pile a lifted tube leaves",
+        ),
+        Test(
+            "plate_draw",
+            "warpdem.procedures.plate_draw:run_for_runner",
+            {"angle_deg": "angle_deg"},
+            conditions_via_effects=True,
+            description="the plate-drawing test: angle of the slope left in a box whose front plate is drawn",
+        ),
+        Test(
+            "throw_test",
+            "warpdem.procedures.throw_test:run_for_runner",
+            {"throw_distance_m": "throw_distance_m"},
+            conditions_via_effects=True,
+            description="the throw test: mean touchdown distance of pieces launched like a thrower's",
+        ),
+        Test(
+            "drop_test",
+            "warpdem.procedures.drop_test:run_for_runner",
+            {"restitution_stalk": "restitution_stalk", "restitution_steel": "restitution_steel"},
+            conditions_via_effects=True,
+            description="the drop test: apparent restitution of pieces dropped on a stalk and a steel plate",
+        ),
+    )
+}
+"""The tests warpdem simulates out of the box, by name."""
+
+_RESOLVED: dict[str, Callable] = {}
+_DECLARED: set[str] = set()
+
+
+def resolve_procedure(name, where: str = "procedure") -> Callable:
+    """The function the procedure string ``name`` (``"package.module:function"``) names, its module
+    imported once per process. ``where`` names the field in the errors: InputError when ``name`` is
+    not such a string or its module has no such function; the module's own error (a missing module,
+    one that fails on import) as it is raised, so its cause shows. What a procedure may be (where
+    it may come from) is its caller's to check: :func:`warpdem.calib.spec_check.check_procedure`."""
+    fn = _RESOLVED.get(name) if isinstance(name, str) else None
+    if fn is not None:
+        return fn
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise InputError(
+            f'{where} = {name!r} is not allowed: expected "package.module:function", e.g. "{_EXAMPLE}"'
+        )
+    module_name, _, func_name = name.partition(":")
+    fn = getattr(importlib.import_module(module_name), func_name, None)
+    if not callable(fn):
+        raise InputError(
+            f"{where} = {name!r} is not allowed: module {module_name!r} has no function {func_name!r}"
+        )
+    _RESOLVED[name] = fn
+    return fn
+
+
+def declare_conditions_via_effects(procedure: str) -> None:
+    """Declare that ``procedure`` (its string as specifications name it) reads the test conditions
+    only through the property laws of its effects; its module calls this when it is imported. A
+    procedure that reads a condition itself (``params["conditions"]``) must not."""
+    if not isinstance(procedure, str) or not _NAME.match(procedure):
+        raise InputError(
+            f'procedure = {procedure!r} is not allowed: expected "package.module:function", e.g. "{_EXAMPLE}"'
+        )
+    _DECLARED.add(procedure)
+
+
+@functools.lru_cache(maxsize=256)
+def _import_once(procedure: str) -> None:
+    """Import ``procedure``'s module (once), so that a declaration it makes on import is known."""
+    try:
+        resolve_procedure(procedure)
+    except Exception:  # noqa: BLE001 - not importable by name here: nothing declared (safe)
+        pass
+
+
+def conditions_via_effects(procedure: str) -> bool:
+    """Whether ``procedure`` reads the test conditions only through the property laws of its
+    effects: its :class:`Test`'s flag for a test of :data:`TESTS`, else whether it is declared
+    (:func:`declare_conditions_via_effects`, its module imported first), else False."""
+    for test in TESTS.values():
+        if test.procedure == procedure:
+            return test.conditions_via_effects
+    if procedure not in _DECLARED:
+        _import_once(procedure)
+    return procedure in _DECLARED
