@@ -16,6 +16,7 @@ from warpdem.calib import calibrate, compare, diagnose, load_measurements, load_
 from warpdem.calib.diagnose import collinearity, nested_linear, score_statistics
 from warpdem.cli import main
 from warpdem.errors import InputError
+from warpdem.procedures.registry import declare_whole_request
 
 MOISTURES = [26.47, 32.01, 39.61, 46.79, 52.13]
 REPO = Path(__file__).resolve().parents[1]
@@ -64,7 +65,7 @@ def standin(request, fidelity, seed, out_dir, device):
     raise ValueError(test)
 
 
-standin.calib_request = True
+declare_whole_request("test_calib:standin")  # it takes the request: effects, conditions, parameters
 
 BASE = """
 [model]

@@ -23,10 +23,11 @@ def run_condition(params: dict, fidelity: str, seed: int, out_dir, device: str) 
     Calls the test's procedure (a ``run_for_runner`` of :mod:`warpdem.procedures`, found by
     :func:`warpdem.procedures.registry.resolve_procedure`, or a module of the specification's
     folder from its file) with the parameters and the keys ``effects`` and ``conditions``, which
-    the procedure enables on its scene and records. A procedure with ``calib_request = True`` gets
-    the whole request instead (a study's own procedure that handles effects itself)."""
+    the procedure enables on its scene and records. A procedure declared to take the whole request
+    (:func:`warpdem.procedures.registry.declare_whole_request`: a scene test, a study's own
+    procedure that handles effects itself) gets the request instead."""
     from warpdem import effects as registry
-    from warpdem.procedures.registry import resolve_procedure
+    from warpdem.procedures.registry import resolve_procedure, takes_whole_request
 
     for path, _digest in params.get("effect_files", []):
         registry.load_file(path)
@@ -38,7 +39,7 @@ def run_condition(params: dict, fidelity: str, seed: int, out_dir, device: str) 
         from warpdem.procedures.fidelity import with_overrides
 
         fidelity = with_overrides(fidelity, params["fidelity_overrides"])
-    if getattr(proc, "calib_request", False):
+    if takes_whole_request(params["procedure"]):
         return proc(params, fidelity, seed, out_dir, device)
     conditions = params.get("conditions", {})
     effects = params.get("effects", [])

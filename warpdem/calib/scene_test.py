@@ -40,7 +40,7 @@ from pathlib import Path
 from warpdem.calib.spec import TestSpec
 from warpdem.calib.spec_check import trust_procedures
 from warpdem.errors import InputError
-from warpdem.procedures.registry import declare_conditions_via_effects
+from warpdem.procedures.registry import declare_conditions_via_effects, declare_whole_request
 
 __all__ = ["PROCEDURE", "SceneTestSpec", "scene_test_spec", "run_scene_test"]
 
@@ -146,9 +146,10 @@ def _effects(request: dict, held: contextlib.ExitStack) -> list[dict]:
 
 def run_scene_test(params: dict, fidelity, seed: int, out_dir, device: str) -> dict:
     """One measured condition of a scene test (``warpdem.calib.runner.run_condition`` gives it the
-    whole request, ``calib_request``): the rig of ``params["scene"]`` (``[path, digest]``; refused if
-    the file changed since) run as written with the request's parameters as overrides, its effects
-    and conditions, at ``fidelity`` and ``seed``; the JSON-ready result record."""
+    whole request, :func:`~warpdem.procedures.registry.declare_whole_request`): the rig of
+    ``params["scene"]`` (``[path, digest]``; refused if the file changed since) run as written
+    with the request's parameters as overrides, its effects and conditions, at ``fidelity`` and
+    ``seed``; the JSON-ready result record."""
     from warpdem.io.records import json_ready
     from warpdem.procedures.rig import checked_scene, load_description, run_scene
     from warpdem.procedures.rig_load import setting_overrides
@@ -175,8 +176,7 @@ def run_scene_test(params: dict, fidelity, seed: int, out_dir, device: str) -> d
     return record
 
 
-run_scene_test.calib_request = True
-"""``run_condition`` gives this procedure the whole request (the scene is in it)."""
+declare_whole_request(PROCEDURE)  # run_condition gives it the whole request (the scene is in it)
 declare_conditions_via_effects(PROCEDURE)
 # the conditions reach a run only through the property laws of its effects (a baseline's conditions
 # share their runs: warpdem.procedures.registry.conditions_via_effects)

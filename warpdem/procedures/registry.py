@@ -35,6 +35,8 @@ __all__ = [
     "resolve_procedure",
     "conditions_via_effects",
     "declare_conditions_via_effects",
+    "declare_whole_request",
+    "takes_whole_request",
 ]
 
 _NAME = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*$")
@@ -99,6 +101,7 @@ TESTS: dict[str, Test] = {
 
 _RESOLVED: dict[str, Callable] = {}
 _DECLARED: set[str] = set()
+_WHOLE_REQUEST: set[str] = set()
 
 
 def resolve_procedure(name, where: str = "procedure") -> Callable:
@@ -128,11 +131,31 @@ def declare_conditions_via_effects(procedure: str) -> None:
     """Declare that ``procedure`` (its string as specifications name it) reads the test conditions
     only through the property laws of its effects; its module calls this when it is imported. A
     procedure that reads a condition itself (``params["conditions"]``) must not."""
+    _check_name(procedure)
+    _DECLARED.add(procedure)
+
+
+def declare_whole_request(procedure: str) -> None:
+    """Declare that ``procedure`` takes a calibration run's whole request (parameters, effects,
+    conditions; :func:`warpdem.calib.runner.run_condition` calls it with it) instead of the
+    parameters with the effects and conditions folded in: a procedure that enables the effects and
+    reads the conditions itself (a USD scene test, a study's stand-in). Its module calls this when
+    it is imported."""
+    _check_name(procedure)
+    _WHOLE_REQUEST.add(procedure)
+
+
+def takes_whole_request(procedure: str) -> bool:
+    """Whether ``procedure`` is declared to take the whole request (:func:`declare_whole_request`;
+    its module imported first, as :func:`resolve_procedure` does)."""
+    return procedure in _WHOLE_REQUEST
+
+
+def _check_name(procedure) -> None:
     if not isinstance(procedure, str) or not _NAME.match(procedure):
         raise InputError(
             f'procedure = {procedure!r} is not allowed: expected "package.module:function", e.g. "{_EXAMPLE}"'
         )
-    _DECLARED.add(procedure)
 
 
 @functools.lru_cache(maxsize=256)
