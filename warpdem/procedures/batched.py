@@ -18,6 +18,7 @@ The worlds of one batch share one time step (one kernel sequence): runs whose ti
 
 from __future__ import annotations
 
+import functools
 import threading
 from collections.abc import Callable
 
@@ -28,7 +29,14 @@ _local = threading.local()
 
 def current_slot():
     """The batch slot of the calling thread (None outside :func:`run_batched`): how
-    :meth:`ProcedureRun.start <warpdem.procedures.settle.ProcedureRun.start>` finds its world."""
+    :meth:`ProcedureRun.start <warpdem.procedures.run.ProcedureRun.start>` finds its world.
+
+    An execution context, like the device, and the one piece of thread state of the procedures:
+    a run reaches its ProcedureRun through whatever a :class:`warpdem.run.RunSpec` procedure is
+    (``procedure(params, fidelity, seed, out_dir, device)``: the run worker's ``execute``, a
+    calibration's ``run_condition``, a user's own procedure), and that contract has no simulation
+    argument to pass a world through. Set only by :func:`run_batched`, for run k's own thread, and
+    read only by ``ProcedureRun.start``."""
     return getattr(_local, "slot", None)
 
 
@@ -113,7 +121,8 @@ class _Lockstep:
                 self._world[k] = (len(self.batches), w)
             self.batches.append(batch)
         for k, (b, w) in self._world.items():
-            self.views[k] = self.batches[b].world(w, self._step_request)
+            # the world's steps are run k's requests (made from run k's thread)
+            self.views[k] = self.batches[b].world(w, functools.partial(self._step_request, k))
 
     def loop(self) -> None:
         while True:
@@ -153,15 +162,14 @@ class _Lockstep:
                         self.running.add(k)
                 self.cond.notify_all()
 
-    def _step_request(self, _world: int, n: int) -> None:
-        # a WorldSim steps from its own run's thread: the thread's slot names the run
-        self.step(_local.slot.k, n)
+    def _step_request(self, k: int, _world: int, n: int) -> None:
+        self.step(k, n)
 
 
 def run_batched(procedure: Callable, jobs: list[dict]) -> list:
     """Run ``procedure(**job)`` for every job as one batched model; returns the results in order
     (an exception instance for a run that raised). ``procedure``: a procedure function that builds
-    its simulation through :class:`~warpdem.procedures.settle.ProcedureRun` (the cylinder-lifting
+    its simulation through :class:`~warpdem.procedures.run.ProcedureRun` (the cylinder-lifting
     and plate-drawing tests); each job its keyword arguments (``params``, ``fidelity``, ``seed``,
     ``out_dir``, ``device``, ``effects``, ``conditions``). Runs with different time steps go into
     separate batches (:func:`group_by_time_step`), advanced side by side. A runaway guard in any

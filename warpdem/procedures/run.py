@@ -19,6 +19,7 @@ from warpdem.errors import SceneError
 from warpdem.io.records import json_ready, write_json
 from warpdem.io.records import run_environment as environment
 from warpdem.procedures.stages import SettleResult, move_wall_until, settle
+from warpdem.values import require_positive
 
 __all__ = [
     "require_positive",
@@ -33,15 +34,6 @@ __all__ = [
     "procedure_runner",
     "RUNNER_KEYS",
 ]
-
-
-def require_positive(owner, names, allowed: str = "must be a finite number > 0 (SI units)") -> None:
-    """Raise :class:`SceneError` naming ``Owner.field`` for the first of ``names`` that is not a
-    finite number > 0 (booleans are refused)."""
-    for k in names:
-        v = getattr(owner, k)
-        if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise SceneError(f"{type(owner).__name__}.{k}", v, allowed)
 
 
 def require_count(owner, names) -> None:

@@ -178,7 +178,7 @@ def execute_batched(jobs: list[tuple]) -> list[dict[str, Any]]:
     """:func:`execute` for several runs at once, as the worlds of one batched model per time step
     (:func:`warpdem.procedures.batched.run_batched`): ``jobs`` are :func:`execute`'s positional
     arguments per run; returns one outcome per job. A run whose procedure does not build its
-    simulation through :class:`~warpdem.procedures.settle.ProcedureRun` runs on its own, in turn."""
+    simulation through :class:`~warpdem.procedures.run.ProcedureRun` runs on its own, in turn."""
     from warpdem.procedures.batched import run_batched
 
     keys = ("procedure", "params", "fidelity", "seed", "out_dir", "device")
