@@ -267,3 +267,23 @@ def test_the_ledger_gives_a_study_the_newest_kind_of_a_procedure(tmp_path, monke
     sec, n, kind = costs.lookup_latest("p:f", "smoke", "cpu")
     assert (sec, n) == (12.0, 2) and '"clump_count":500' in kind
     assert costs.lookup_latest("p:f", "paper", "cpu") is None
+
+
+def test_a_full_ledger_is_cut_to_its_newest_half(tmp_path, monkeypatch):
+    """Past MAX_BYTES the next record rewrites the ledger (atomically) with its newer half, then
+    appends: every line left is whole JSON and the newest ones are kept."""
+    import json
+
+    from warpdem.run import RunSpec, costs
+
+    ledger = tmp_path / "costs.jsonl"
+    monkeypatch.setenv(costs.ENV, str(ledger))
+    monkeypatch.setattr(costs, "MAX_BYTES", 2000)
+    spec = RunSpec("p:f", params={}, fidelity="smoke")
+    for k in range(60):
+        costs.record(spec, float(k), host="h")
+    lines = ledger.read_text().splitlines()
+    walls = [json.loads(line)["wall_s"] for line in lines]
+    assert ledger.stat().st_size < 2 * 2000 and walls[-1] == 59.0
+    assert walls == sorted(walls) and walls[0] > 0.0
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary left

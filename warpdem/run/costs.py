@@ -82,10 +82,11 @@ def record(spec, wall_s, host: str | None = None) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         if path.is_file() and path.stat().st_size > MAX_BYTES:
+            from warpdem.io.records import atomic_file
+
             lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
-            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-            tmp.write_text("\n".join(lines[len(lines) // 2 :]) + "\n", encoding="utf-8")
-            os.replace(tmp, path)
+            with atomic_file(path) as fh:
+                fh.write("\n".join(lines[len(lines) // 2 :]) + "\n")
         with open(path, "a", encoding="utf-8") as fh:
             fh.write(line + "\n")
     except OSError:
