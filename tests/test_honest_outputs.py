@@ -333,7 +333,7 @@ def test_outputs_are_atomic_and_world_readable(tmp_path):
 
 def test_a_failed_atomic_write_leaves_nothing(tmp_path):
     """An error while writing leaves neither the target nor a temporary file."""
-    from warpdem.io.atomic import atomic_file
+    from warpdem.io.records import atomic_file
 
     with pytest.raises(RuntimeError):
         with atomic_file(tmp_path / "x.json") as f:

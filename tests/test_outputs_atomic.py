@@ -146,7 +146,7 @@ def test_save_figure_keeps_the_format_of_the_suffix_and_adds_none(tmp_path, umas
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from warpdem.io.atomic import save_figure
+    from warpdem.io.records import save_figure
 
     fig, ax = plt.subplots()
     ax.plot([0, 1], [1, 0])
@@ -198,9 +198,8 @@ def _bad_figure():
 
 def _writers(tmp_path):
     """(name, target, call that fails part-way through writing the target)."""
-    from warpdem.io.atomic import atomic_file, save_figure
     from warpdem.io.frames import save_frames
-    from warpdem.io.records import write_json
+    from warpdem.io.records import atomic_file, save_figure, write_json
     from warpdem.io.vtk import write_vtp
 
     def text():
@@ -267,7 +266,7 @@ def test_a_failed_rename_leaves_no_temporary_file(tmp_path, monkeypatch):
 def test_a_reader_never_sees_a_partial_file(tmp_path):
     """While the writer is inside its block, the target does not exist yet (or still holds the
     old content): the new content appears at once, complete."""
-    from warpdem.io.atomic import atomic_file
+    from warpdem.io.records import atomic_file
 
     target = tmp_path / "summary.json"
     target.write_text('{"old": true}')
@@ -290,10 +289,3 @@ def test_frames_written_atomically_read_back(tmp_path, umask022):
     for k, v in arrays.items():
         np.testing.assert_array_equal(back[k], v)
     assert _mode(tmp_path / "frames.npz") == 0o644
-
-
-def test_warpdem_io_atomic_names_the_writers_of_records():
-    from warpdem.io import atomic, records
-
-    assert set(atomic.__all__) <= set(records.__all__)
-    assert all(getattr(atomic, n) is getattr(records, n) for n in atomic.__all__)

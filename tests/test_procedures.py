@@ -14,6 +14,7 @@ from warpdem.assets import asset_path
 from warpdem.doe import PB12_PAPER_TABLE5
 from warpdem.errors import InputError, SceneError
 from warpdem.measure import load_frame, measure_angle_from_spheres
+from warpdem.packing import pack_column
 from warpdem.procedures import (
     PAPER_FACTORS,
     PRESETS,
@@ -28,7 +29,7 @@ from warpdem.procedures import (
     stalk_scene,
 )
 from warpdem.procedures.rig import load_description, rig_rules
-from warpdem.procedures.settle import pack_column, settle
+from warpdem.procedures.stages import settle
 from warpdem.procedures.stalks import stalk_templates
 
 RESULT_KEYS = {
@@ -157,7 +158,7 @@ def test_bad_parameters_are_refused_before_any_simulation(tmp_path):
 def test_effects_go_on_the_scene_before_the_pieces_and_are_recorded():
     """``effects=`` enables contact terms on the procedure's scene and applies property laws for the
     ``conditions`` (here the density rising with moisture), before any body is added."""
-    from warpdem.procedures.settle import ProcedureRun
+    from warpdem.procedures.run import ProcedureRun
 
     base = ProcedureRun("cylinder_lift", None, "smoke", 0, None)
     run = ProcedureRun(
@@ -192,7 +193,7 @@ def test_effects_go_on_the_scene_before_the_pieces_and_are_recorded():
     ],
 )
 def test_bad_effects_or_conditions_are_refused_naming_them(effects, conditions, field):
-    from warpdem.procedures.settle import ProcedureRun
+    from warpdem.procedures.run import ProcedureRun
 
     with pytest.raises(Exception, match=field) as exc:
         ProcedureRun("cylinder_lift", None, "smoke", 0, None, effects=effects, conditions=conditions)
@@ -204,7 +205,7 @@ def test_bad_effects_or_conditions_are_refused_naming_them(effects, conditions, 
 def test_runner_params_carry_effects_and_conditions_into_the_run_key():
     """Through ``run_for_runner`` the effects and conditions are keys of the RunSpec's params, so
     two runs that differ only in them are different cache entries."""
-    from warpdem.procedures.settle import split_runner_params
+    from warpdem.procedures.run import split_runner_params
     from warpdem.run import RunSpec
 
     p = {"static_friction_stalk_stalk": 0.4}

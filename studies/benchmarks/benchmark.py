@@ -175,7 +175,7 @@ def plot(results: dict, path: Path) -> None:
     ax.legend(fontsize=8)
     ax.set_title("Throughput on " + results["machine"].get("cpu", "this machine"), fontsize=9)
     fig.tight_layout()
-    from warpdem.io.atomic import save_figure
+    from warpdem.io.records import save_figure
 
     save_figure(fig, path, dpi=120)
     plt.close(fig)

@@ -41,7 +41,7 @@ def _split(params: dict) -> tuple[dict, dict]:
 
 
 def _angle_test(run, params, fidelity, seed, out_dir, device) -> dict:
-    from warpdem.procedures.settle import json_ready
+    from warpdem.io.records import json_ready
 
     phys, opts = _split(params)
     fid = study_fidelity(fidelity, opts.get("fidelity"))
@@ -234,8 +234,8 @@ def throwing(params: dict, fidelity: str, seed: int, out_dir, device: str) -> di
     """
     from warpdem.engine import Simulation
     from warpdem.io.frames import FrameRecorder
+    from warpdem.io.records import json_ready, run_environment, write_json
     from warpdem.procedures import stalk_scene
-    from warpdem.procedures.settle import environment, json_ready, write_json
     from warpdem.scene import Material, Plane
 
     wall0 = time.perf_counter()
@@ -327,7 +327,7 @@ def throwing(params: dict, fidelity: str, seed: int, out_dir, device: str) -> di
             "mean": float(np.linalg.norm(vel, axis=1).mean()),
             "max": float(np.linalg.norm(vel, axis=1).max()),
         },
-        "environment": environment(sim),
+        "environment": run_environment(sim),
     }
     out = Path(out_dir) if out_dir is not None else None
     try:

@@ -299,7 +299,7 @@ def summarize(meas: Measurements, *, pool: bool = True):
 
 def write_measurements(path: str | Path, rows: list[dict], conditions: list[str], comments=()) -> Path:
     """Write rows (test, conditions..., response, value, replicate or sd) in the §2 format."""
-    from warpdem.io.atomic import atomic_file
+    from warpdem.io.records import atomic_file
 
     path = Path(path)
     cols = ["test", *conditions, "response", "value", "replicate", "sd"]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warpdem.io.atomic import save_figure
+from warpdem.io.records import save_figure
 
 __all__ = ["plot_comparison", "plot_diagnosis", "plot_waterfall"]
 

@@ -298,7 +298,7 @@ class ModelSpec:
         return dump_toml(doc)
 
     def write(self, path: str | Path) -> Path:
-        from warpdem.io.atomic import write_atomically
+        from warpdem.io.records import write_atomically
 
         return write_atomically(path, self.to_toml())
 

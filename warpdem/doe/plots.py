@@ -31,7 +31,7 @@ def _pyplot():
 def _save(fig, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    from warpdem.io.atomic import save_figure
+    from warpdem.io.records import save_figure
 
     save_figure(fig, path, dpi=120, bbox_inches="tight")
     _pyplot().close(fig)

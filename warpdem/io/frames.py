@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from warpdem.errors import InputError
-from warpdem.io.atomic import atomic_file
+from warpdem.io.records import atomic_file
 
 __all__ = ["FrameRecorder", "save_frames", "load_frames", "FRAME_KEYS"]
 

@@ -103,7 +103,7 @@ def landing_map(
         )
         out = Path(path)
         out.parent.mkdir(parents=True, exist_ok=True)
-        from warpdem.io.atomic import save_figure
+        from warpdem.io.records import save_figure
 
         save_figure(fig, out, bbox_inches="tight")
     finally:

@@ -137,7 +137,7 @@ def _rebound_picture(path: Path, plate, tilt_deg, e_app, record, labels, pair) -
     )
     ax.legend(fontsize=8)
     fig.tight_layout()
-    from warpdem.io.atomic import save_figure
+    from warpdem.io.records import save_figure
 
     save_figure(fig, path, dpi=100)
     plt.close(fig)
@@ -233,7 +233,7 @@ def _touchdown_picture(path: Path, x_touch, lane_y, vac, record) -> Path:
     ax.set_title(f"throw test, seed {record['seed']}: {record['landed']}/{record['pieces']} landed")
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
-    from warpdem.io.atomic import save_figure
+    from warpdem.io.records import save_figure
 
     save_figure(fig, path, dpi=100)
     plt.close(fig)

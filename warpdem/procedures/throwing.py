@@ -128,8 +128,8 @@ def run_throwing(
     ``MeasuringStrips.cells=4``); ``point_length``: None (the asset's measurement says), [m] or
     ``"auto"`` (module doc); ``asset``: another machine stage (with a uniformity measurement).
     Raises InputError when no piece has landed or a measuring point holds none."""
+    from warpdem.io.records import write_json
     from warpdem.measure.uniformity import landing_map
-    from warpdem.procedures.settle import write_json
     from warpdem.procedures.simulate import simulate
     from warpdem.usd import load_scene, load_stage
     from warpdem.usd.fidelity import plan_fidelity

@@ -260,7 +260,7 @@ class Report:
 
     def write(self, out_dir: str | os.PathLike, stem: str = "report") -> tuple[Path, Path]:
         """Write ``<stem>.md`` and ``<stem>.html`` into ``out_dir`` (atomically each)."""
-        from warpdem.io.atomic import write_atomically
+        from warpdem.io.records import write_atomically
 
         root = Path(out_dir)
         root.mkdir(parents=True, exist_ok=True)
