@@ -137,3 +137,37 @@ def test_the_edges_are_found():
     edges = import_edges()
     assert ("engine", "scene") in edges and ("cli", "commands") in edges
     assert any("warpdem.scene -> warpdem.effects" in w for w in edges[("scene", "effects")])  # in a function
+
+
+def _uses(pattern) -> list[str]:
+    """Modules whose source matches ``pattern`` outside comments and strings (an AST walk)."""
+    found = []
+    for name, path in sorted(_modules().items()):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if pattern(node):
+                found.append(f"{name}:{node.lineno}")
+    return found
+
+
+def test_only_the_usd_layer_imports_pxr():
+    def pxr(node):
+        if isinstance(node, ast.Import):
+            return any(a.name.split(".")[0] == "pxr" for a in node.names)
+        return isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "pxr"
+
+    assert [m for m in _uses(pxr) if not m.startswith("warpdem.usd")] == []
+    assert any(m.startswith("warpdem.usd") for m in _uses(pxr))  # the scan sees the usd layer's
+
+
+def test_only_the_engine_launches_kernels():
+    """wp.launch, wp.capture_launch and a recorded launch's .launch() are the engine's alone."""
+
+    def launch(node):
+        if not isinstance(node, ast.Call) or not isinstance(node.func, ast.Attribute):
+            return False
+        f = node.func
+        own = isinstance(f.value, ast.Name) and f.value.id == "wp"
+        return (own and f.attr in ("launch", "launch_tiled", "capture_launch")) or f.attr == "launch"
+
+    outside = [m for m in _uses(launch) if not m.startswith("warpdem.engine")]
+    assert outside == [] and any(m.startswith("warpdem.engine") for m in _uses(launch))

@@ -163,9 +163,10 @@ def write_json(path: str | os.PathLike, data: dict) -> Path:
 # -- environment --------------------------------------------------------------------------------- #
 
 
-def versions(*, usd: bool = False) -> dict:
+def versions() -> dict:
     """``warpdem``, ``warp`` (``"not importable"`` if it is not), ``python`` and ``platform``
-    versions; with ``usd``, also the usd-core version."""
+    versions (the usd-core version is :func:`warpdem.usd.usd_version`'s: only warpdem.usd imports
+    ``pxr``)."""
     import warpdem
 
     out = {
@@ -180,10 +181,6 @@ def versions(*, usd: bool = False) -> dict:
         out["warp"] = wp.config.version
     except Exception:  # noqa: BLE001 - the record says so instead
         pass
-    if usd:
-        from pxr import Usd
-
-        out["usd"] = ".".join(map(str, Usd.GetVersion()))
     return out
 
 

@@ -267,7 +267,10 @@ def _write_frames(out: Path, frames: dict, sim, scene, scene_path, formats) -> d
 def _run_facts(sim, dt: float) -> dict:
     """The part of ``run.json`` that describes the simulation ``sim`` ran with time step ``dt``:
     device, versions, time scales, steps, simulated time, bodies, spheres, walls."""
-    env = _versions()
+    from warpdem.io.records import versions
+    from warpdem.usd import usd_version
+
+    env = {**versions(), "usd": usd_version()}
     return {
         "device": str(sim.model.device),
         "versions": env,
@@ -282,15 +285,6 @@ def _run_facts(sim, dt: float) -> dict:
         "spheres": sim.model.sphere_count,
         "walls": sim.model.wall_names,
     }
-
-
-def _versions() -> dict:
-    import warp as wp
-    from pxr import Usd
-
-    from warpdem import __version__
-
-    return {"warpdem": __version__, "warp": wp.config.version, "usd": ".".join(map(str, Usd.GetVersion()))}
 
 
 def _write_json(path: Path, data: dict) -> None:

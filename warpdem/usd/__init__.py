@@ -70,4 +70,12 @@ __all__ = [
     "export_scene",
     "write_frames_usd",
     "read_frames_usd",
+    "usd_version",
 ]
+
+
+def usd_version() -> str:
+    """The usd-core version (``"26.11"``-like), for a run's record."""
+    from pxr import Usd
+
+    return ".".join(map(str, Usd.GetVersion()))
