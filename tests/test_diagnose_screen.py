@@ -134,7 +134,7 @@ def test_the_emulator_error_enters_the_verdict():
     """The same residual and sensitivities: with the emulated column exact (e = 0) the candidate
     is significant and the verdict is effect_found; with an emulator error of 1 per unit phi the
     candidate's sigma is sqrt(u_meas^2 + (phi e)^2) and it is not."""
-    from warpdem.calib.screen import close_call, rank_screen
+    from warpdem.calib.screen_rank import close_call, rank_screen
 
     verdicts = {}
     for err in (0.0, 1.0):

@@ -283,7 +283,7 @@ class Diagnosis:
     screen: str = "full"
     """How the candidates' sensitivities were found (:mod:`warpdem.calib.screen`)."""
     seeds_added: list[dict] = field(default_factory=list)
-    """What :func:`warpdem.calib.screen.settle` added where a decision was close."""
+    """What :func:`warpdem.calib.screen_rank.settle` added where a decision was close."""
     left_out: list[dict] = field(default_factory=list)
     """Candidates (and refits) a budget left out: {effect, stage, reason}."""
     cost: dict = field(default_factory=dict)
@@ -343,7 +343,7 @@ def diagnose(
     Sensitivities by :class:`warpdem.calib.screen.Screen` (``screen="shared"``: a condition-free
     candidate at one condition per test and setup, emulated elsewhere, its error in sigma;
     ``"full"``: 1 + p + K points at every condition x the spec's seeds), then up to
-    ``max_extra_seeds`` rounds of seeds where a decision is close (:func:`~warpdem.calib.screen.settle`);
+    ``max_extra_seeds`` rounds of seeds where a decision is close (:func:`~warpdem.calib.screen_rank.settle`);
     for each of the ``verify`` best candidates a refit over simulations of at most
     ``refit_iterations`` Levenberg-Marquardt iterations (at most
     :func:`warpdem.calib.calibrate.planned_points` points: one finite-difference batch, then one
@@ -364,7 +364,8 @@ def diagnose(
 
     from warpdem.calib.calibrate import _steps
     from warpdem.calib.cost import plan_screen
-    from warpdem.calib.screen import Screen, residual_patterns, settle
+    from warpdem.calib.screen import Screen
+    from warpdem.calib.screen_rank import residual_patterns, settle
 
     h = _steps(spec, names_free, theta)
     t_start = time.monotonic()

@@ -2,7 +2,7 @@
 compare -> diagnose -> add -> recalibrate -> compare, with a small design and local surrogates in
 place of finite differences and Levenberg-Marquardt over simulations.
 
-Why: at ``smoke`` fidelity one DEM run costs 10-30 s on a laptop CPU; the direct workflow
+Why: at ``smoke`` fidelity one DEM run costs tens of CPU seconds; the direct workflow
 (``calibrate`` then ``diagnose`` with refits over simulations) needs about a thousand runs. The
 route here needs about a hundred, and every number it reports as "before" or "after" is measured on
 real DEM runs at the parameters the surrogate proposed, with the runs' own scatter in u_val:

@@ -8,7 +8,7 @@ linearised nested refits, collinearity and the verdict of :mod:`warpdem.calib.di
 and setup (one seed), a moisture-reading one at the driest, middle and wettest moisture of each
 group (``candidate_seeds`` seeds); the other conditions are emulated and the emulator's error
 enters each candidate's sigma; seeds are added where a decision is close
-(:func:`warpdem.calib.screen.settle`). ``screen="full"``: each candidate's finite difference at
+(:func:`warpdem.calib.screen_rank.settle`). ``screen="full"``: each candidate's finite difference at
 every condition over ``candidate_seeds`` seeds, paired with the baseline's runs of the same seeds
 (common random numbers).
 """
@@ -67,7 +67,8 @@ def design_diagnose(
     ``at``: the real simulation of that point (:func:`~warpdem.calib.story.design_calibrate`'s
     third result: mean, u_sim, n per condition). Returns (diagnosis, candidates, Jk in response
     units [C, K], the screen's columns, emulated where the screen emulates)."""
-    from warpdem.calib.screen import Screen, residual_patterns, settle
+    from warpdem.calib.screen import Screen
+    from warpdem.calib.screen_rank import residual_patterns, settle
 
     ev = evaluator.with_spec(spec)
     runs0, cached0 = ev.runs, ev.cached
