@@ -171,3 +171,9 @@ def test_only_the_engine_launches_kernels():
 
     outside = [m for m in _uses(launch) if not m.startswith("warpdem.engine")]
     assert outside == [] and any(m.startswith("warpdem.engine") for m in _uses(launch))
+
+
+def test_no_module_is_over_600_lines():
+    """Small rooms: a module past 600 lines is split by what it holds (docs/architecture.md)."""
+    long = {n: len(p.read_text().splitlines()) for n, p in _modules().items()}
+    assert {n: k for n, k in long.items() if k > 600} == {}
