@@ -1,14 +1,13 @@
 """Broad phase: the hash-grid pair list against an O(N^2) brute force."""
 
 import numpy as np
-
 from helpers import soft_scene
+
 from warpdem.clumps import ClumpTemplate
 from warpdem.engine import Simulation
 
 
 def _brute_pairs(pos, rad, body, skin):
-    n = len(pos)
     d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
     i, j = np.nonzero(np.triu(d < rad[:, None] + rad[None, :] + skin, k=1))
     keep = body[i] != body[j]

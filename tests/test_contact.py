@@ -9,7 +9,8 @@ from warpdem.engine import Simulation
 
 
 def test_isolated_pair_conserves_momentum():
-    """An oblique, spinning, frictional, damped sphere-clump impact keeps total linear and angular momentum."""
+    """An oblique, spinning, frictional, damped sphere-clump impact keeps total linear and angular
+    momentum."""
     scene = soft_scene(gravity=(0, 0, 0), plane=False, friction=0.4, restitution=0.6, rolling_model="none")
     scene.add_body(
         sphere(0.005), (-0.0051, 0.001, 0), "p", velocity=(1.0, 0.1, 0), angular_velocity=(0, 30, 5)

@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-
 from helpers import soft_scene, sphere
+
 from warpdem.engine import Simulation
 from warpdem.errors import SimulationError
 

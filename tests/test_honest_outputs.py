@@ -169,7 +169,8 @@ def test_a_run_whose_response_is_not_a_number_gives_no_verdict(tmp_path, capsys)
     (f,) = e["failed"]
     assert f["conditions"]["moisture"] == 50.0 and f["seed"] % 2 == 1
     assert f["error"] == (
-        "response 'angle_deg' (angle_deg) is nan, not a number: side view: the largest region is only 3 px tall"
+        "response 'angle_deg' (angle_deg) is nan, not a number: side view: "
+        "the largest region is only 3 px tall"
     )
 
 

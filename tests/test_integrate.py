@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from helpers import soft_scene, sphere
 from scipy.spatial.transform import Rotation
 
-from helpers import soft_scene, sphere
 from warpdem.clumps import ClumpTemplate
 from warpdem.engine import Simulation
 

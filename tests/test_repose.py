@@ -353,4 +353,6 @@ def test_box_spheres_leave_out_pieces_above_the_box():
     owner = np.repeat(np.arange(3), 2)
     rig = {"length": 0.25, "width": 0.15}
     assert box_spheres(sph, owner, body, rig).tolist() == [True] * 6
-    assert box_spheres(sph, owner, body, {**rig, "height": 0.25}).tolist() == [True, True, False, False, True, True]
+    assert box_spheres(sph, owner, body, {**rig, "height": 0.25}).tolist() == (
+        [True, True, False, False, True, True]
+    )

@@ -4,8 +4,8 @@ import math
 import warnings
 
 import pytest
-
 from helpers import soft_scene, sphere
+
 from warpdem.engine import Simulation, TimeStepWarning
 from warpdem.errors import SceneError
 from warpdem.materials import rayleigh_time_step

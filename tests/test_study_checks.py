@@ -361,7 +361,9 @@ def test_the_throw_model_setting_picks_the_procedure_and_refuses_a_misspelling(c
     assert checks._throw_procedure(Ctx(throw_model="machine")) == "throwing_machine"
     assert checks._throw_procedure(Ctx(throw_model="ejection")) == "throwing"
     assert checks._throw_procedure(Ctx()) == "throwing"
-    with pytest.raises(StudyError, match=r"throw_model = 'machin' is not allowed: expected one of \['ejection', 'machine'\]"):
+    with pytest.raises(
+        StudyError, match=r"throw_model = 'machin' is not allowed: expected one of \['ejection', 'machine'\]"
+    ):
         checks._throw_procedure(Ctx(throw_model="machin"))
 
 

@@ -256,11 +256,13 @@ def test_the_ledger_gives_a_study_the_newest_kind_of_a_procedure(tmp_path, monke
     ledger = tmp_path / "costs.jsonl"
     monkeypatch.setenv(costs.ENV, str(ledger))
     host = socket.gethostname()
+    k100 = 'p:f||smoke|cpu|{"_fidelity":{"clump_count":100}}'
+    k500 = 'p:f||smoke|cpu|{"_fidelity":{"clump_count":500}}'
     lines = [
-        {"kind": 'p:f||smoke|cpu|{"_fidelity":{"clump_count":100}}', "wall_s": 4.0, "host": host, "t": 1.0},
-        {"kind": 'p:f||smoke|cpu|{"_fidelity":{"clump_count":500}}', "wall_s": 13.0, "host": host, "t": 2.0},
-        {"kind": 'p:f||smoke|cpu|{"_fidelity":{"clump_count":500}}', "wall_s": 11.0, "host": host, "t": 3.0},
-        {"kind": 'p:f||smoke|cpu|{"_fidelity":{"clump_count":100}}', "wall_s": 99.0, "host": "other", "t": 9.0},
+        {"kind": k100, "wall_s": 4.0, "host": host, "t": 1.0},
+        {"kind": k500, "wall_s": 13.0, "host": host, "t": 2.0},
+        {"kind": k500, "wall_s": 11.0, "host": host, "t": 3.0},
+        {"kind": k100, "wall_s": 99.0, "host": "other", "t": 9.0},
         {"kind": 'p:f||quick|cpu|{}', "wall_s": 99.0, "host": host, "t": 9.0},
     ]
     ledger.write_text("".join(json.dumps(e) + "\n" for e in lines) + "torn{\n")

@@ -4,8 +4,8 @@ import math
 
 import numpy as np
 import pytest
-
 from helpers import soft_scene, sphere
+
 from warpdem.clumps import ClumpTemplate
 from warpdem.engine import Simulation
 from warpdem.scene import Box, CylinderShell, Motion, Plane

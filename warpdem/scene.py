@@ -120,9 +120,10 @@ class SolverSettings:
     """Time stepping and contact settings.
 
     dt [s]: None = ``rayleigh_fraction`` * T_R (EDEM's default 20 %); a dt above T_R is rejected
-    unless ``allow_unsafe_dt``. end_time [s]. skin [m]: Verlet skin of the contact list (None = the larger of 0.2 x
-    the smallest sphere diameter and 36 m/s x dt, :func:`warpdem.engine.builder.auto_skin`); the list
-    is rebuilt when a sphere moved more than skin/2.
+    unless ``allow_unsafe_dt``. end_time [s]. skin [m]: Verlet skin of the contact list (None = the
+    larger of 0.2 x the smallest sphere diameter and 36 m/s x dt,
+    :func:`warpdem.engine.builder.auto_skin`); the list is rebuilt when a sphere moved more than
+    skin/2.
     rolling_model: "standard" | "epsd" | "cdt" | "none". clip_attractive: clip the damped normal force at 0
     (raises the effective restitution; off by default, as in EDEM). max_overlap_fraction: overlap /
     radius above which the run stops. contact_capacity: sphere-pair slots (None = 8 per sphere).

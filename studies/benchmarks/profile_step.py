@@ -15,8 +15,8 @@ Each case is timed twice, one after the other (the run simply continues):
    CPU-time timer (``process_time``) around each part
    (rebuild of the contact list, zeroing of the accumulators, each recorded launch), so the parts add
    up to a little more than the loop's CPU time (a timer costs ~0.3 us); CPU time rather than wall
-   time, so that other processes on a shared machine inflate the parts less. Rebuilds are amortised over the steps (µs per step)
-   and also reported as a count and a cost per rebuild.
+   time, so that other processes on a shared machine inflate the parts less. Rebuilds are amortised
+   over the steps (µs per step) and also reported as a count and a cost per rebuild.
 
 CPU launches are synchronous, so a timer around a launch measures the kernel itself plus the launch
 overhead (~1.5 us for a recorded launch). The machine may be shared: repeat, take medians.
@@ -29,8 +29,6 @@ import json
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -50,7 +48,9 @@ def settled(case: str):
         tube = dict(material="steel", radius=0.060, height=0.24, thickness=0.003, name="tube")
         sim.update_wall(1, CylinderShell(**tube))
         sim.step(int(round(0.2 / sim.dt)))
-        sim.update_wall(1, CylinderShell(**tube, motion=Motion.constant(velocity=(0, 0, 0.05), start=sim.time)))
+        sim.update_wall(
+            1, CylinderShell(**tube, motion=Motion.constant(velocity=(0, 0, 0.05), start=sim.time))
+        )
         return sim
     from warpdem.bench import sphere_pile_scene
 
@@ -153,7 +153,9 @@ def table(results: list[dict]) -> str:
     lines.append("| sum of parts | " + " | ".join(f"{r['parts_sum_us']:.1f}" for r in results) + " |")
     lines.append("| loop (µs/step) | " + " | ".join(f"{r['loop_us_per_step']:.1f}" for r in results) + " |")
     lines.append(
-        "| loop CPU time (µs/step) | " + " | ".join(f"{r['loop_cpu_us_per_step']:.1f}" for r in results) + " |"
+        "| loop CPU time (µs/step) | "
+        + " | ".join(f"{r['loop_cpu_us_per_step']:.1f}" for r in results)
+        + " |"
     )
     lines.append(
         "| M sphere-steps/s (loop) | "

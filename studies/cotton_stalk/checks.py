@@ -736,7 +736,9 @@ def step_throwing(ctx, d, checks: dict) -> None:
             "up to 23 m/s) and the feed is the fidelity preset's piece count: the uniformity is a "
             "test of the calibrated parameters only as far as the assumed machine is the paper's."
         )
-        ctx.note("Throwing: the DEM of the machine (warpdem.procedures.throwing, assets/throwing_machine.usda).")
+        ctx.note(
+            "Throwing: the DEM of the machine (warpdem.procedures.throwing, assets/throwing_machine.usda)."
+        )
     else:
         r.note(
             "This study's throwing run is a **simplified ejection model**, not a DEM of the auger (the DEM "

@@ -71,8 +71,9 @@ def throwing_machine(params: dict, fidelity: str, seed: int, out_dir, device: st
     paddles and thrown while the machine travels at 8 km/h; the uniformity measured on where they
     land). ``params``: the paper's factors; ``params["_throw"]``: ``point_length`` (m or
     ``"auto"``), the ejection model's other settings ignored (the stalks' shear modulus is the
-    fidelity preset's, not below the asset's minimum of 2e8 Pa). Returns run_throwing's record with the keys the
-    study reads for either model (``points``, ``mean_pct``, ``pieces``, ``n_landed``, ...)."""
+    fidelity preset's, not below the asset's minimum of 2e8 Pa). Returns run_throwing's record with
+    the keys the study reads for either model (``points``, ``mean_pct``, ``pieces``, ``n_landed``,
+    ...)."""
     from warpdem.procedures.throwing import run_throwing
 
     phys, opts = _split(params)

@@ -202,7 +202,8 @@ def step_bbd(ctx, d, steepest) -> dict:
             f"Box half-width: {m_steps} path step(s). With the Plackett-Burman effects as a linear "
             f"response and a pile's seed sd of {power['pile_sd_deg']:.2g} deg (the fidelity's "
             f"pile_sd_deg; {power['replicates']} pile(s) per design point, so "
-            f"{power['point_sd_deg']:.2g} deg per point), this box expects a model F of {power['expected_model_f']:.3g} against "
+            f"{power['point_sd_deg']:.2g} deg per point), this box expects a model F of "
+            f"{power['expected_model_f']:.3g} against "
             f"F(0.01; 9, 7) = {power['f_crit']:.3g}"
             + ("" if power["reached"] else " (not reached even at 5 steps: expect a surface in the noise)")
             + "."

@@ -12,10 +12,10 @@ def register(sub) -> None:
     p = sub.add_parser(
         "bench",
         help="throughput on a settled clump pile and on sphere piles of 1e3..1e5 spheres",
-        description="Prints sphere-steps per second, steps per second, contacts per sphere, device and memory "
-        "for (1) a settled pile of 500 stalk clumps in the paper's 120 mm cylinder and (2) close-packed "
-        "sphere piles. --json prints an object with keys device, machine, spheres, steps, sphere_steps_per_s "
-        "(the clump pile) and 'results', the list of every scene's figures.",
+        description="Prints sphere-steps per second, steps per second, contacts per sphere, device and "
+        "memory for (1) a settled pile of 500 stalk clumps in the paper's 120 mm cylinder and (2) "
+        "close-packed sphere piles. --json prints an object with keys device, machine, spheres, steps, "
+        "sphere_steps_per_s (the clump pile) and 'results', the list of every scene's figures.",
     )
     p.add_argument(
         "--json",
@@ -41,7 +41,7 @@ def register(sub) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    import warpdem.engine as engine
+    import warpdem.engine  # noqa: F401  (quiet Warp)
     from warpdem.bench import DT, machine, measure, sphere_pile_scene, stalk_pile_scene
     from warpdem.errors import InputError
 
@@ -95,8 +95,9 @@ def _run(args: argparse.Namespace) -> int:
     )
     for r in results:
         print(
-            f"{r.scene:<26} {r.spheres:>8} {r.steps:>7} {r.sphere_steps_per_s / 1e6:>14.3f} {r.steps_per_s:>9.1f} "
-            f"{r.contacts_per_sphere:>9.2f} {r.rebuilds:>8} {r.bytes_per_sphere:>9.0f} {r.peak_rss_bytes / 2**20:>11.0f}"
+            f"{r.scene:<26} {r.spheres:>8} {r.steps:>7} {r.sphere_steps_per_s / 1e6:>14.3f} "
+            f"{r.steps_per_s:>9.1f} {r.contacts_per_sphere:>9.2f} {r.rebuilds:>8} "
+            f"{r.bytes_per_sphere:>9.0f} {r.peak_rss_bytes / 2**20:>11.0f}"
         )
     if "per_sphere_cost_ratio" in out:
         print(f"per-sphere cost, largest/smallest over the sphere piles: {out['per_sphere_cost_ratio']:.2f}x")

@@ -43,7 +43,8 @@ def _run(args: argparse.Namespace) -> int:
         w = max(len(r.test) for r in rows)
         q = max(len(r.quantity) for r in rows)
         print(
-            f"{'test':<{w}}  {'quantity':<{q}}  {'warpdem':>12}  {'reference':>12}  {'rel.err':>9}  {'tol':>6}  result"
+            f"{'test':<{w}}  {'quantity':<{q}}  {'warpdem':>12}  {'reference':>12}  "
+            f"{'rel.err':>9}  {'tol':>6}  result"
         )
         for r in rows:
             print(

@@ -116,7 +116,12 @@ for many targets, and the box's range of a polynomial does not depend on the tar
 def reachable_range(surface: ResponseSurface, *, n_starts: int = 32, seed: int = 0) -> tuple[float, float]:
     """(min, max) of the prediction over the coded box [−1, 1]^k, by multi-start L-BFGS-B
     (computed once per surface polynomial, start count and seed in a process)."""
-    key = (tuple(map(tuple, surface.terms)), np.asarray(surface.params, float).tobytes(), int(n_starts), int(seed))
+    key = (
+        tuple(map(tuple, surface.terms)),
+        np.asarray(surface.params, float).tobytes(),
+        int(n_starts),
+        int(seed),
+    )
     if key not in _RANGES:
         if len(_RANGES) > 256:
             _RANGES.clear()

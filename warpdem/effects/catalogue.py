@@ -77,7 +77,9 @@ JKR = Effect(
     parameters=(
         Parameter("surface_energy", "J/m^2", 0.0, (0.0, 2.0), (0.0, 100.0), "JKR surface energy gamma"),
     ),
-    description="JKR cohesion (EDEM's Hertz-Mindlin with JKR, gamma = work of adhesion): adhesive normal force",
+    description=(
+        "JKR cohesion (EDEM's Hertz-Mindlin with JKR, gamma = work of adhesion): adhesive normal force"
+    ),
     source="EDEM help 'Hertz-Mindlin with JKR'; Johnson, Kendall & Roberts, Proc. R. Soc. A 324 (1971)",
     func=jkr_term,
     reach=_jkr_reach,
@@ -167,7 +169,10 @@ LIQUID_BRIDGE = Effect(
         Parameter("contact_angle", "rad", 0.0, (0.0, 1.2), (0.0, math.pi / 2), "wetting angle"),
     ),
     description="Pendular liquid bridges between wet pieces (Willett), acting up to the rupture gap",
-    source="Willett et al., Langmuir 16 (2000) 9396; Lian, Thornton & Adams, J. Colloid Interface Sci. 161 (1993)",
+    source=(
+        "Willett et al., Langmuir 16 (2000) 9396; "
+        "Lian, Thornton & Adams, J. Colloid Interface Sci. 161 (1993)"
+    ),
     func=willett_term,
     reach=lambda p: (
         willett_rupture(p["bridge_volume"], p["contact_angle"]) if p["bridge_volume"] > 0 else 0.0

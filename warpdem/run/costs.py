@@ -7,8 +7,9 @@ Every run a :class:`~warpdem.run.cache.RunCache` records as done appends one lin
 (``$XDG_CACHE_HOME`` or ``~/.cache``). A run's *kind* is what decides its cost: procedure, scene,
 fidelity preset, device, the run's settings (its parameters whose names start with ``_`` or
 that are named ``fidelity_overrides``, e.g. a piece count) and the names of the effects it enables;
-the physical parameters and the effects' strengths are left out. Lookups keep the lines of this host only (a home folder shared by a cluster's nodes holds
-every node's times) and take the median of the newest :data:`RECENT` of a kind.
+the physical parameters and the effects' strengths are left out. Lookups keep the lines of this
+host only (a home folder shared by a cluster's nodes holds every node's times) and take the median
+of the newest :data:`RECENT` of a kind.
 
 The ledger only ever informs an estimate: a ledger that cannot be read or written is ignored, and
 it never changes a run's result or its cache key.
