@@ -143,3 +143,27 @@ def test_effects_registered_in_a_scope_are_gone_after_it():
         assert "test_inner_drag" not in effects.names() and "test_scoped_drag" in effects.names()
         assert effects.get("air_drag").description == "replaced"
     assert effects.names() == before and effects.get("air_drag") is drag
+
+
+def test_a_moisture_law_saturates_at_the_physical_bounds_and_says_so():
+    """A restitution law pushed below 0 or above 1 holds at 0.001 or 1, a friction law at 0; the
+    catalogue's descriptions state it (the bound is part of the law, not a silent clamp)."""
+    from warpdem.effects.catalogue import RESTITUTION_FLOOR
+    from warpdem.scene import Material, Scene
+
+    def restitution(slope, moisture):
+        scene = Scene()
+        scene.add_material(Material("stalk", 1170.0, 0.35, shear_modulus=1e7))
+        scene.add_material(Material("steel", 7850.0, 0.3, shear_modulus=7.9e10))
+        scene.set_interaction("stalk", "stalk", friction=0.4, rolling_friction=0.05, restitution=0.5)
+        scene.set_interaction("stalk", "steel", friction=0.4, rolling_friction=0.05, restitution=0.5)
+        scene.add_effect("moisture_restitution", {"moisture": moisture}, slope=slope)
+        scene.add_effect("moisture_wall_friction", {"moisture": moisture}, slope=-5.0)
+        return scene.interactions[("stalk", "stalk")].restitution, scene.interactions[("stalk", "steel")]
+
+    e, wall = restitution(-0.6, 50.0)
+    assert e == pytest.approx(0.5 - 0.6 * 0.5) and wall.friction == 0.0 and wall.restitution == 0.5
+    assert restitution(-5.0, 50.0)[0] == RESTITUTION_FLOOR
+    assert restitution(5.0, 50.0)[0] == 1.0
+    assert "[0.001, 1]" in effects.get("moisture_restitution").description
+    assert "at least 0" in effects.get("moisture_wall_friction").description

@@ -246,6 +246,10 @@ MOISTURE_DENSITY = Effect(
 )
 
 
+RESTITUTION_FLOOR = 1e-3
+"""The smallest restitution a moisture law gives (e = 0 has no damping ratio: ln e diverges)."""
+
+
 def _apply_pair(field: str):
     def apply(scene, params, conditions, walls=False):
         import dataclasses
@@ -259,8 +263,9 @@ def _apply_pair(field: str):
             if is_wall != walls:
                 continue
             value = getattr(inter, field) + params["slope"] * _moisture(conditions)
+            # the law saturates at the physical bounds (stated in the effects' descriptions)
             if field == "restitution":
-                value = min(max(value, 1e-3), 1.0)
+                value = min(max(value, RESTITUTION_FLOOR), 1.0)
             else:
                 value = max(value, 0.0)
             scene.interactions[key] = dataclasses.replace(inter, **{field: value})
@@ -273,7 +278,10 @@ MOISTURE_RESTITUTION = Effect(
     diagnosis=("slope", "phi"),
     kind="property",
     parameters=(Parameter("slope", "1/(unit moisture)", 0.0, (-1.0, 0.0), (-5.0, 5.0), "de/dH"),),
-    description="Stalk-stalk restitution falling with moisture, e(H) = e_0 + slope H",
+    description=(
+        "Stalk-stalk restitution falling with moisture, e(H) = e_0 + slope H, held within "
+        "[0.001, 1] (it saturates there)"
+    ),
     source="docs/calibration.md §4",
     apply=_apply_pair("restitution"),
     tags=("moisture",),
@@ -289,7 +297,7 @@ MOISTURE_WALL_FRICTION = Effect(
     diagnosis=("slope", "phi"),
     kind="property",
     parameters=(Parameter("slope", "1/(unit moisture)", 0.0, (0.0, 1.0), (-5.0, 5.0), "d mu_wall/dH"),),
-    description="Stalk-steel sliding friction rising with moisture, mu_w(H) = mu_0 + slope H",
+    description="Stalk-steel sliding friction rising with moisture, mu_w(H) = mu_0 + slope H, at least 0",
     source="docs/calibration.md §4",
     apply=_wall_friction,
     tags=("moisture",),
