@@ -65,7 +65,7 @@ def standin(request, fidelity, seed, out_dir, device):
     raise ValueError(test)
 
 
-declare_whole_request("test_calib:standin")  # it takes the request: effects, conditions, parameters
+declare_whole_request(standin)  # it takes the request: effects, conditions, parameters
 
 BASE = """
 [model]

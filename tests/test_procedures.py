@@ -229,12 +229,12 @@ def user_procedure(params, fidelity, seed, out_dir, device):
 def test_the_registry_tests_resolve_and_their_results_hold_their_responses(tmp_path):
     """Every test of TESTS names a procedure that resolves to a callable, and a tiny run of it (a
     few pieces, short caps: under a second each) gives a result with every response's field, a
-    number; all four read the conditions only through their effects."""
+    number; all four are declared to read the conditions only through their effects."""
     import dataclasses
     import shutil
 
     from warpdem.procedures.drop_test import DropRig
-    from warpdem.procedures.registry import TESTS, Test, resolve_procedure
+    from warpdem.procedures.registry import TESTS, Test, conditions_via_effects, resolve_procedure
     from warpdem.procedures.rig import scene_param
     from warpdem.procedures.throw_test import ThrowRig
     from warpdem.usd.flight_assets import write_drop_test, write_throw_test
@@ -255,8 +255,8 @@ def test_the_registry_tests_resolve_and_their_results_hold_their_responses(tmp_p
     }
     for name, test in TESTS.items():
         assert isinstance(test, Test) and test.name == name and test.description
-        assert test.conditions_via_effects
         fn = test.resolve()
+        assert conditions_via_effects(fn)
         assert callable(fn) and fn is resolve_procedure(test.procedure)
         params, fidelity = runs[name]
         with warnings.catch_warnings():
@@ -302,25 +302,39 @@ def test_a_run_of_a_bad_procedure_records_the_resolver_error(tmp_path):
     assert "has no function 'nope'" in out["error"]
 
 
-def test_conditions_via_effects_follows_the_registry(monkeypatch):
-    """The registry's rule: a test's own flag; a procedure of one's own reads the conditions
-    (False, the safe default) until its module declares otherwise; the USD scene tests declare it.
-    The calibration's request follows it."""
-    from warpdem.calib.scene_test import PROCEDURE  # (its declaration made on import, before the patch)
-    from warpdem.calib.spec import _reads_conditions
+def test_conditions_via_effects_follows_the_functions_declarations(tmp_path):
+    """The registry's rule, keyed by the procedure function: the procedures of procedure_runner (the
+    four tests) and the USD scene tests are declared; a procedure of one's own reads the conditions
+    (the safe default) until it is declared; two specification folders' ``rig.py`` with the same
+    ``rig:run``, one declared, are told apart; a name in place of the function is refused. The
+    calibration's request follows it."""
+    from warpdem.calib.scene_test import run_scene_test
+    from warpdem.calib.spec import _procedure_function, _reads_conditions
     from warpdem.procedures import registry
 
-    monkeypatch.setattr(registry, "_DECLARED", set(registry._DECLARED))  # this test's declarations undone
     for test in registry.TESTS.values():
-        assert registry.conditions_via_effects(test.procedure) and not _reads_conditions([], test.procedure)
-    mine = "test_procedures:user_procedure"
-    assert not registry.conditions_via_effects(mine) and _reads_conditions([], mine)
-    assert not registry.conditions_via_effects("no_such_module_here:run")
-    registry.declare_conditions_via_effects(mine)
-    assert registry.conditions_via_effects(mine) and not _reads_conditions([], mine)
-    assert registry.conditions_via_effects(PROCEDURE)
-    with pytest.raises(InputError, match="procedure = 'nope' is not allowed"):
-        registry.declare_conditions_via_effects("nope")
+        fn = _procedure_function(test.procedure, None)
+        assert registry.conditions_via_effects(fn) and not _reads_conditions([], fn)
+    assert registry.conditions_via_effects(run_scene_test) and registry.takes_whole_request(run_scene_test)
+    mine = _procedure_function("test_procedures:user_procedure", None)
+    assert mine is user_procedure and _reads_conditions([], mine)
+    assert not registry.conditions_via_effects(None) and _reads_conditions([], None)
+    folders = {}
+    for name, declare in (("a", True), ("b", False)):
+        folder = tmp_path / name
+        folder.mkdir()
+        head = "from warpdem.procedures.registry import declare_conditions_via_effects\n"
+        deco = "@declare_conditions_via_effects\n" if declare else ""
+        (folder / "rig.py").write_text(
+            head + deco + "def run(params, fidelity, seed, out_dir, device):\n    return {}\n"
+        )
+        folders[name] = _procedure_function("rig:run", folder / "rig.py")
+    assert folders["a"] is not folders["b"]
+    assert not _reads_conditions([], folders["a"]) and _reads_conditions([], folders["b"])
+    assert not registry.takes_whole_request(folders["a"])
+    for bad in ("test_procedures:user_procedure", 3):
+        with pytest.raises(InputError, match=r"it takes the procedure's function"):
+            registry.declare_conditions_via_effects(bad)
 
 
 # -- settling ------------------------------------------------------------------------------------ #

@@ -39,7 +39,7 @@ def run_condition(params: dict, fidelity: str, seed: int, out_dir, device: str) 
         from warpdem.procedures.fidelity import with_overrides
 
         fidelity = with_overrides(fidelity, params["fidelity_overrides"])
-    if takes_whole_request(params["procedure"]):
+    if takes_whole_request(proc):
         return proc(params, fidelity, seed, out_dir, device)
     conditions = params.get("conditions", {})
     effects = params.get("effects", [])

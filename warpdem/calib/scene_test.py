@@ -20,7 +20,7 @@ one particle material and its pairs with itself and with the walls' materials
 (:func:`warpdem.procedures.rig_load.setting_overrides`), so the spec's global ``[parameters]`` of the
 paper's factors mean the same on a user's rig as on the packaged tests. The fidelity preset (and
 ``fidelity_overrides``) applies as to every rig: its modulus and time step, its piece count where it
-is not the paper's 500, its caps (:mod:`warpdem.procedures.fidelity`).
+is not the paper's 500, its caps (:mod:`warpdem.fidelity`).
 
 The scene's content (with the layers it references) is part of every run's request (``scene``:
 ``[path, digest]``, :func:`warpdem.procedures.rig.scene_param`), so an edited rig gives new runs;
@@ -176,7 +176,7 @@ def run_scene_test(params: dict, fidelity, seed: int, out_dir, device: str) -> d
     return record
 
 
-declare_whole_request(PROCEDURE)  # run_condition gives it the whole request (the scene is in it)
-declare_conditions_via_effects(PROCEDURE)
+declare_whole_request(run_scene_test)  # run_condition gives it the whole request (the scene is in it)
+declare_conditions_via_effects(run_scene_test)
 # the conditions reach a run only through the property laws of its effects (a baseline's conditions
 # share their runs: warpdem.procedures.registry.conditions_via_effects)

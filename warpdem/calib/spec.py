@@ -66,7 +66,7 @@ from pathlib import Path
 from typing import Any
 
 from warpdem.calib.expressions import Expression
-from warpdem.calib.spec_check import procedure_file
+from warpdem.calib.spec_check import import_procedure_file, procedure_file
 from warpdem.calib.spec_toml import dump_toml
 from warpdem.errors import InputError
 
@@ -223,17 +223,18 @@ class ModelSpec:
             for e in self.effects
         ]
         conds = {k: float(v) for k, v in conditions.items() if not _isnan(v)}
+        own = procedure_file(t.procedure, self.path.parent if self.path else None)
+        reads = _reads_conditions(self.effects, _procedure_function(t.procedure, own))
         out = {
             "test": test,
             "procedure": t.procedure,
             # only what the simulation reads: property laws read the conditions, nothing else does
-            "conditions": conds if _reads_conditions(self.effects, t.procedure) else {},
+            "conditions": conds if reads else {},
             "parameters": params,
             "effects": effects,
         }
         if self.fidelity_overrides:
             out["fidelity_overrides"] = dict(self.fidelity_overrides)
-        own = procedure_file(t.procedure, self.path.parent if self.path else None)
         if own is not None:  # a module of the spec's folder: its code is part of the run's key
             out["procedure_file"] = [str(own.resolve()), _file_digest(own)]
         out.update(getattr(t, "request_items", dict)())  # a scene test's scene (warpdem.calib.scene_test)
@@ -307,17 +308,29 @@ def _worker_died(record) -> bool:
     return str(record.error or "").startswith("WorkerDied")
 
 
-def _reads_conditions(effects, procedure: str) -> bool:
-    """Whether a simulation of ``procedure`` with ``effects`` reads the test conditions: always,
-    unless the procedure reads them only through its effects
-    (:func:`warpdem.procedures.registry.conditions_via_effects`: the tests of ``TESTS`` and the
-    procedures declared so); then only when a property law is enabled (it applies itself for the
-    condition, e.g. the moisture; contact and body terms get numbers already resolved for it). An
-    effect not registered counts as reading."""
+def _procedure_function(name: str, file: Path | None):
+    """The function a test's procedure names (from ``file``, a module of the specification's
+    folder, when given), or None when it cannot be resolved here (then it reads the conditions)."""
+    from warpdem.procedures.registry import resolve_procedure
+
+    try:
+        return import_procedure_file(name, file) if file is not None else resolve_procedure(name)
+    except Exception:  # noqa: BLE001 - not resolvable here: the safe answer, it reads them
+        return None
+
+
+def _reads_conditions(effects, fn) -> bool:
+    """Whether a simulation of the procedure function ``fn`` with ``effects`` reads the test
+    conditions: always, unless the function reads them only through its effects
+    (:func:`warpdem.procedures.registry.conditions_via_effects`: the procedures of
+    :func:`~warpdem.procedures.run.procedure_runner`, the tests of ``TESTS`` among them, the scene
+    tests, and those declared so); then only when a property law is enabled (it applies itself for
+    the condition, e.g. the moisture; contact and body terms get numbers already resolved for it).
+    An effect not registered counts as reading."""
     from warpdem import effects as registry
     from warpdem.procedures.registry import conditions_via_effects
 
-    if not conditions_via_effects(procedure):
+    if not conditions_via_effects(fn):
         return True
     for e in effects:
         try:

@@ -57,7 +57,7 @@ def register(sub) -> None:
         "--fidelity",
         choices=("smoke", "quick", "paper"),
         default=None,
-        help="a preset of warpdem.procedures.fidelity: caps the particles' shear modulus (smoke 3e6 Pa, "
+        help="a preset of warpdem.fidelity: caps the particles' shear modulus (smoke 3e6 Pa, "
         "quick 1e7 Pa, paper 0.69 GPa) and, at smoke, the pieces: a plain scene's factories at most 200 "
         "each, a rig's fill set to 200 (500 on the plate-drawing rig); prints what it "
         "changes and records it in run.json; --set wins over it (default: the stage as written)",

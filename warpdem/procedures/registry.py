@@ -1,18 +1,23 @@
 """The tests warpdem simulates out of the box, and how a procedure is found by its name.
 
-- :data:`TESTS`: test name -> :class:`Test` (its procedure, its responses, how it reads the test
-  conditions, one line on what it is): the defaults of a model specification's ``[tests.NAME]``
+- :data:`TESTS`: test name -> :class:`Test` (its procedure, its responses, one line on what it
+  is): the defaults of a model specification's ``[tests.NAME]``
   table (:mod:`warpdem.calib.spec_read`; a specification without ``[tests]`` simulates them all);
 - :func:`resolve_procedure`: the function a ``"package.module:function"`` string names, imported
   once per process: what every run calls (:mod:`warpdem.run.worker`) and what a calibration
   resolves (the specification's checks, :func:`warpdem.calib.runner.run_condition`);
-- :func:`conditions_via_effects`: whether a procedure reads the test conditions only through the
-  property laws of its effects. Then :mod:`warpdem.calib` leaves the conditions out of a run's
-  request when no property law is enabled, so two conditions that simulate the same thing share a
-  run. The rule: a :class:`Test`'s own flag; a procedure of one's own (a module's function, or a
-  module of the specification's folder) declares it with :func:`declare_conditions_via_effects`
-  when its module is imported; any other procedure does not (the safe default: the conditions
-  stay in every run's key).
+- what a procedure function declares of itself, keyed by the function object (so two
+  specifications' ``rig.py`` with the same ``rig:run``, or a module edited and loaded again, are
+  never confused in one process):
+
+  * :func:`declare_conditions_via_effects`: it reads the test conditions only through the property
+    laws of its effects. Then :mod:`warpdem.calib` leaves the conditions out of a run's request when
+    no property law is enabled, so two conditions that simulate the same thing share a run. Every
+    procedure made by :func:`warpdem.procedures.run.procedure_runner` declares it (the four tests
+    of :data:`TESTS` among them), as do the USD scene tests; any other procedure does not (the safe
+    default: the conditions stay in every run's key).
+  * :func:`declare_whole_request`: it takes a calibration run's whole request
+    (:func:`warpdem.calib.runner.run_condition`).
 
 This module is part of the procedures, below the run store and the calibration (it imports
 neither): :mod:`warpdem.run` imports it when a run resolves its procedure, and :mod:`warpdem.calib`
@@ -21,9 +26,9 @@ reads it.
 
 from __future__ import annotations
 
-import functools
 import importlib
 import re
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -53,9 +58,6 @@ class Test:
     """Its procedure, ``"package.module:function"`` (a :class:`warpdem.run.RunSpec` procedure)."""
     responses: dict[str, str] = field(default_factory=dict)
     """Measured response -> the field of the procedure's result that simulates it."""
-    conditions_via_effects: bool = False
-    """Whether the procedure reads the test conditions only through the property laws of its
-    effects (see :func:`conditions_via_effects`)."""
     description: str = ""
     """What the test is, in one line."""
 
@@ -71,28 +73,24 @@ TESTS: dict[str, Test] = {
             "cylinder_lift",
             "warpdem.procedures.cylinder_lift:run_for_runner",
             {"angle_deg": "angle_deg"},
-            conditions_via_effects=True,
             description="the paper's cylinder-lifting test: angle of repose of the pile a lifted tube leaves",
         ),
         Test(
             "plate_draw",
             "warpdem.procedures.plate_draw:run_for_runner",
             {"angle_deg": "angle_deg"},
-            conditions_via_effects=True,
             description="the plate-drawing test: angle of the slope left in a box whose front plate is drawn",
         ),
         Test(
             "throw_test",
             "warpdem.procedures.throw_test:run_for_runner",
             {"throw_distance_m": "throw_distance_m"},
-            conditions_via_effects=True,
             description="the throw test: mean touchdown distance of pieces launched like a thrower's",
         ),
         Test(
             "drop_test",
             "warpdem.procedures.drop_test:run_for_runner",
             {"restitution_stalk": "restitution_stalk", "restitution_steel": "restitution_steel"},
-            conditions_via_effects=True,
             description="the drop test: apparent restitution of pieces dropped on a stalk and a steel plate",
         ),
     )
@@ -100,8 +98,8 @@ TESTS: dict[str, Test] = {
 """The tests warpdem simulates out of the box, by name."""
 
 _RESOLVED: dict[str, Callable] = {}
-_DECLARED: set[str] = set()
-_WHOLE_REQUEST: set[str] = set()
+_VIA_EFFECTS: weakref.WeakSet = weakref.WeakSet()
+_WHOLE_REQUEST: weakref.WeakSet = weakref.WeakSet()
 
 
 def resolve_procedure(name, where: str = "procedure") -> Callable:
@@ -127,53 +125,40 @@ def resolve_procedure(name, where: str = "procedure") -> Callable:
     return fn
 
 
-def declare_conditions_via_effects(procedure: str) -> None:
-    """Declare that ``procedure`` (its string as specifications name it) reads the test conditions
-    only through the property laws of its effects; its module calls this when it is imported. A
-    procedure that reads a condition itself (``params["conditions"]``) must not."""
-    _check_name(procedure)
-    _DECLARED.add(procedure)
+def declare_conditions_via_effects(fn: Callable) -> Callable:
+    """Declare that the procedure function ``fn`` reads the test conditions only through the
+    property laws of its effects (it never reads ``params["conditions"]`` itself); returns ``fn``,
+    so it also decorates. Its module declares it when it defines it."""
+    _VIA_EFFECTS.add(_procedure_function(fn, "declare_conditions_via_effects"))
+    return fn
 
 
-def declare_whole_request(procedure: str) -> None:
-    """Declare that ``procedure`` takes a calibration run's whole request (parameters, effects,
-    conditions; :func:`warpdem.calib.runner.run_condition` calls it with it) instead of the
-    parameters with the effects and conditions folded in: a procedure that enables the effects and
-    reads the conditions itself (a USD scene test, a study's stand-in). Its module calls this when
-    it is imported."""
-    _check_name(procedure)
-    _WHOLE_REQUEST.add(procedure)
+def declare_whole_request(fn: Callable) -> Callable:
+    """Declare that the procedure function ``fn`` takes a calibration run's whole request
+    (parameters, effects, conditions: :func:`warpdem.calib.runner.run_condition` calls it with it)
+    instead of the parameters with the effects and conditions folded in: a procedure that enables
+    the effects and reads the conditions itself (a USD scene test, a study's stand-in). Returns
+    ``fn``, so it also decorates."""
+    _WHOLE_REQUEST.add(_procedure_function(fn, "declare_whole_request"))
+    return fn
 
 
-def takes_whole_request(procedure: str) -> bool:
-    """Whether ``procedure`` is declared to take the whole request (:func:`declare_whole_request`;
-    its module imported first, as :func:`resolve_procedure` does)."""
-    return procedure in _WHOLE_REQUEST
+def conditions_via_effects(fn: Callable | None) -> bool:
+    """Whether the procedure function ``fn`` is declared to read the test conditions only through
+    its effects (:func:`declare_conditions_via_effects`); False for None (not resolvable: safe)."""
+    return fn is not None and fn in _VIA_EFFECTS
 
 
-def _check_name(procedure) -> None:
-    if not isinstance(procedure, str) or not _NAME.match(procedure):
+def takes_whole_request(fn: Callable | None) -> bool:
+    """Whether the procedure function ``fn`` is declared to take the whole request
+    (:func:`declare_whole_request`)."""
+    return fn is not None and fn in _WHOLE_REQUEST
+
+
+def _procedure_function(fn, where: str) -> Callable:
+    if not callable(fn) or isinstance(fn, (str, bytes)):
         raise InputError(
-            f'procedure = {procedure!r} is not allowed: expected "package.module:function", e.g. "{_EXAMPLE}"'
+            f"{where}({fn!r}) is not allowed: it takes the procedure's function (e.g. as a decorator, "
+            f"@{where}), not its name"
         )
-
-
-@functools.lru_cache(maxsize=256)
-def _import_once(procedure: str) -> None:
-    """Import ``procedure``'s module (once), so that a declaration it makes on import is known."""
-    try:
-        resolve_procedure(procedure)
-    except Exception:  # noqa: BLE001 - not importable by name here: nothing declared (safe)
-        pass
-
-
-def conditions_via_effects(procedure: str) -> bool:
-    """Whether ``procedure`` reads the test conditions only through the property laws of its
-    effects: its :class:`Test`'s flag for a test of :data:`TESTS`, else whether it is declared
-    (:func:`declare_conditions_via_effects`, its module imported first), else False."""
-    for test in TESTS.values():
-        if test.procedure == procedure:
-            return test.conditions_via_effects
-    if procedure not in _DECLARED:
-        _import_once(procedure)
-    return procedure in _DECLARED
+    return fn

@@ -22,9 +22,9 @@ The same seed and fidelity give the same run bit for bit by either route (``test
 ``tests/test_flight_rigs.py``).
 A fidelity preset applies in one place: its shear modulus and time step to the particle material
 and the solver (the procedure's builder, or :func:`warpdem.usd.fidelity.plan_fidelity` for a rig as
-written), its piece count to the fill (:func:`~warpdem.procedures.fidelity.piece_count`), its caps
-to the settling stages (:func:`~warpdem.procedures.fidelity.stage_cap`), its other stopping rules
-where it sets them (:meth:`~warpdem.procedures.fidelity.Fidelity.resolved`).
+written), its piece count to the fill (:func:`~warpdem.fidelity.piece_count`), its caps
+to the settling stages (:func:`~warpdem.fidelity.stage_cap`), its other stopping rules
+where it sets them (:meth:`~warpdem.fidelity.Fidelity.resolved`).
 
 The fill packs a ``fill = "column"`` factory with the run's seed plus ``warpdem:factory:seed``
 (:func:`warpdem.usd.factory.pack_column_factory`), the procedures' packing since the first of them.

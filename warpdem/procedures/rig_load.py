@@ -108,7 +108,7 @@ def rig_rules(desc) -> dict:
 
 
 COUNT_FIELDS = {"clumpCount": "clump_count", "plateClumpCount": "plate_clump_count"}
-"""``warpdem:factory:fidelityCount`` -> the :class:`~warpdem.procedures.fidelity.Fidelity` field of
+"""``warpdem:factory:fidelityCount`` -> the :class:`~warpdem.fidelity.Fidelity` field of
 its piece count (``"none"``: a lanes factory whose count no preset changes)."""
 
 
@@ -140,7 +140,7 @@ class LoadedRig:
 
     def cap(self, preset, stage) -> float:
         """The cap [s] of ``stage`` under ``preset``: the stage's where a ``--set`` gives it, else
-        :func:`~warpdem.procedures.fidelity.stage_cap`."""
+        :func:`~warpdem.fidelity.stage_cap`."""
         return stage.cap if stage.path in self.user_caps else stage_cap(preset, stage.kind, stage.cap)
 
     def to_dict(self) -> dict:

@@ -18,6 +18,7 @@ import numpy as np
 from warpdem.errors import SceneError
 from warpdem.io.records import json_ready, write_json
 from warpdem.io.records import run_environment as environment
+from warpdem.procedures.registry import declare_conditions_via_effects
 from warpdem.procedures.stages import SettleResult, move_wall_until, settle
 from warpdem.values import require_positive
 
@@ -151,10 +152,10 @@ class ProcedureRun:
         fid = get_fidelity(fidelity)
         self.preset = fid if preset is True else preset
         """The preset as given (None fields: the rig's), or None for a rig run as written: what
-        :func:`~warpdem.procedures.fidelity.stage_cap` and ``piece_count`` read."""
+        :func:`~warpdem.fidelity.stage_cap` and ``piece_count`` read."""
         self.fid = fid.resolved(rules)
         """The fidelity with the rig's stopping rules filled in (``rules``; the defaults of
-        :data:`~warpdem.procedures.fidelity.RIG_DEFAULTS` without a rig): what the run uses and
+        :data:`~warpdem.fidelity.RIG_DEFAULTS` without a rig): what the run uses and
         records."""
         self.params = parameters(params)
         self.overrides = dict(params or {})
@@ -518,12 +519,16 @@ def split_runner_params(params: dict | None) -> tuple[dict, list | None, dict | 
     return params, effects, conditions
 
 
-def procedure_runner(run, what: str):
+def procedure_runner(run, what: str, *, conditions_via_effects: bool = True):
     """``run`` (a procedure: ``run(params, fidelity, seed, out_dir, device, *, effects,
     conditions)`` returning a result with ``to_dict()``) as a :class:`warpdem.run.RunSpec`
     procedure: the runner's positional arguments, ``params`` split by :func:`split_runner_params`,
     the JSON-ready record (``result.json``'s content) returned. Each procedure module exposes it as
-    ``run_for_runner``, the name its RunSpec strings use."""
+    ``run_for_runner``, the name its RunSpec strings use. ``conditions_via_effects``: the runner is
+    declared to read the test conditions only through its effects
+    (:func:`warpdem.procedures.registry.declare_conditions_via_effects`; true of the skeleton's
+    procedures, whose scene applies the property laws for the conditions; give False for a ``run``
+    that reads ``conditions`` itself)."""
 
     def run_for_runner(params: dict, fidelity: str, seed: int, out_dir, device: str) -> dict:
         params = dict(params or {})
@@ -543,4 +548,6 @@ def procedure_runner(run, what: str):
         ":func:`warpdem.procedures.run.procedure_runner`."
     )
     run_for_runner.__module__ = run.__module__
+    if conditions_via_effects:
+        declare_conditions_via_effects(run_for_runner)
     return run_for_runner

@@ -40,7 +40,7 @@ def simulate(
     """Load ``scene_path`` with ``overrides``, run it on ``device`` and write the frames and
     ``run.json`` into ``out``; returns the summary (the content of run.json). ``progress`` is
     called with one line of text at each phase. ``fidelity`` (``"smoke"``, ``"quick"``,
-    ``"paper"`` or a :class:`~warpdem.procedures.fidelity.Fidelity`) applies a preset as overrides
+    ``"paper"`` or a :class:`~warpdem.fidelity.Fidelity`) applies a preset as overrides
     before ``overrides`` (:mod:`warpdem.usd.fidelity`); None runs the stage as written."""
     import warnings
 

@@ -101,12 +101,17 @@ def main(argv=None) -> int:
     s.add_argument("path")
     s.add_argument("--diameter", type=float, default=0.010)
     s.add_argument("--spacing", type=float, default=None)
+    sub.add_parser("rigs", help="moved: python -m warpdem.procedures.assets [folder]").add_argument(
+        "folder", nargs="?"
+    )
     m = sub.add_parser("throwing-machine")
     m.add_argument("path")
     for name, par in inspect.signature(write_throwing_machine).parameters.items():
         if par.kind is par.KEYWORD_ONLY:
             m.add_argument("--" + name.replace("_", "-"), type=type(par.default), default=par.default)
     args = ap.parse_args(argv)
+    if args.what == "rigs":  # the test rigs' defaults are the procedures': written from there
+        ap.error("the test rigs are written by `python -m warpdem.procedures.assets [folder]` now")
     if args.what == "stalks":
         print(write_stalks(args.path, diameter=args.diameter, spacing=args.spacing))
     else:
