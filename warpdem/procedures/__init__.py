@@ -17,24 +17,46 @@ the plate-drawing angle-of-repose tests, with their fidelity presets and the pap
 - :func:`stalk_scene`, :func:`resolve_parameters`, :data:`PAPER_FACTORS`: materials and parameters.
 """
 
-from warpdem.procedures.cylinder_lift import CylinderRig, LiftResult, run_cylinder_lift
-from warpdem.procedures.fidelity import (
-    PRESETS,
-    Fidelity,
-    ReplicateSummary,
-    get_fidelity,
-    run_replicates,
-)
-from warpdem.procedures.plate_draw import PlateDrawResult, PlateRig, run_plate_draw
-from warpdem.procedures.stages import SettleResult, SettleWarning, rest_energy_scale
-from warpdem.procedures.stalks import (
-    PAPER_FACTORS,
-    centre_parameters,
-    coded_parameters,
-    resolve_parameters,
-    stalk_scene,
-    stalk_templates,
-)
+import importlib
+
+_WHERE = {
+    "CylinderRig": "cylinder_lift",
+    "LiftResult": "cylinder_lift",
+    "run_cylinder_lift": "cylinder_lift",
+    "PlateRig": "plate_draw",
+    "PlateDrawResult": "plate_draw",
+    "run_plate_draw": "plate_draw",
+    "PRESETS": "fidelity",
+    "Fidelity": "fidelity",
+    "ReplicateSummary": "fidelity",
+    "get_fidelity": "fidelity",
+    "run_replicates": "fidelity",
+    "SettleResult": "stages",
+    "SettleWarning": "stages",
+    "rest_energy_scale": "stages",
+    "PAPER_FACTORS": "stalks",
+    "centre_parameters": "stalks",
+    "coded_parameters": "stalks",
+    "resolve_parameters": "stalks",
+    "stalk_scene": "stalks",
+    "stalk_templates": "stalks",
+}
+"""Each name of the package -> its module, imported on first use (PEP 562): importing one
+module of the package (the registry a run worker resolves procedures with) does not import them all."""
+
+
+def __getattr__(name: str):
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'warpdem.procedures' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"warpdem.procedures.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_WHERE))
+
 
 __all__ = [
     "run_cylinder_lift",
