@@ -552,3 +552,28 @@ def test_a_column_narrower_than_a_piece_keeps_every_sphere_inside_or_says_how_ma
     assert 0 < info.value.placed < 30 and f"at most {info.value.placed} fit" in str(info.value)
     with pytest.raises(SceneError, match=r"at most 0 fit"):
         pack_column(templates, 3, 0.004, 0.0, seed=0)
+
+
+def test_a_procedure_whose_module_fails_on_import_is_refused_saying_so(tmp_path, monkeypatch):
+    """A specification's procedure whose module raises on import (even an InputError of its own)
+    is refused at load as a module that cannot be imported, with its error; a module without the
+    function is the resolver's 'has no function'."""
+    from warpdem.calib.spec_check import check_procedure
+
+    pkg = tmp_path / "mylab"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "broken.py").write_text(
+        "from warpdem.errors import InputError\nraise InputError('lab.toml: no calibration table')\n"
+    )
+    (pkg / "empty.py").write_text("x = 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr("warpdem.calib.spec_check._TRUSTED", ("mylab",))
+    with pytest.raises(InputError) as exc:
+        check_procedure("mylab.broken:run", "[tests.t] procedure", None)
+    assert str(exc.value) == (
+        "[tests.t] procedure = 'mylab.broken:run': the module cannot be imported "
+        "(InputError: lab.toml: no calibration table)"
+    )
+    with pytest.raises(InputError, match=r"module 'mylab.empty' has no function 'run'"):
+        check_procedure("mylab.empty:run", "[tests.t] procedure", None)

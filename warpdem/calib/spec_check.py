@@ -151,13 +151,17 @@ def check_procedure(name, where: str, folder: Path | None):
     from warpdem.procedures.registry import resolve_procedure
 
     try:
-        fn = import_procedure_file(name, file) if file is not None else resolve_procedure(name, where)
-    except InputError:
-        raise  # the resolver's: no such function (it names where, the value and the module)
+        if file is not None:
+            fn = import_procedure_file(name, file)
+        else:
+            importlib.import_module(module)  # (its own errors, an InputError among them, said below)
+            fn = None
     except Exception as exc:  # noqa: BLE001 - the user's module fails on import: say so, at load
         raise InputError(
             f"{where} = {name!r}: the module cannot be imported ({type(exc).__name__}: {exc})"
         ) from None
+    if file is None:
+        fn = resolve_procedure(name, where)  # the module is imported: only "no such function" is left
     if not callable(fn):
         raise InputError(f"{where} = {name!r} is not allowed: module {module!r} has no function {func!r}")
     return fn
