@@ -100,7 +100,9 @@ class Evaluator:
         (effects, values, fidelity, device, base seed, seeds), the workers and scheduler of the
         batch, the responses' fields and the ``sim_sd`` prior. ``spec``'s measured conditions are
         checked at each evaluation, before any run (:meth:`run_specs`). A shallow copy: a
-        subclass's own attributes are shared too."""
+        subclass's own mutable attributes (a list, a dict) are shared with this one, its numbers
+        and strings are copies that then go their own way (count in :attr:`runs` and the other
+        tallies, which are shared)."""
         if spec is self._spec:
             return self
         out = copy.copy(self)
