@@ -63,3 +63,23 @@ def test_a_struct_parameter_is_filled_field_by_field():
     with pytest.raises(TypeError, match=r"zero_accumulators.*'sums_out.wall_torque' is named by no source"):
         arrays.pop("wall_torque")
         bind(zero_accumulators, (SimpleNamespace(body_roll=roll, **arrays),), chunk=1)
+
+
+def test_bind_struct_fills_a_struct_from_its_sources():
+    """bind_struct: the broad phase's PairBuffer of a PairList, field by field; a field no source
+    has, or a given name the struct lacks, is an error naming the struct and the field."""
+    from warpdem.engine.binding import bind_struct
+    from warpdem.engine.broadphase import PairList
+    from warpdem.engine.kernel_inputs import PairBuffer
+
+    pl = PairList(4, 3, "cpu")
+    buf = bind_struct(PairBuffer, pl)
+    assert buf.pair_j is pl.pair_j and buf.sphere_count is pl.sphere_count and pl.buffer.shear is pl.shear
+    with pytest.raises(
+        TypeError, match=r"struct PairBuffer: parameter 'PairBuffer.roll' is named by no source"
+    ):
+        bind_struct(
+            PairBuffer, SimpleNamespace(**{k: getattr(pl, k) for k in PairBuffer.vars if k != "roll"})
+        )
+    with pytest.raises(TypeError, match=r"struct PairBuffer: no field \['rolls'\]"):
+        bind_struct(PairBuffer, pl, rolls=pl.roll)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from warp.types import type_is_struct
 
-__all__ = ["bind"]
+__all__ = ["bind", "bind_struct"]
 
 _MISSING = object()
 
@@ -23,24 +23,38 @@ def bind(kernel, sources: tuple, **given) -> list:
     params = [a.label for a in args]
     fields = {f for a in args if type_is_struct(a.type) for f in a.type.vars}
     unknown = set(given) - set(params) - fields
+    owner = f"kernel {kernel.key}"
     if unknown:
-        raise TypeError(f"kernel {kernel.key}: no parameter or field {sorted(unknown)}")
+        raise TypeError(f"{owner}: no parameter or field {sorted(unknown)}")
     inputs = []
     for a in args:
         name = a.label
         if name in given:
             inputs.append(given[name])
         elif type_is_struct(a.type):
-            value = a.type()
-            for f in a.type.vars:
-                setattr(value, f, given[f] if f in given else _lookup(kernel, f"{name}.{f}", f, sources))
-            inputs.append(value)
+            inputs.append(_fill(a.type, owner, name, sources, given))
         else:
-            inputs.append(_lookup(kernel, name, name, sources))
+            inputs.append(_lookup(owner, name, name, sources))
     return inputs
 
 
-def _lookup(kernel, label: str, name: str, sources: tuple):
+def bind_struct(struct, *sources, **given):
+    """An instance of the ``wp.struct`` ``struct``, each field the value given for it or that of
+    the one source that has an attribute of its name (errors as :func:`bind`'s)."""
+    unknown = set(given) - set(struct.vars)
+    if unknown:
+        raise TypeError(f"struct {struct.key}: no field {sorted(unknown)}")
+    return _fill(struct, f"struct {struct.key}", struct.key, sources, given)
+
+
+def _fill(struct, owner: str, prefix: str, sources: tuple, given: dict):
+    value = struct()
+    for f in struct.vars:
+        setattr(value, f, given[f] if f in given else _lookup(owner, f"{prefix}.{f}", f, sources))
+    return value
+
+
+def _lookup(owner: str, label: str, name: str, sources: tuple):
     """The value of ``name`` in the one source that has it (``label`` names it in the error)."""
     # (a source's methods are not values: Solver.step is not the State's step counter)
     found = [
@@ -49,7 +63,7 @@ def _lookup(kernel, label: str, name: str, sources: tuple):
     if len(found) != 1:
         where = "no source" if not found else f"{len(found)} sources"
         raise TypeError(
-            f"kernel {kernel.key}: parameter {label!r} is named by {where} "
+            f"{owner}: parameter {label!r} is named by {where} "
             f"({', '.join(type(s).__name__ for s in sources)}); give it by name"
         )
     return found[0]

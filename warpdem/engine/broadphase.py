@@ -34,8 +34,9 @@ import warp as wp
 # forward only: no adjoint code is generated (the engine is not differentiated; smaller modules)
 wp.set_module_options({"enable_backward": False})
 
-from warpdem.engine.binding import bind  # noqa: E402
+from warpdem.engine.binding import bind, bind_struct  # noqa: E402
 from warpdem.engine.dense_grid import DenseGrid, DenseSorter, dense_box  # noqa: E402
+from warpdem.engine.kernel_inputs import PairBuffer, SphereSet  # noqa: E402
 
 NONNEG = wp.constant(0x7FFFFFFF)
 """Mask for an index known to be >= 0 (see warpdem.engine.contact.NONNEG)."""
@@ -82,20 +83,13 @@ def list_sorted(
     i: int,
     o: int,
     capacity: int,
-    os: int,
-    oc: int,
-    old_j: wp.array(dtype=wp.int32),
-    old_shear: wp.array(dtype=wp.vec3),
-    old_roll: wp.array(dtype=wp.vec3),
-    pair_i: wp.array(dtype=wp.int32),
-    pair_j: wp.array(dtype=wp.int32),
-    pair_shear: wp.array(dtype=wp.vec3),
-    pair_roll: wp.array(dtype=wp.vec3),
+    old_list: PairBuffer,
+    new_list: PairBuffer,
 ):
     """List sphere i's n partners src[base .. base + n) at slots o, o + 1, ... (those below
     capacity) in canonical order, by increasing j (insertion sort of the plain ints in place), each
     with the springs it had in the previous list: a walk along that list's segment of sphere i
-    (old_j[os .. os + oc), sorted by j too); 0 for a new pair. The grid's visiting order depends on
+    (old_list.pair_j[os .. os + oc), sorted by j too); 0 for a new pair. The grid's visiting order depends on
     which cell a partner sat in when the list was built; sorted, the force sums do not depend on
     when the list was rebuilt (a world of a batch, rebuilt whenever another world needs it, then
     sums as it does alone)."""
@@ -106,6 +100,9 @@ def list_sorted(
             src[b + 1] = src[b]
             b -= 1
         src[b + 1] = ja
+    os = old_list.sphere_start[i]
+    oc = old_list.sphere_count[i]
+    old_j = old_list.pair_j
     m = int(0)
     for k in range(n):
         if o + k < capacity:
@@ -115,12 +112,12 @@ def list_sorted(
             sh = wp.vec3(0.0)
             th = wp.vec3(0.0)
             if m < oc and old_j[os + m] == j:
-                sh = old_shear[os + m]
-                th = old_roll[os + m]
-            pair_i[o + k] = i
-            pair_j[o + k] = j
-            pair_shear[o + k] = sh
-            pair_roll[o + k] = th
+                sh = old_list.shear[os + m]
+                th = old_list.roll[os + m]
+            new_list.pair_i[o + k] = i
+            new_list.pair_j[o + k] = j
+            new_list.shear[o + k] = sh
+            new_list.roll[o + k] = th
 
 
 def make_broadphase_kernels(mode: str):
@@ -150,16 +147,16 @@ def make_broadphase_kernels(mode: str):
             i: int,
             grid: wp.uint64,
             dense: DenseGrid,
-            sphere_pos: wp.array(dtype=wp.vec3),
-            sphere_radius: wp.array(dtype=float),
-            sphere_body: wp.array(dtype=wp.int32),
-            sphere_world: wp.array(dtype=wp.int32),
-            r_max: float,
-            skin: float,
+            spheres: SphereSet,
             dst: wp.array(dtype=wp.int32),
             base: int,
             limit: int,
         ):
+            sphere_pos = spheres.sphere_pos
+            sphere_radius = spheres.sphere_radius
+            sphere_body = spheres.sphere_body
+            r_max = spheres.r_max
+            skin = spheres.skin
             xi = sphere_pos[i]
             ri = sphere_radius[i]
             bi = sphere_body[i]
@@ -188,7 +185,7 @@ def make_broadphase_kernels(mode: str):
                                 dst[base + wp.min(c, limit)] = j
                             c += keep
             else:
-                query = query_at(grid, xi, rad, sphere_world[i])
+                query = query_at(grid, xi, rad, spheres.sphere_world[i])
                 for j in query:
                     keep = candidate(j, i, bi, xi, ri, skin, sphere_pos, sphere_radius, sphere_body)
                     if wp.static(into_list):
@@ -207,12 +204,7 @@ def make_broadphase_kernels(mode: str):
     def count_pairs(
         grid: wp.uint64,
         dense: DenseGrid,
-        sphere_pos: wp.array(dtype=wp.vec3),
-        sphere_radius: wp.array(dtype=float),
-        sphere_body: wp.array(dtype=wp.int32),
-        sphere_world: wp.array(dtype=wp.int32),
-        r_max: float,
-        skin: float,
+        spheres: SphereSet,
         counts: wp.array(dtype=wp.int32),
         scratch: wp.array(dtype=wp.int32),
         chunk: int,
@@ -221,61 +213,34 @@ def make_broadphase_kernels(mode: str):
         scratch[i * (SCRATCH + 1) ...] (in query order; the last place of a slot is spare), for
         spheres [t * chunk, (t + 1) * chunk) (chunk = 1 on a GPU)."""
         t = wp.tid()
-        for i in range(t * chunk, wp.min(t * chunk + chunk, sphere_pos.shape[0])):
-            counts[i] = walk_scratch(
-                i,
-                grid,
-                dense,
-                sphere_pos,
-                sphere_radius,
-                sphere_body,
-                sphere_world,
-                r_max,
-                skin,
-                scratch,
-                i * (SCRATCH + 1),
-                SCRATCH,
-            )
+        for i in range(t * chunk, wp.min(t * chunk + chunk, spheres.sphere_pos.shape[0])):
+            counts[i] = walk_scratch(i, grid, dense, spheres, scratch, i * (SCRATCH + 1), SCRATCH)
 
     def fill_pairs(
         grid: wp.uint64,
         dense: DenseGrid,
-        sphere_pos: wp.array(dtype=wp.vec3),
-        sphere_radius: wp.array(dtype=float),
-        sphere_body: wp.array(dtype=wp.int32),
-        sphere_world: wp.array(dtype=wp.int32),
-        r_max: float,
-        skin: float,
+        spheres: SphereSet,
         counts: wp.array(dtype=wp.int32),
         scratch: wp.array(dtype=wp.int32),
         offsets: wp.array(dtype=wp.int32),
         capacity: int,
-        # previous list (history source):
-        old_start: wp.array(dtype=wp.int32),
-        old_count: wp.array(dtype=wp.int32),
-        old_j: wp.array(dtype=wp.int32),
-        old_shear: wp.array(dtype=wp.vec3),
-        old_roll: wp.array(dtype=wp.vec3),
-        # new list:
-        pair_i: wp.array(dtype=wp.int32),
-        pair_j: wp.array(dtype=wp.int32),
-        pair_shear: wp.array(dtype=wp.vec3),
-        pair_roll: wp.array(dtype=wp.vec3),
-        sphere_pair_start: wp.array(dtype=wp.int32),
-        sphere_pair_count: wp.array(dtype=wp.int32),
+        old_list: PairBuffer,
+        new_list: PairBuffer,
         pair_count: wp.array(dtype=wp.int32),
         overflow: wp.array(dtype=wp.int32),
         chunk: int,
     ):
         """Write the pairs of spheres [t * chunk, (t + 1) * chunk) at offsets[i] (the pairs
-        count_pairs found), sorted by j, each with the springs it had in the previous list."""
+        count_pairs found) into the ``new_list`` buffer, sorted by j, each with the springs it had in
+        the ``old_list`` one."""
         t = wp.tid()
-        for i in range(t * chunk, wp.min(t * chunk + chunk, sphere_pos.shape[0])):
+        n_spheres = spheres.sphere_pos.shape[0]
+        for i in range(t * chunk, wp.min(t * chunk + chunk, n_spheres)):
             o = offsets[i]
             n_i = counts[i]
-            sphere_pair_start[i] = o
-            sphere_pair_count[i] = n_i
-            if i == sphere_pos.shape[0] - 1:
+            new_list.sphere_start[i] = o
+            new_list.sphere_count[i] = n_i
+            if i == n_spheres - 1:
                 total = o + n_i
                 pair_count[0] = wp.min(total, capacity)
                 if total > capacity:
@@ -287,40 +252,11 @@ def make_broadphase_kernels(mode: str):
             n = n_i
             if n_i > SCRATCH:
                 # more partners than the scratch holds: walk again, into the list itself
-                src = pair_j
+                src = new_list.pair_j
                 base = o
-                n = walk_list(
-                    i,
-                    grid,
-                    dense,
-                    sphere_pos,
-                    sphere_radius,
-                    sphere_body,
-                    sphere_world,
-                    r_max,
-                    skin,
-                    pair_j,
-                    o,
-                    capacity - o,
-                )
+                n = walk_list(i, grid, dense, spheres, new_list.pair_j, o, capacity - o)
                 n = wp.min(n, wp.max(capacity - o, 0))
-            list_sorted(
-                src,
-                base,
-                n,
-                i,
-                o,
-                capacity,
-                old_start[i],
-                old_count[i],
-                old_j,
-                old_shear,
-                old_roll,
-                pair_i,
-                pair_j,
-                pair_shear,
-                pair_roll,
-            )
+            list_sorted(src, base, n, i, o, capacity, old_list, new_list)
 
     return (
         wp.kernel(module="unique", enable_backward=False)(count_pairs),
@@ -347,6 +283,8 @@ class PairList:
         """Index of sphere i's first pair, shape [sphere_count]."""
         self.sphere_count = wp.zeros(sphere_count, dtype=wp.int32, device=device)
         """Number of pairs of sphere i (as first sphere), shape [sphere_count]."""
+        self.buffer = bind_struct(PairBuffer, self)
+        """These arrays as the kernels' :class:`~warpdem.engine.kernel_inputs.PairBuffer`."""
 
 
 class BroadPhase:
@@ -415,7 +353,7 @@ class BroadPhase:
         count_pairs, fill_pairs = KERNELS[self.mode]
         chunk = 64 if wp.get_device(self.device).is_cpu else 1
         threads = (n + chunk - 1) // chunk
-        # the inputs both passes share, then the filling pass's lists
+        # the inputs both passes share (the SphereSet's fields; r_max and skin are this object's)
         common = dict(
             grid=self.grid.id,
             dense=self.dense,
@@ -428,21 +366,11 @@ class BroadPhase:
         wp.launch(count_pairs, dim=threads, device=self.device, inputs=bind(count_pairs, (self,), **common))
         wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
         old, new = self.lists[self.current], self.lists[1 - self.current]
-        lists = dict(
-            old_start=old.sphere_start,
-            old_count=old.sphere_count,
-            old_j=old.pair_j,
-            old_shear=old.shear,
-            old_roll=old.roll,
-            pair_i=new.pair_i,
-            pair_j=new.pair_j,
-            pair_shear=new.shear,
-            pair_roll=new.roll,
-            sphere_pair_start=new.sphere_start,
-            sphere_pair_count=new.sphere_count,
-        )
         wp.launch(
-            fill_pairs, dim=threads, device=self.device, inputs=bind(fill_pairs, (self,), **common, **lists)
+            fill_pairs,
+            dim=threads,
+            device=self.device,
+            inputs=bind(fill_pairs, (self,), old_list=old.buffer, new_list=new.buffer, **common),
         )
         self.current = 1 - self.current
         self.builds += 1

@@ -25,6 +25,8 @@ __all__ = [
     "WallHistory",
     "Sums",
     "Flags",
+    "SphereSet",
+    "PairBuffer",
 ]
 
 
@@ -174,3 +176,30 @@ class Flags:
     error: wp.array(dtype=wp.int32)
     error_step: wp.array(dtype=wp.int64)
     rebuild: wp.array(dtype=wp.int32)
+
+
+@wp.struct
+class SphereSet:
+    """What the broad phase reads of the spheres (State's centres, Model's radii, bodies and
+    worlds) and its reach: the largest radius and the skin [m] (the BroadPhase's)."""
+
+    sphere_pos: wp.array(dtype=wp.vec3)
+    sphere_radius: wp.array(dtype=float)
+    sphere_body: wp.array(dtype=wp.int32)
+    sphere_world: wp.array(dtype=wp.int32)
+    r_max: float
+    skin: float
+
+
+@wp.struct
+class PairBuffer:
+    """One buffer of the double-buffered pair list (:class:`warpdem.engine.broadphase.PairList`):
+    the pairs (i, j > i) with their tangential [m] and EPSD rolling [rad] springs, and each sphere's
+    first pair and pair count (as first sphere)."""
+
+    pair_i: wp.array(dtype=wp.int32)
+    pair_j: wp.array(dtype=wp.int32)
+    shear: wp.array(dtype=wp.vec3)
+    roll: wp.array(dtype=wp.vec3)
+    sphere_start: wp.array(dtype=wp.int32)
+    sphere_count: wp.array(dtype=wp.int32)
