@@ -8,10 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from warpdem.fidelity import PRESETS
 from warpdem.io.frames import load_frames
 from warpdem.procedures import run_cylinder_lift
 from warpdem.procedures.batched import run_batched
-from warpdem.procedures.fidelity import PRESETS
 
 FID = replace(PRESETS["smoke"], name="smoke-60", clump_count=60)
 POINTS = [

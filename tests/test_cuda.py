@@ -30,9 +30,9 @@ def test_verification_passes_on_cuda():
 def test_batched_worlds_on_cuda_agree_with_separate_runs():
     """Two cylinder lifts as one batch on the GPU give the angles of separate GPU runs within the
     seed-to-seed scatter (atomic sums are unordered on a GPU: not bit-identical)."""
+    from warpdem.fidelity import PRESETS
     from warpdem.procedures import run_cylinder_lift
     from warpdem.procedures.batched import run_batched
-    from warpdem.procedures.fidelity import PRESETS
 
     fid = replace(PRESETS["smoke"], name="smoke-60", clump_count=60)
     jobs = [

@@ -14,8 +14,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from warpdem.errors import InputError
+from warpdem.fidelity import get_fidelity
 from warpdem.procedures.drop_test import DropRig, run_drop_test
-from warpdem.procedures.fidelity import get_fidelity
 from warpdem.procedures.stalks import STALK_POISSON, STEEL
 
 G = 9.81

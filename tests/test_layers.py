@@ -75,6 +75,12 @@ def _modules() -> dict[str, Path]:
 
 
 @functools.cache
+def _trees() -> dict[str, ast.Module]:
+    """Each module's syntax tree, parsed once for all the scans here."""
+    return {name: ast.parse(path.read_text(), str(path)) for name, path in _modules().items()}
+
+
+@functools.cache
 def import_edges() -> dict[tuple[str, str], list[str]]:
     """(importing part, imported part) -> the 'module -> module' imports behind it, for every
     import statement of the package's source (``from warpdem import x`` imports ``warpdem.x``)."""
@@ -82,7 +88,7 @@ def import_edges() -> dict[tuple[str, str], list[str]]:
     edges: dict[tuple[str, str], list[str]] = {}
     for name, path in modules.items():
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        for node in ast.walk(_trees()[name]):
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
@@ -142,8 +148,8 @@ def test_the_edges_are_found():
 def _uses(pattern) -> list[str]:
     """Modules whose source matches ``pattern`` outside comments and strings (an AST walk)."""
     found = []
-    for name, path in sorted(_modules().items()):
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    for name, tree in sorted(_trees().items()):
+        for node in ast.walk(tree):
             if pattern(node):
                 found.append(f"{name}:{node.lineno}")
     return found

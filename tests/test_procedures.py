@@ -520,8 +520,8 @@ def test_lift_ending_when_clear_leaves_the_full_length_pile():
     full-length procedure (the tube always lifted 250 mm) the same seeds give the same pile within
     a fraction of the seed scatter (measured at this 100-piece smoke preset on 8 seeds: silhouette
     7.8 deg, height map 2.7 deg; studies/benchmarks/PERF.md), for less than half the simulated time."""
+    from warpdem.fidelity import with_overrides
     from warpdem.procedures import CylinderRig
-    from warpdem.procedures.fidelity import with_overrides
 
     fid = with_overrides("smoke", {"clump_count": 100})
     for seed in (0, 1):

@@ -19,7 +19,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom  # noqa: E402
 import warpdem.usd as wu  # noqa: E402
 from warpdem.clumps import ClumpTemplate  # noqa: E402
 from warpdem.errors import InputError  # noqa: E402
-from warpdem.procedures.fidelity import PRESETS  # noqa: E402
+from warpdem.fidelity import PRESETS  # noqa: E402
 from warpdem.scene import (  # noqa: E402
     Box,
     CylinderShell,

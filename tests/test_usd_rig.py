@@ -31,8 +31,8 @@ from helpers import beads_rig
 pytest.importorskip("pxr")
 
 from warpdem.assets import asset_path  # noqa: E402
+from warpdem.fidelity import PRESETS  # noqa: E402
 from warpdem.procedures import CylinderRig, PlateRig, run_cylinder_lift, run_plate_draw  # noqa: E402
-from warpdem.procedures.fidelity import PRESETS  # noqa: E402
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
 TINY = PRESETS["smoke"].with_(
@@ -312,7 +312,7 @@ def test_a_users_usd_rig_is_a_test_of_a_specification_and_compare_runs_on_it(my_
     from warpdem.calib.spec import load_spec
     from warpdem.cli import main
     from warpdem.errors import InputError
-    from warpdem.procedures.fidelity import with_overrides
+    from warpdem.fidelity import with_overrides
     from warpdem.procedures.rig import run_scene
 
     with warnings.catch_warnings():
@@ -363,7 +363,7 @@ def test_the_final_stage_keeps_its_min_time(my_rig):
     """A rig's final stage with ``warpdem:stage:minTime`` settles at least that long (the stage
     runner hands the final stage its minTime and warnAtCap like every other settling stage); the
     same rig without it ends as soon as the pile is at rest."""
-    from warpdem.procedures.fidelity import with_overrides
+    from warpdem.fidelity import with_overrides
     from warpdem.procedures.rig import run_scene
 
     text = my_rig_usda(final_min_time=0.8)

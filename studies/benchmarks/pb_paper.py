@@ -78,9 +78,9 @@ def main(argv=None) -> int:
         todo = todo[: a.max_runs]
     t0 = time.time()
     if todo and a.batched:
+        from warpdem.fidelity import with_overrides
         from warpdem.procedures import run_cylinder_lift
         from warpdem.procedures.batched import run_batched
-        from warpdem.procedures.fidelity import with_overrides
 
         fid = with_overrides(a.fidelity, overrides)
         jobs = [

@@ -59,8 +59,8 @@ def _parse_set(items: list[str]) -> dict:
 def _run_one(
     test: str, fidelity: str, overrides: dict, params: dict, seed: int, folder: str, device: str = "cpu"
 ) -> dict:
+    from warpdem.fidelity import with_overrides
     from warpdem.procedures import run_cylinder_lift, run_plate_draw
-    from warpdem.procedures.fidelity import with_overrides
 
     fid = with_overrides(fidelity, overrides)
     run = run_cylinder_lift if test == "cylinder" else run_plate_draw
@@ -148,7 +148,7 @@ def summarise(rows: list[dict], test: str) -> dict:
 
 
 def _fid_of(doc: dict):
-    from warpdem.procedures.fidelity import with_overrides
+    from warpdem.fidelity import with_overrides
 
     return with_overrides(doc["fidelity"], doc["overrides"])
 

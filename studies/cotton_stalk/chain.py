@@ -41,7 +41,7 @@ def _introduction(ctx, d) -> None:
     lines = []
     if not ctx.from_paper:
         fid = study_fidelity(ctx.fidelity_name, s.get("overrides"))
-        from warpdem.procedures.fidelity import PAPER_REPLICATES
+        from warpdem.fidelity import PAPER_REPLICATES
 
         # the preset's replicates are not the chain's: the study's own `replicates` setting counts
         lines = [ln for ln in fid.describe() if "replicate(s) instead" not in ln]

@@ -28,7 +28,7 @@ __all__ = ["cylinder_lift", "plate_draw", "throwing", "throwing_machine", "study
 
 def study_fidelity(name: str, overrides: dict | None):
     """The procedures' preset ``name`` with the study's ``overrides`` (renamed ``name*`` when any)."""
-    from warpdem.procedures.fidelity import with_overrides
+    from warpdem.fidelity import with_overrides
 
     return with_overrides(name, overrides)
 

@@ -36,7 +36,7 @@ def run_condition(params: dict, fidelity: str, seed: int, out_dir, device: str) 
     else:
         proc = resolve_procedure(params["procedure"])
     if params.get("fidelity_overrides"):
-        from warpdem.procedures.fidelity import with_overrides
+        from warpdem.fidelity import with_overrides
 
         fidelity = with_overrides(fidelity, params["fidelity_overrides"])
     if takes_whole_request(proc):

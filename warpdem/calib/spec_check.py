@@ -71,7 +71,7 @@ def trust_procedures(module: str) -> None:
 
 def check_fidelity(name, where: str) -> str:
     """``name`` if it is a fidelity preset of :mod:`warpdem.procedures`; else InputError."""
-    from warpdem.procedures.fidelity import PRESETS
+    from warpdem.fidelity import PRESETS
 
     if not isinstance(name, str) or name not in PRESETS:
         raise InputError(

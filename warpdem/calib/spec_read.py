@@ -76,7 +76,7 @@ def spec_from_dict(doc: dict, path: Path | None = None, *, register_effects: boo
     if fid_over:
         import dataclasses
 
-        from warpdem.procedures.fidelity import Fidelity
+        from warpdem.fidelity import Fidelity
 
         fields = {f.name for f in dataclasses.fields(Fidelity)} - {"name"}
         for k, v in fid_over.items():

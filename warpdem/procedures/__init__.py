@@ -20,63 +20,42 @@ the plate-drawing angle-of-repose tests, with their fidelity presets and the pap
 import importlib
 
 _WHERE = {
-    "CylinderRig": "cylinder_lift",
-    "LiftResult": "cylinder_lift",
-    "run_cylinder_lift": "cylinder_lift",
-    "PlateRig": "plate_draw",
-    "PlateDrawResult": "plate_draw",
-    "run_plate_draw": "plate_draw",
-    "PRESETS": "fidelity",
-    "Fidelity": "fidelity",
-    "ReplicateSummary": "fidelity",
-    "get_fidelity": "fidelity",
-    "run_replicates": "fidelity",
-    "SettleResult": "stages",
-    "SettleWarning": "stages",
-    "rest_energy_scale": "stages",
-    "PAPER_FACTORS": "stalks",
-    "centre_parameters": "stalks",
-    "coded_parameters": "stalks",
-    "resolve_parameters": "stalks",
-    "stalk_scene": "stalks",
-    "stalk_templates": "stalks",
+    "CylinderRig": "warpdem.procedures.cylinder_lift",
+    "LiftResult": "warpdem.procedures.cylinder_lift",
+    "run_cylinder_lift": "warpdem.procedures.cylinder_lift",
+    "PlateRig": "warpdem.procedures.plate_draw",
+    "PlateDrawResult": "warpdem.procedures.plate_draw",
+    "run_plate_draw": "warpdem.procedures.plate_draw",
+    "PRESETS": "warpdem.fidelity",
+    "Fidelity": "warpdem.fidelity",
+    "ReplicateSummary": "warpdem.procedures.fidelity",
+    "get_fidelity": "warpdem.fidelity",
+    "run_replicates": "warpdem.procedures.fidelity",
+    "SettleResult": "warpdem.procedures.stages",
+    "SettleWarning": "warpdem.procedures.stages",
+    "rest_energy_scale": "warpdem.procedures.stages",
+    "PAPER_FACTORS": "warpdem.procedures.stalks",
+    "centre_parameters": "warpdem.procedures.stalks",
+    "coded_parameters": "warpdem.procedures.stalks",
+    "resolve_parameters": "warpdem.procedures.stalks",
+    "stalk_scene": "warpdem.procedures.stalks",
+    "stalk_templates": "warpdem.procedures.stalks",
 }
 """Each name of the package -> its module, imported on first use (PEP 562): importing one
 module of the package (the registry a run worker resolves procedures with) does not import them all."""
+
+
+__all__ = list(_WHERE)
 
 
 def __getattr__(name: str):
     module = _WHERE.get(name)
     if module is None:
         raise AttributeError(f"module 'warpdem.procedures' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"warpdem.procedures.{module}"), name)
+    value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value
 
 
 def __dir__():
     return sorted(set(globals()) | set(_WHERE))
-
-
-__all__ = [
-    "run_cylinder_lift",
-    "CylinderRig",
-    "LiftResult",
-    "run_plate_draw",
-    "PlateRig",
-    "PlateDrawResult",
-    "run_replicates",
-    "ReplicateSummary",
-    "PRESETS",
-    "Fidelity",
-    "get_fidelity",
-    "SettleResult",
-    "SettleWarning",
-    "rest_energy_scale",
-    "PAPER_FACTORS",
-    "centre_parameters",
-    "coded_parameters",
-    "resolve_parameters",
-    "stalk_scene",
-    "stalk_templates",
-]

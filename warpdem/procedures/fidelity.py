@@ -1,6 +1,5 @@
 """The replicates of a test procedure at a fidelity preset (:func:`run_replicates`); the presets
-themselves are :mod:`warpdem.fidelity`'s (re-exported here, where the procedures have always named
-them)."""
+themselves are :mod:`warpdem.fidelity`'s."""
 
 from __future__ import annotations
 
@@ -11,36 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from warpdem.errors import SceneError
-from warpdem.fidelity import (
-    CAP_OF_KIND,
-    PAPER_CLUMPS,
-    PAPER_REPLICATES,
-    PRESETS,
-    RIG_DEFAULTS,
-    RULE_FIELDS,
-    Fidelity,
-    get_fidelity,
-    piece_count,
-    stage_cap,
-    with_overrides,
-)
+from warpdem.fidelity import Fidelity, get_fidelity
 from warpdem.io.records import write_json
 
-__all__ = [
-    "with_overrides",
-    "RIG_DEFAULTS",
-    "RULE_FIELDS",
-    "CAP_OF_KIND",
-    "stage_cap",
-    "piece_count",
-    "Fidelity",
-    "PRESETS",
-    "PAPER_CLUMPS",
-    "PAPER_REPLICATES",
-    "ReplicateSummary",
-    "get_fidelity",
-    "run_replicates",
-]
+__all__ = ["ReplicateSummary", "run_replicates"]
 
 
 @dataclass

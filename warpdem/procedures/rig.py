@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from warpdem.errors import SceneError
-from warpdem.procedures.fidelity import PAPER_CLUMPS, Fidelity, get_fidelity, piece_count
+from warpdem.fidelity import PAPER_CLUMPS, Fidelity, get_fidelity, piece_count
 from warpdem.procedures.rig_load import (  # noqa: F401 (the loading names, also read from here)
     COUNT_FIELDS,
     LoadedRig,

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warpdem.procedures.fidelity import piece_count
+from warpdem.fidelity import piece_count
 from warpdem.procedures.rig_load import COUNT_FIELDS
 
 __all__ = [

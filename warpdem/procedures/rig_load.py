@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from warpdem.errors import InputError, SceneError
-from warpdem.procedures.fidelity import stage_cap
+from warpdem.fidelity import stage_cap
 from warpdem.scene import Scene
 
 __all__ = [

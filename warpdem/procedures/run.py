@@ -139,7 +139,7 @@ class ProcedureRun:
         preset=True,
         describe: list[str] | None = None,
     ):
-        from warpdem.procedures.fidelity import get_fidelity
+        from warpdem.fidelity import get_fidelity
 
         if scene_builder is None or parameters is None:
             from warpdem.procedures.stalks import resolve_parameters, stalk_scene
